@@ -1,0 +1,24 @@
+# The planner's answer to one WaypointList. A plan whose status is not STATUS_OK has no segments
+# and a reason naming the offending waypoint, key or leg.
+
+uint8 STATUS_OK = 0
+uint8 STATUS_INVALID_INPUT = 1
+uint8 STATUS_INFEASIBLE = 2
+
+std_msgs/Header header
+
+# Increments with every plan this planner publishes.
+uint32 plan_id
+
+uint8 status
+string reason
+
+Segment[] segments
+PlanMetrics metrics
+
+# What the plan was made for, so a consumer (the driver) can verify it on its own.
+geometry_msgs/Pose entry
+geometry_msgs/Point[] waypoints
+Obstacle[] obstacles
+float64 min_radius          # m
+float64 margin              # m

@@ -1,0 +1,1 @@
+"""Planning for a tendon-driven ribbon needle: constant-curvature plans through waypoints."""

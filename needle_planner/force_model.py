@@ -1,0 +1,167 @@
+"""The calibrated curvature-force model of the ribbon: k = a F^2 + b F + c.
+
+Curvature k in 1/m, tendon force F in N. The fit is valid only on the force range it was made on;
+a curvature outside the range it maps to is an error, never an extrapolation. A straight segment
+(k = 0) needs no tendon force.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
+OPTIONAL_KEYS = ("example", "fit")
+
+
+class CalibrationError(ValueError):
+    """A calibration file or value that cannot be used; the message names the key."""
+
+
+class CurvatureOutOfRange(ValueError):
+    """A curvature that the calibrated model does not cover."""
+
+
+@dataclass(frozen=True)
+class ForceModel:
+    """k = a F^2 + b F + c, monotonic increasing on [force_min, force_max].
+
+    a: 1/(m N^2), b: 1/(m N), c: 1/m, forces in N. `max_force` (N) is the largest force ever
+    commanded; it lies inside the fitted range.
+    """
+
+    a: float
+    b: float
+    c: float
+    force_min: float
+    force_max: float
+    max_force: float
+    source: str = ""
+    example: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("a", "b", "c", "force_min", "force_max", "max_force"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise CalibrationError(f"{name}: must be a finite number, got {value!r}")
+        if not 0.0 <= self.force_min < self.force_max:
+            raise CalibrationError(
+                f"force_range: need 0 <= min < max, got [{self.force_min}, {self.force_max}]"
+            )
+        if not self.force_min < self.max_force <= self.force_max:
+            raise CalibrationError(
+                f"max_force: {self.max_force} N must lie inside the fitted force_range "
+                f"({self.force_min}, {self.force_max}] N"
+            )
+        for force in (self.force_min, self.max_force):
+            if self.slope(force) <= 0.0:
+                raise CalibrationError(
+                    f"a, b: the model is not increasing at {force} N (dk/dF = "
+                    f"{self.slope(force):.4g}); a fit must be monotonic over its force range"
+                )
+        if self.curvature(self.max_force) <= 0.0:
+            raise CalibrationError("a, b, c: the model gives no positive curvature in range")
+
+    def slope(self, force: float) -> float:
+        """dk/dF (1/(m N)) at `force` (N)."""
+        return 2.0 * self.a * force + self.b
+
+    def curvature(self, force: float) -> float:
+        """Curvature (1/m) the model predicts for a tendon force (N)."""
+        return (self.a * force + self.b) * force + self.c
+
+    @property
+    def curvature_min(self) -> float:
+        """Smallest non-zero |curvature| (1/m) the model covers (0 when it reaches zero)."""
+        return max(0.0, self.curvature(self.force_min))
+
+    @property
+    def curvature_max(self) -> float:
+        """Largest |curvature| (1/m) reachable with at most max_force."""
+        return self.curvature(self.max_force)
+
+    def tendon_force(self, curvature: float) -> float:
+        """Tendon force (N, >= 0) that bends the ribbon to |curvature| (1/m); 0 when straight.
+
+        Inverts the quadratic as in seed eq. 4, with the root inside the fitted range.
+        Raises CurvatureOutOfRange outside [curvature_min, curvature_max].
+        """
+        k = abs(curvature)
+        if k == 0.0:
+            return 0.0
+        low, high = self.curvature_min, self.curvature_max
+        tolerance = 1e-9 * high
+        if not low - tolerance <= k <= high + tolerance:
+            raise CurvatureOutOfRange(
+                f"|curvature| {k:.6g} 1/m is outside the calibrated range "
+                f"[{low:.6g}, {high:.6g}] 1/m"
+            )
+        if self.a == 0.0:
+            force = (k - self.c) / self.b
+        else:
+            # Numerically stable root of a F^2 + b F + (c - k) = 0 (seed eq. 4).
+            discriminant = max(self.b * self.b - 4.0 * self.a * (self.c - k), 0.0)
+            root = math.sqrt(discriminant)
+            if self.b >= 0.0:
+                force = 2.0 * (k - self.c) / (self.b + root)
+            else:
+                force = (root - self.b) / (2.0 * self.a)
+        return min(max(force, self.force_min), self.max_force)
+
+
+def load_calibration(path: str | Path) -> ForceModel:
+    """Read a calibration YAML (keys: a, b, c, force_range, max_force, source)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise CalibrationError(f"{path}: cannot read calibration: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise CalibrationError(f"{path}: not valid YAML: {error}") from None
+    if not isinstance(data, dict):
+        raise CalibrationError(f"{path}: a calibration is a mapping of keys {REQUIRED_KEYS}")
+    unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS))
+    if unknown:
+        raise CalibrationError(f"{path}: unknown key {unknown[0]!r}")
+    missing = [key for key in REQUIRED_KEYS if key not in data]
+    if missing:
+        raise CalibrationError(f"{path}: missing key {missing[0]!r}")
+    force_range = data["force_range"]
+    if not (isinstance(force_range, list) and len(force_range) == 2):
+        raise CalibrationError(f"{path}: force_range: must be [min, max] in N")
+    for key in ("a", "b", "c", "max_force"):
+        if isinstance(data[key], bool) or not isinstance(data[key], (int, float)):
+            raise CalibrationError(f"{path}: {key}: must be a number, got {data[key]!r}")
+    if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in force_range):
+        raise CalibrationError(f"{path}: force_range: must be two numbers in N")
+    try:
+        return ForceModel(
+            a=float(data["a"]),
+            b=float(data["b"]),
+            c=float(data["c"]),
+            force_min=float(force_range[0]),
+            force_max=float(force_range[1]),
+            max_force=float(data["max_force"]),
+            source=str(data["source"]),
+            example=bool(data.get("example", False)),
+        )
+    except CalibrationError as error:
+        raise CalibrationError(f"{path}: {error}") from None
+
+
+def default_calibration_path() -> Path:
+    """config/calibration.yaml of the source tree, else of the installed package's share dir."""
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "config" / "calibration.yaml"]
+    # <prefix>/lib/python3.X/site-packages/needle_planner -> <prefix>/share/needle_planner
+    if len(here.parents) > 3:
+        candidates.append(
+            here.parents[3] / "share" / "needle_planner" / "config" / "calibration.yaml"
+        )
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    return candidates[0]

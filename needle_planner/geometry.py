@@ -1,0 +1,164 @@
+"""Poses, frames and constant-curvature segments (SI units: m, rad, 1/m).
+
+A segment of curvature k and length L starting at pose (p0, R0) is, per ARCHITECTURE.md,
+
+    p(s) = p0 + R0 · [sin(k s)/k, (1 - cos(k s))/k, 0],   R(s) = R0 · Rz(k s),   0 <= s <= L
+
+In 2D the tip frame's z axis is world-up, so a planar pose is a position and a heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+TAU = 2.0 * math.pi
+
+
+def wrap_angle(angle: float) -> float:
+    """Angle in rad wrapped to [-pi, pi)."""
+    return (angle + math.pi) % TAU - math.pi
+
+
+def sinc_terms(curvature: float, length: float) -> tuple[float, float]:
+    """Local displacement [sin(k s)/k, (1 - cos(k s))/k] of a segment, exact for k -> 0 (m)."""
+    phi = curvature * length
+    if abs(phi) < 1e-8:
+        # Taylor series; the error is below 1e-24 of the length.
+        return length * (1.0 - phi * phi / 6.0), length * phi / 2.0
+    return math.sin(phi) / curvature, 2.0 * math.sin(phi / 2.0) ** 2 / curvature
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    """A planar tip pose: position (m) and heading of the tangent (rad, CCW from +x)."""
+
+    x: float
+    y: float
+    heading: float
+
+    def advance(self, curvature: float, length: float) -> Pose2D:
+        """The pose after travelling `length` (m) along a segment of `curvature` (1/m)."""
+        along, side = sinc_terms(curvature, length)
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return Pose2D(
+            self.x + c * along - s * side,
+            self.y + s * along + c * side,
+            self.heading + curvature * length,
+        )
+
+    def to_local(self, x: float, y: float) -> tuple[float, float]:
+        """World point (m) in this pose's frame: x along the tangent, y to the left."""
+        dx, dy = x - self.x, y - self.y
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return c * dx + s * dy, -s * dx + c * dy
+
+
+@dataclass(frozen=True)
+class Arc2D:
+    """A planar constant-curvature piece: start pose, signed curvature (1/m), length (m)."""
+
+    start: Pose2D
+    curvature: float
+    length: float
+
+    @property
+    def end(self) -> Pose2D:
+        return self.start.advance(self.curvature, self.length)
+
+    def point_at(self, s: float) -> tuple[float, float]:
+        """Position (m) at arc length s (m) from the start."""
+        pose = self.start.advance(self.curvature, s)
+        return pose.x, pose.y
+
+
+def chain(start: Pose2D, pieces: list[tuple[float, float]]) -> list[Arc2D]:
+    """Consecutive arcs from (curvature, length) pieces starting at `start`."""
+    arcs = []
+    pose = start
+    for curvature, length in pieces:
+        arc = Arc2D(pose, curvature, length)
+        arcs.append(arc)
+        pose = arc.end
+    return arcs
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of a rotation by `yaw` (rad) about +z."""
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+Matrix = list[list[float]]
+
+
+def quaternion_multiply(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product a * b of quaternions (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def quaternion_to_matrix(q: tuple[float, float, float, float]) -> list[list[float]]:
+    """Rotation matrix (rows) of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    return [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+
+
+def matmul(a: Matrix, b: Matrix) -> Matrix:
+    return [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+
+
+def rot_x(angle: float) -> Matrix:
+    c, s = math.cos(angle), math.sin(angle)
+    return [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+
+
+def rot_z(angle: float) -> Matrix:
+    c, s = math.cos(angle), math.sin(angle)
+    return [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+
+
+def rotate(m: Matrix, v: tuple[float, float, float]) -> tuple[float, float, float]:
+    return tuple(m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] for i in range(3))
+
+
+def segment_point(segment, s: float) -> tuple[float, float, float]:
+    """Position (m) at arc length s (m) along a segment (plan.Segment), straight from the
+    formula of ARCHITECTURE.md; the verifier relies on it sharing nothing with Pose2D.advance."""
+    k = segment.curvature
+    local = (s, 0.0, 0.0) if k == 0.0 else (math.sin(k * s) / k, (1.0 - math.cos(k * s)) / k, 0.0)
+    offset = rotate(quaternion_to_matrix(segment.orientation), local)
+    return tuple(p + o for p, o in zip(segment.position, offset, strict=True))
+
+
+def segment_end(segment) -> tuple[tuple[float, float, float], Matrix]:
+    """Position (m) and rotation matrix at the end of the segment."""
+    rotation = matmul(
+        quaternion_to_matrix(segment.orientation), rot_z(segment.curvature * segment.length)
+    )
+    return segment_point(segment, segment.length), rotation
+
+
+def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float], tuple]]:
+    """(position m, orientation quaternion) at most `step` (m) apart along a segment, both ends
+    included."""
+    count = max(1, math.ceil(segment.length / step))
+    samples = []
+    for i in range(count + 1):
+        s = segment.length * i / count
+        samples.append(
+            (
+                segment_point(segment, s),
+                quaternion_multiply(segment.orientation, yaw_quaternion(segment.curvature * s)),
+            )
+        )
+    return samples

@@ -1,0 +1,107 @@
+"""Plan requests and plans: the core dataclasses that JSON and needle_msgs mirror."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+STATUS_OK = "ok"
+STATUS_INVALID_INPUT = "invalid_input"
+STATUS_INFEASIBLE = "infeasible"
+
+Vector3 = tuple[float, float, float]
+Quaternion = tuple[float, float, float, float]  # x, y, z, w
+
+
+class InputError(ValueError):
+    """Bad input to the planner; the message names the offending key or waypoint."""
+
+
+@dataclass(frozen=True)
+class CurvatureBounds:
+    """Curvatures an arc may have: arc_min <= |k| <= arc_max (1/m); k = 0 (a line) always."""
+
+    arc_min: float
+    arc_max: float
+
+    def allows(self, curvature: float) -> bool:
+        k = abs(curvature)
+        slack = 1e-12 * self.arc_max
+        return k == 0.0 or self.arc_min - slack <= k <= self.arc_max + slack
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What to plan: entry pose, ordered waypoints, obstacles, needle bound (SI units).
+
+    `dimensions` is 2 for a planar scenario (z = 0, bending in the xy plane) or 3.
+    """
+
+    entry_position: Vector3
+    entry_direction: Vector3
+    waypoints: tuple[Vector3, ...]
+    min_radius: float
+    margin: float = 0.0
+    obstacles: tuple[tuple[Vector3, ...], ...] = ()
+    dimensions: int = 2
+    mode: str = "lookahead"
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A constant-curvature segment: start pose, signed curvature (1/m), length (m), twist (rad)."""
+
+    position: Vector3
+    orientation: Quaternion
+    curvature: float
+    length: float
+    twist: float = 0.0
+
+
+@dataclass(frozen=True)
+class Metrics:
+    length: float = 0.0
+    curvature_changes: int = 0
+    twists: int = 0
+    work: float = 0.0
+    max_curvature: float = 0.0
+    min_clearance: float | None = None
+    planning_time_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Plan:
+    status: str
+    reason: str = ""
+    segments: tuple[Segment, ...] = ()
+    metrics: Metrics = field(default_factory=Metrics)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_OK
+
+
+def failed(status: str, reason: str, planning_time_s: float = 0.0) -> Plan:
+    """A plan with no segments, for bad input or an infeasible request."""
+    return Plan(status, reason, (), Metrics(planning_time_s=planning_time_s))
+
+
+def plan_to_dict(plan: Plan) -> dict:
+    """The plan as the JSON object of ARCHITECTURE.md (without the scenario name)."""
+    metrics = asdict(plan.metrics)
+    if metrics["min_clearance"] is not None and not math.isfinite(metrics["min_clearance"]):
+        metrics["min_clearance"] = None
+    return {
+        "status": plan.status,
+        "reason": plan.reason,
+        "segments": [
+            {
+                "start": {"position": list(s.position), "orientation": list(s.orientation)},
+                "curvature": s.curvature,
+                "length": s.length,
+                "twist": s.twist,
+            }
+            for s in plan.segments
+        ],
+        "metrics": metrics,
+    }

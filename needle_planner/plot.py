@@ -1,0 +1,74 @@
+"""Figures of plans: waypoints, entry and segments coloured by curvature (matplotlib, no screen)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+from needle_planner.geometry import sample_segment  # noqa: E402
+from needle_planner.plan import Plan, PlanRequest  # noqa: E402
+
+SAMPLE_STEP = 0.0002  # m between drawn points
+
+
+def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> None:
+    """Write one panel per (title, request, plan) to `path` (PNG); axes in mm."""
+    count = len(items)
+    columns = min(count, 3)
+    rows = math.ceil(count / columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(5.5 * columns, 4.5 * rows), squeeze=False)
+    limit = (
+        max((abs(s.curvature) for _, _, plan in items for s in plan.segments), default=1.0) or 1.0
+    )
+    for axis in axes.flat[count:]:
+        axis.set_visible(False)
+    for axis, (title, request, plan) in zip(axes.flat, items, strict=False):
+        lines, colours = [], []
+        for segment in plan.segments:
+            points = [p for p, _ in sample_segment(segment, SAMPLE_STEP)]
+            lines += [
+                [(a[0] * 1e3, a[1] * 1e3), (b[0] * 1e3, b[1] * 1e3)]
+                for a, b in zip(points, points[1:], strict=False)
+            ]
+            colours += [segment.curvature] * (len(points) - 1)
+        if lines:
+            collection = LineCollection(lines, cmap="coolwarm", linewidths=2.5)
+            collection.set_array(colours)
+            collection.set_clim(-limit, limit)
+            axis.add_collection(collection)
+            figure.colorbar(collection, ax=axis, label="curvature (1/m)")
+        (ex, ey, _), (dx, dy, _) = request.entry_position, request.entry_direction
+        norm = math.hypot(dx, dy) or 1.0
+        axis.annotate(
+            "",
+            xy=(ex * 1e3 + 5 * dx / norm, ey * 1e3 + 5 * dy / norm),
+            xytext=(ex * 1e3, ey * 1e3),
+            arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.5},
+        )
+        axis.plot([ex * 1e3], [ey * 1e3], "ks", label="entry")
+        wx = [p[0] * 1e3 for p in request.waypoints]
+        wy = [p[1] * 1e3 for p in request.waypoints]
+        axis.plot(wx, wy, "o", color="tab:green", markeredgecolor="black", label="waypoints")
+        for i, (x, y) in enumerate(zip(wx, wy, strict=True)):
+            axis.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        subtitle = (
+            f"{plan.metrics.length * 1e3:.1f} mm, {plan.metrics.curvature_changes} changes"
+            if plan.ok
+            else f"{plan.status}: {plan.reason}"
+        )
+        axis.set_title(f"{title}\n{subtitle}", fontsize=9)
+        axis.set_xlabel("x (mm)")
+        axis.set_ylabel("y (mm)")
+        axis.set_aspect("equal", adjustable="datalim")
+        axis.autoscale_view()
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc="best", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,253 @@
+"""Exact motion primitives of seed section II.C, in closed form.
+
+Every construction starts at a pose and returns either a `Leg` (consecutive constant-curvature
+pieces) or a `NoSolution` with the reason. Arcs turn toward +y of the pose for positive curvature.
+Internally each construction works in the pose's frame, mirrored so the target lies on the left
+(y >= 0); `_unmirror` maps the pieces back.
+
+Names used in docstrings: k = curvature (1/m), r = 1/k radius (m), phi = heading change (rad).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from needle_planner.geometry import TAU, Pose2D
+from needle_planner.plan import CurvatureBounds
+
+# Relative tolerance of the closed-form constructions: far above the 1e-16 rounding of the
+# formulas, far below any length that matters (1e-12 of a 10 cm path is 0.1 pm).
+EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class Leg:
+    """Pieces (curvature 1/m, length m) that take the tip from `start` to `end`."""
+
+    start: Pose2D
+    pieces: tuple[tuple[float, float], ...]
+
+    @property
+    def end(self) -> Pose2D:
+        pose = self.start
+        for curvature, length in self.pieces:
+            pose = pose.advance(curvature, length)
+        return pose
+
+    @property
+    def length(self) -> float:
+        return sum(length for _, length in self.pieces)
+
+
+@dataclass(frozen=True)
+class NoSolution:
+    """Why a primitive has no solution."""
+
+    reason: str
+
+
+def _leg(start: Pose2D, side: int, pieces: list[tuple[float, float]]) -> Leg:
+    """A leg from mirrored pieces: drop empty pieces, restore the turning side."""
+    scale = max((length for _, length in pieces), default=0.0)
+    kept = tuple(
+        (side * curvature if curvature else 0.0, length)
+        for curvature, length in pieces
+        if length > EPS * scale
+    )
+    return Leg(start, kept)
+
+
+def _mirrored_local(
+    pose: Pose2D, point: tuple[float, float], side: int | None = None
+) -> tuple[float, float, int]:
+    """The point in the pose's frame mirrored so that `side` is +y, and that side.
+
+    `side` is +1 (turn left) or -1 (turn right); by default the point's own side (left when the
+    point lies on the tangent line). With a forced side the mirrored y may be negative.
+    """
+    px, py = pose.to_local(point[0], point[1])
+    if side is None:
+        side = -1 if py < 0.0 else 1
+    return px, side * py, side
+
+
+def _turn_angle(phi: float) -> float:
+    """Heading change wrapped to [0, 2 pi), with rounding next to 2 pi taken as 0."""
+    phi %= TAU
+    return 0.0 if phi > TAU - EPS else phi
+
+
+def chord_curvature(px: float, py: float) -> float:
+    """Curvature (1/m) of the arc tangent to +x at the origin through (px, py >= 0) (MP III)."""
+    return 2.0 * py / (px * px + py * py)
+
+
+def arc_to_point(
+    pose: Pose2D, point: tuple[float, float], bounds: CurvatureBounds
+) -> Leg | NoSolution:
+    """MP III: the single arc (or line) tangent to the pose that ends at `point`.
+
+    The centre lies on the pose's normal and on the perpendicular bisector of the chord, so
+    k = 2 sin(alpha) / d, length = d alpha / sin(alpha), alpha the chord's angle to the tangent.
+    """
+    px, py, side = _mirrored_local(pose, point)
+    d = math.hypot(px, py)
+    if d == 0.0:
+        return NoSolution("the point is at the pose")
+    if py <= EPS * d:
+        if px > 0.0:
+            return _leg(pose, side, [(0.0, px)])
+        return NoSolution("the point lies straight behind the pose")
+    k = chord_curvature(px, py)
+    if not bounds.allows(k):
+        return NoSolution(f"the single arc needs |curvature| {k:.6g} 1/m, outside the bounds")
+    alpha = math.atan2(py, px)
+    return _leg(pose, side, [(k, 2.0 * alpha / k)])
+
+
+def _arc_line_mirrored(px: float, py: float, k: float) -> tuple[float, float] | None:
+    """Heading change phi (rad) and line length (m) of arc k > 0 then line to (px, py >= 0)."""
+    r = 1.0 / k
+    dy = py - r
+    excess = px * px + dy * dy - r * r
+    if excess < -EPS * r * r:
+        return None
+    line = math.sqrt(max(excess, 0.0))
+    phi = _turn_angle(math.atan2(dy, px) + math.pi / 2.0 - math.atan2(line, r))
+    return phi, line
+
+
+def arc_line_to_point(
+    pose: Pose2D, point: tuple[float, float], curvature: float, side: int | None = None
+) -> Leg | NoSolution:
+    """MP IV: an arc of the given |curvature| (1/m) turning toward the point, then a line to it.
+
+    The tangent from the point to the turning circle: with the centre C and d = |P - C|, the line
+    is sqrt(d^2 - r^2) long. With the largest allowed curvature this is the modified MP II.
+    `side` forces the turning direction (+1 left, -1 right); by default the point's side.
+    """
+    px, py, side = _mirrored_local(pose, point, side)
+    if math.hypot(px, py) == 0.0:
+        return NoSolution("the point is at the pose")
+    k = abs(curvature)
+    if k == 0.0:
+        if abs(py) <= EPS * px and px > 0.0:
+            return _leg(pose, side, [(0.0, px)])
+        return NoSolution("a straight line does not reach the point")
+    solved = _arc_line_mirrored(px, py, k)
+    if solved is None:
+        return NoSolution(f"the point lies inside the turning circle of radius {1 / k:.6g} m")
+    phi, line = solved
+    return _leg(pose, side, [(k, phi / k), (0.0, line)])
+
+
+def line_arc_to_point(
+    pose: Pose2D, point: tuple[float, float], curvature: float
+) -> Leg | NoSolution:
+    """A line then an arc of the given |curvature| (1/m) that ends at the point, turning < pi.
+
+    The arc turns by phi with 1 - cos(phi) = k y, the line is x - y cot(phi / 2) long.
+    """
+    px, py, side = _mirrored_local(pose, point)
+    k = abs(curvature)
+    if py <= 0.0 or k == 0.0 or k * py > 2.0:
+        return NoSolution("no line then arc of that curvature ends at the point")
+    phi = 2.0 * math.asin(math.sqrt(k * py / 2.0))
+    line = px - py / math.tan(phi / 2.0)
+    if line < -EPS * math.hypot(px, py):
+        return NoSolution("the arc would have to start behind the pose")
+    return _leg(pose, side, [(0.0, max(line, 0.0)), (k, phi / k)])
+
+
+def tangent_join(
+    pose: Pose2D,
+    point: tuple[float, float],
+    heading: float,
+    bounds: CurvatureBounds,
+    side: int | None = None,
+) -> Leg | NoSolution:
+    """MP V: one arc and one line, in either order, from the pose to (point, heading).
+
+    With phi the heading change (turning toward the point's side, 0 < phi < 2 pi), arc then
+    line solves the linear system P = r (sin phi, 1 - cos phi) + l (cos phi, sin phi); line
+    then arc solves P = (l + r sin phi, r (1 - cos phi)). A solution needs r > 0, l >= 0 and
+    1/r within the bounds; at most one of the two orders has one. `side` forces the turning
+    direction (+1 left, -1 right); by default the point's side.
+    """
+    px, py, side = _mirrored_local(pose, point, side)
+    scale = math.hypot(px, py)
+    if scale == 0.0:
+        return NoSolution("the point is at the pose")
+    phi = _turn_angle(side * (heading - pose.heading))
+    if phi == 0.0:
+        if abs(py) <= EPS * scale and px > 0.0:
+            return _leg(pose, side, [(0.0, px)])
+        return NoSolution("a heading parallel to the pose needs the point straight ahead")
+    one_minus_cos = 2.0 * math.sin(phi / 2.0) ** 2
+    sin_phi = math.sin(phi)
+    # Arc then line.
+    r = (px * sin_phi - py * math.cos(phi)) / one_minus_cos
+    line = (py * sin_phi - px * one_minus_cos) / one_minus_cos
+    if r > 0.0 and line >= -EPS * scale and bounds.allows(1.0 / r):
+        return _leg(pose, side, [(1.0 / r, phi * r), (0.0, max(line, 0.0))])
+    # Line then arc.
+    r = py / one_minus_cos
+    line = px - r * sin_phi
+    if line >= -EPS * scale and bounds.allows(1.0 / r):
+        return _leg(pose, side, [(0.0, max(line, 0.0)), (1.0 / r, phi * r)])
+    return NoSolution("no arc within the curvature bounds joins the two tangents")
+
+
+def turn_away_and_back(
+    pose: Pose2D, point: tuple[float, float], curvature: float
+) -> Leg | NoSolution:
+    """Two arcs of the given |curvature| (1/m): away from the point's side, then toward it.
+
+    Reaches a point inside the turning circle on its own side, which no arc + line can reach
+    without a loop. The second circle's centre is r from the point and 2r from the first
+    circle's centre (a circle-circle intersection); the shorter of the two is returned.
+    """
+    px, py, side = _mirrored_local(pose, point)
+    k = abs(curvature)
+    if k == 0.0:
+        return NoSolution("two arcs need a non-zero curvature")
+    r = 1.0 / k
+    # First circle turns right (centre below), the second turns left through the point.
+    cx, cy = 0.0, -r
+    vx, vy = px - cx, py - cy
+    d = math.hypot(vx, vy)
+    if not r * (1.0 - EPS) <= d <= 3.0 * r:
+        return NoSolution("the point is not reachable by two arcs of that curvature")
+    along = (3.0 * r * r + d * d) / (2.0 * d)
+    across = math.sqrt(max(4.0 * r * r - along * along, 0.0))
+    turns = []
+    for sign in (1.0, -1.0):
+        c2x = cx + (along * vx - sign * across * vy) / d
+        c2y = cy + (along * vy + sign * across * vx) / d
+        tx, ty = (cx + c2x) / 2.0, (cy + c2y) / 2.0
+        first = _turn_angle(math.pi / 2.0 - math.atan2(ty - cy, tx - cx))
+        second = _turn_angle(math.atan2(py - c2y, px - c2x) - math.atan2(ty - c2y, tx - c2x))
+        turns.append((first + second, first, second))
+    _, first, second = min(turns)
+    return _leg(pose, side, [(-k, first * r), (k, second * r)])
+
+
+def arc_through_points(
+    a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]
+) -> tuple[float, float, float] | NoSolution:
+    """MP VI: the circle through three points, as (centre x, centre y, signed curvature 1/m).
+
+    The curvature is positive when a -> b -> c runs counter-clockwise, 0 never (collinear points
+    have no circle).
+    """
+    (ax, ay), (bx, by), (cx, cy) = a, b, c
+    cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    scale = max(math.dist(a, b), math.dist(b, c), math.dist(a, c))
+    if scale == 0.0 or abs(cross) <= EPS * scale * scale:
+        return NoSolution("the three points are collinear or coincide")
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / (2.0 * cross)
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / (2.0 * cross)
+    radius = math.dist((ux, uy), a)
+    return ux, uy, math.copysign(1.0 / radius, cross)

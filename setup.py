@@ -1,0 +1,31 @@
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = "needle_planner"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=["needle_planner"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml") + glob("config/*.xml")),
+        ("share/" + PACKAGE + "/config/scenarios", glob("config/scenarios/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Ribbon planner developers",
+    maintainer_email="ribbon-planner@example.org",
+    description="Planning and drive software for a tendon-driven ribbon needle",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "planner = needle_planner.planner_node:main",
+            "needle-plan = needle_planner.cli:main",
+            "needle-console = needle_planner.console:main",
+            "needle-demo = needle_planner.demo:main",
+        ],
+    },
+)
