@@ -1,0 +1,8 @@
+# Parameters of the planner node (ros2 run needle_planner planner --ros-args --params-file ...).
+planner:
+  ros__parameters:
+    calibration_file: ""          # empty: the bundled config/calibration.yaml (example values)
+    insertion_force: 0.5          # N, force to advance the needle, in the work cost
+    curvature_change_cost: 0.02   # J per curvature change when choosing between paths
+    twist_cost: 0.02              # J per twist when choosing between paths
+    path_step: 0.0005             # m between poses of plan_path

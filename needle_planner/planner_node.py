@@ -1,0 +1,223 @@
+"""The planner node: waypoints and obstacles in; plan, path, markers and diagnostics out.
+
+A wiring diagram only: the planning is needle_planner.planner.plan_request.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from needle_msgs.msg import ObstacleArray, WaypointList
+from needle_msgs.msg import Plan as PlanMsg
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from needle_planner.cost import CostWeights
+from needle_planner.force_model import CalibrationError, default_calibration_path, load_calibration
+from needle_planner.geometry import sample_segment
+from needle_planner.plan import STATUS_INVALID_INPUT, InputError, Plan, failed
+from needle_planner.planner import plan_request
+from needle_planner.ros_convert import plan_msg, point_msg, pose_msg, request_from_msg
+
+LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
+def curvature_colour(curvature: float, limit: float) -> ColorRGBA:
+    """Blue for the most negative curvature, grey for straight, red for the most positive."""
+    t = max(-1.0, min(1.0, curvature / limit)) if limit > 0.0 else 0.0
+    if t >= 0.0:
+        return ColorRGBA(r=0.7 + 0.3 * t, g=0.7 * (1.0 - t), b=0.7 * (1.0 - t), a=1.0)
+    return ColorRGBA(r=0.7 * (1.0 + t), g=0.7 * (1.0 + t), b=0.7 - 0.3 * t, a=1.0)
+
+
+def _range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class PlannerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("planner")
+        self.declare_parameter(
+            "calibration_file",
+            "",
+            ParameterDescriptor(
+                description="Calibration YAML of the curvature-force model; empty: bundled file",
+                read_only=True,
+            ),
+        )
+        self.declare_parameter(
+            "insertion_force",
+            CostWeights.insertion_force,
+            ParameterDescriptor(
+                description="Force to advance the needle through tissue (N), for the work cost",
+                floating_point_range=_range(0.0, 100.0),
+            ),
+        )
+        self.declare_parameter(
+            "curvature_change_cost",
+            CostWeights.curvature_change,
+            ParameterDescriptor(
+                description="Cost of one curvature change (J) when choosing between paths",
+                floating_point_range=_range(0.0, 100.0),
+            ),
+        )
+        self.declare_parameter(
+            "twist_cost",
+            CostWeights.twist,
+            ParameterDescriptor(
+                description="Cost of one twist of the ribbon (J) when choosing between paths",
+                floating_point_range=_range(0.0, 100.0),
+            ),
+        )
+        self.declare_parameter(
+            "path_step",
+            0.0005,
+            ParameterDescriptor(
+                description="Spacing of the poses in plan_path (m)",
+                floating_point_range=_range(1e-5, 0.01),
+            ),
+        )
+        calibration = self.get_parameter("calibration_file").value or str(
+            default_calibration_path()
+        )
+        try:
+            self.model = load_calibration(calibration)
+            self.calibration_error = ""
+        except CalibrationError as error:
+            # Keep running: every plan answers with the reason until the node is restarted.
+            self.model = None
+            self.calibration_error = f"calibration: {error}"
+            self.get_logger().error(self.calibration_error)
+        if self.model is not None and self.model.example:
+            self.get_logger().warn(
+                f"calibration {calibration} holds example values, not a device calibration"
+            )
+        self.plan_id = 0
+        self.waypoints: WaypointList | None = None
+        self.obstacles: ObstacleArray = ObstacleArray()
+
+        self.plan_pub = self.create_publisher(PlanMsg, "plan", LATCHED)
+        self.path_pub = self.create_publisher(Path, "plan_path", LATCHED)
+        self.marker_pub = self.create_publisher(MarkerArray, "plan_markers", LATCHED)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+        self.create_subscription(WaypointList, "waypoints", self.on_waypoints, LATCHED)
+        self.create_subscription(ObstacleArray, "obstacles", self.on_obstacles, LATCHED)
+        self.get_logger().info("planner ready: waiting for waypoints")
+
+    def weights(self) -> CostWeights:
+        return CostWeights(
+            insertion_force=self.get_parameter("insertion_force").value,
+            curvature_change=self.get_parameter("curvature_change_cost").value,
+            twist=self.get_parameter("twist_cost").value,
+        )
+
+    def on_waypoints(self, msg: WaypointList) -> None:
+        self.waypoints = msg
+        self.replan()
+
+    def on_obstacles(self, msg: ObstacleArray) -> None:
+        changed = msg.obstacles != self.obstacles.obstacles
+        self.obstacles = msg
+        if changed and self.waypoints is not None:
+            self.replan()
+
+    def replan(self) -> None:
+        msg = self.waypoints
+        try:
+            plan = self.plan(msg)
+        except Exception:  # a defect must not take the node down; say so loudly instead
+            self.get_logger().error("planning failed:\n" + traceback.format_exc())
+            plan = failed(STATUS_INVALID_INPUT, "internal planner error (see the planner log)")
+        self.plan_id += 1
+        self.plan_pub.publish(plan_msg(plan, self.plan_id, msg, list(self.obstacles.obstacles)))
+        self.publish_views(plan, msg)
+        self.publish_diagnostics(plan)
+
+    def plan(self, msg: WaypointList) -> Plan:
+        if self.model is None:
+            return failed(STATUS_INVALID_INPUT, self.calibration_error)
+        try:
+            request = request_from_msg(msg, list(self.obstacles.obstacles))
+        except InputError as error:
+            return failed(STATUS_INVALID_INPUT, str(error))
+        return plan_request(request, self.model, self.weights())
+
+    def publish_views(self, plan: Plan, msg: WaypointList) -> None:
+        header = msg.header
+        header.stamp = self.get_clock().now().to_msg()
+        path = Path(header=header)
+        step = self.get_parameter("path_step").value
+        for segment in plan.segments:
+            for position, orientation in sample_segment(segment, step):
+                path.poses.append(PoseStamped(header=header, pose=pose_msg(position, orientation)))
+        self.path_pub.publish(path)
+
+        markers = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
+        waypoints = Marker(header=header, ns="waypoints", id=0, type=Marker.SPHERE_LIST)
+        waypoints.scale.x = waypoints.scale.y = waypoints.scale.z = 0.0015
+        waypoints.color = ColorRGBA(r=0.2, g=0.8, b=0.2, a=1.0)
+        waypoints.points = [p for p in msg.points if all(map(math.isfinite, (p.x, p.y, p.z)))]
+        waypoints.pose.orientation.w = 1.0
+        markers.markers.append(waypoints)
+        limit = plan.metrics.max_curvature
+        for i, segment in enumerate(plan.segments):
+            line = Marker(header=header, ns="segments", id=i, type=Marker.LINE_STRIP)
+            line.scale.x = 0.0005
+            line.pose.orientation.w = 1.0
+            line.color = curvature_colour(segment.curvature, limit)
+            line.points = [point_msg(p) for p, _ in sample_segment(segment, step)]
+            markers.markers.append(line)
+        self.marker_pub.publish(markers)
+
+    def publish_diagnostics(self, plan: Plan) -> None:
+        level = DiagnosticStatus.OK if plan.ok else DiagnosticStatus.WARN
+        status = DiagnosticStatus(
+            level=level,
+            name="needle_planner: plan",
+            message="plan ok" if plan.ok else f"{plan.status}: {plan.reason}",
+            hardware_id="planner",
+            values=[
+                KeyValue(key="plan_id", value=str(self.plan_id)),
+                KeyValue(key="status", value=plan.status),
+                KeyValue(key="segments", value=str(len(plan.segments))),
+                KeyValue(key="length_m", value=f"{plan.metrics.length:.6f}"),
+                KeyValue(key="planning_time_s", value=f"{plan.metrics.planning_time_s:.6f}"),
+            ],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+        if plan.ok:
+            self.get_logger().info(
+                f"plan {self.plan_id}: {len(plan.segments)} segments, "
+                f"{plan.metrics.length * 1e3:.1f} mm"
+            )
+        else:
+            self.get_logger().warn(f"plan {self.plan_id}: {plan.status}: {plan.reason}")
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = PlannerNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,182 @@
+"""Conversions between needle_msgs messages and the core dataclasses (ROS adapter layer)."""
+
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import Point, Pose
+from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
+from needle_msgs.msg import Plan as PlanMsg
+from needle_msgs.msg import Segment as SegmentMsg
+
+from needle_planner.geometry import quaternion_to_matrix, rotate, yaw_quaternion
+from needle_planner.plan import (
+    STATUS_INFEASIBLE,
+    STATUS_INVALID_INPUT,
+    STATUS_OK,
+    InputError,
+    Metrics,
+    Plan,
+    PlanRequest,
+    Segment,
+)
+
+STATUS_TO_MSG = {
+    STATUS_OK: PlanMsg.STATUS_OK,
+    STATUS_INVALID_INPUT: PlanMsg.STATUS_INVALID_INPUT,
+    STATUS_INFEASIBLE: PlanMsg.STATUS_INFEASIBLE,
+}
+STATUS_FROM_MSG = {value: key for key, value in STATUS_TO_MSG.items()}
+
+
+def _xyz(point) -> tuple[float, float, float]:
+    return (point.x, point.y, point.z)
+
+
+def _quaternion(orientation) -> tuple[float, float, float, float]:
+    return (orientation.x, orientation.y, orientation.z, orientation.w)
+
+
+def point_msg(xyz) -> Point:
+    return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+
+
+def pose_msg(position, orientation) -> Pose:
+    pose = Pose()
+    pose.position = point_msg(position)
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (
+        float(c) for c in orientation
+    )
+    return pose
+
+
+def entry_direction(orientation: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """The tip frame's x axis (insertion direction) of an entry orientation."""
+    norm = math.sqrt(sum(c * c for c in orientation))
+    if not math.isfinite(norm):
+        raise InputError(f"entry.orientation: not finite: {list(orientation)}")
+    if norm < 1e-6 or abs(norm - 1.0) > 1e-3:
+        raise InputError(f"entry.orientation: not a unit quaternion (norm {norm:.6g})")
+    unit = tuple(c / norm for c in orientation)
+    return rotate(quaternion_to_matrix(unit), (1.0, 0.0, 0.0))
+
+
+def request_from_msg(msg: WaypointList, obstacles: list[Obstacle]) -> PlanRequest:
+    """A PlanRequest from a WaypointList and the latest obstacles; raises InputError.
+
+    The request is planar (2D) when the entry pose and every waypoint lie in z = 0 and the
+    entry orientation only turns about z.
+    """
+    position = _xyz(msg.entry.position)
+    orientation = _quaternion(msg.entry.orientation)
+    direction = entry_direction(orientation)
+    waypoints = tuple(_xyz(p) for p in msg.points)
+    hulls = tuple(tuple(_xyz(v) for v in obstacle.vertices) for obstacle in obstacles)
+    planar = (
+        all(p[2] == 0.0 for p in (position, *waypoints))
+        and abs(orientation[0]) < 1e-12
+        and abs(orientation[1]) < 1e-12
+    )
+    if planar:
+        direction = (direction[0], direction[1], 0.0)
+    return PlanRequest(
+        entry_position=position,
+        entry_direction=direction,
+        waypoints=waypoints,
+        min_radius=msg.min_radius,
+        margin=msg.margin,
+        obstacles=hulls,
+        dimensions=2 if planar else 3,
+    )
+
+
+def waypoint_list_msg(request: PlanRequest) -> WaypointList:
+    """The WaypointList a console publishes for a request (2D: yaw-only entry orientation)."""
+    msg = WaypointList()
+    dx, dy, dz = request.entry_direction
+    if request.dimensions == 2:
+        orientation = yaw_quaternion(math.atan2(dy, dx))
+    else:
+        orientation = _quaternion_from_x_axis((dx, dy, dz))
+    msg.entry = pose_msg(request.entry_position, orientation)
+    msg.points = [point_msg(p) for p in request.waypoints]
+    msg.min_radius = float(request.min_radius)
+    msg.margin = float(request.margin)
+    return msg
+
+
+def obstacle_msgs(request: PlanRequest) -> list[Obstacle]:
+    return [Obstacle(vertices=[point_msg(v) for v in hull]) for hull in request.obstacles]
+
+
+def _quaternion_from_x_axis(direction) -> tuple[float, float, float, float]:
+    """The shortest rotation taking +x to `direction` (a non-zero vector)."""
+    norm = math.sqrt(sum(c * c for c in direction))
+    if norm == 0.0 or not math.isfinite(norm):
+        return (0.0, 0.0, 0.0, 0.0)  # rejected by the planner as "not a unit quaternion"
+    x, y, z = (c / norm for c in direction)
+    if x < -1.0 + 1e-12:
+        return (0.0, 0.0, 1.0, 0.0)
+    w = math.sqrt((1.0 + x) / 2.0)
+    return (0.0, -z / (2.0 * w), y / (2.0 * w), w)
+
+
+def plan_msg(
+    plan: Plan, plan_id: int, request: WaypointList | None, obstacles: list[Obstacle]
+) -> PlanMsg:
+    """The Plan message, echoing what it was planned for so a consumer can verify it."""
+    msg = PlanMsg()
+    msg.plan_id = plan_id
+    msg.status = STATUS_TO_MSG[plan.status]
+    msg.reason = plan.reason
+    msg.segments = [
+        SegmentMsg(
+            start=pose_msg(s.position, s.orientation),
+            curvature=float(s.curvature),
+            length=float(s.length),
+            twist=float(s.twist),
+        )
+        for s in plan.segments
+    ]
+    m = plan.metrics
+    msg.metrics = PlanMetrics(
+        length=float(m.length),
+        curvature_changes=m.curvature_changes,
+        twists=m.twists,
+        work=float(m.work),
+        max_curvature=float(m.max_curvature),
+        min_clearance=math.nan if m.min_clearance is None else float(m.min_clearance),
+        planning_time=float(m.planning_time_s),
+    )
+    if request is not None:
+        msg.header = request.header
+        msg.entry = request.entry
+        msg.waypoints = list(request.points)
+        msg.obstacles = list(obstacles)
+        msg.min_radius = request.min_radius
+        msg.margin = request.margin
+    return msg
+
+
+def plan_from_msg(msg: PlanMsg) -> Plan:
+    m = msg.metrics
+    return Plan(
+        status=STATUS_FROM_MSG.get(msg.status, STATUS_INVALID_INPUT),
+        reason=msg.reason,
+        segments=tuple(
+            Segment(
+                _xyz(s.start.position), _quaternion(s.start.orientation), s.curvature, s.length,
+                s.twist,
+            )
+            for s in msg.segments
+        ),
+        metrics=Metrics(
+            length=m.length,
+            curvature_changes=m.curvature_changes,
+            twists=m.twists,
+            work=m.work,
+            max_curvature=m.max_curvature,
+            min_clearance=None if math.isnan(m.min_clearance) else m.min_clearance,
+            planning_time_s=m.planning_time,
+        ),
+    )
