@@ -194,7 +194,7 @@ def tangent_join(
     # Line then arc.
     r = py / one_minus_cos
     line = px - r * sin_phi
-    if line >= -EPS * scale and bounds.allows(1.0 / r):
+    if r > 0.0 and line >= -EPS * scale and bounds.allows(1.0 / r):
         return _leg(pose, side, [(0.0, max(line, 0.0)), (1.0 / r, phi * r)])
     return NoSolution("no arc within the curvature bounds joins the two tangents")
 

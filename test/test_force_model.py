@@ -1,0 +1,50 @@
+"""The curvature-force model: inversion against the forward model, range errors."""
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from needle_planner.force_model import (
+    CalibrationError,
+    CurvatureOutOfRange,
+    ForceModel,
+    default_calibration_path,
+    load_calibration,
+)
+
+MODEL = load_calibration(default_calibration_path())
+
+
+def test_bundled_calibration_is_marked_example_and_plausible():
+    assert MODEL.example
+    assert 1 / MODEL.curvature_max == pytest.approx(0.02, rel=0.5)  # 20-30 mm radius
+    assert MODEL.max_force <= 12.0
+
+
+@given(
+    st.floats(-0.1, 0.5), st.floats(0.5, 10.0), st.floats(-1.0, 1.0), st.floats(0.0, 1.0),
+)
+def test_inversion_recovers_the_force(a, b, c, fraction):
+    try:
+        model = ForceModel(a=a, b=b, c=c, force_min=0.0, force_max=10.0, max_force=10.0)
+    except CalibrationError:
+        return  # not monotonic on the range: refused, as it must be
+    force = model.force_min + fraction * (model.max_force - model.force_min)
+    curvature = model.curvature(force)
+    if curvature <= 0.0:
+        return
+    assert model.tendon_force(curvature) == pytest.approx(force, abs=1e-9)
+    assert model.tendon_force(-curvature) == pytest.approx(force, abs=1e-9)
+
+
+def test_straight_needs_no_force_and_out_of_range_is_an_error():
+    assert MODEL.tendon_force(0.0) == 0.0
+    with pytest.raises(CurvatureOutOfRange):
+        MODEL.tendon_force(MODEL.curvature_max * 1.01)
+
+
+def test_non_monotonic_fit_is_refused():
+    with pytest.raises(CalibrationError, match="not increasing"):
+        ForceModel(a=-0.5, b=3.0, c=0.0, force_min=0.0, force_max=10.0, max_force=10.0)
+    with pytest.raises(CalibrationError, match="max_force"):
+        ForceModel(a=0.2, b=3.0, c=0.0, force_min=0.0, force_max=10.0, max_force=12.0)

@@ -1,0 +1,95 @@
+"""The look-ahead's exit-heading choice and the end path's work minimisation."""
+
+import math
+
+import pytest
+
+from needle_planner.cost import CostWeights, pieces_cost
+from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.geometry import Pose2D, wrap_angle
+from needle_planner.lookahead import choose_exit, end_path, reachable_headings
+from needle_planner.plan import CurvatureBounds
+from needle_planner.primitives import Leg, arc_line_to_point
+
+MODEL = load_calibration(default_calibration_path())
+WEIGHTS = CostWeights()
+BOUNDS = CurvatureBounds(MODEL.curvature_min, min(1 / 0.03, MODEL.curvature_max))
+START = Pose2D(0.0, 0.0, 0.0)
+POINT = (0.03, 0.01)  # ahead and to the left
+
+
+def cone_limits():
+    (arc_line, line_arc) = sorted(reachable_headings(START, POINT, BOUNDS), key=lambda i: i.family)
+    return arc_line, line_arc
+
+
+def test_cone_runs_from_tightest_arc_line_through_single_arc_to_line_arc():
+    arc_line, line_arc = cone_limits()
+    single_arc = 2 * math.atan2(POINT[1], POINT[0])  # MP III exit heading
+    assert arc_line.turn_high == pytest.approx(single_arc)
+    assert line_arc.turn_low == pytest.approx(single_arc)
+    assert arc_line.turn_low < single_arc < line_arc.turn_high
+    assert arc_line.curvature_low == pytest.approx(1 / 0.03)  # tightest boundary
+    assert line_arc.curvature_high == pytest.approx(1 / 0.03)
+
+
+def exit_heading(next_point):
+    choice = choose_exit(START, POINT, next_point, BOUNDS, MODEL, WEIGHTS)
+    return choice, choice.leg.end.heading
+
+
+def test_next_waypoint_inside_the_cone_is_aimed_at_exactly():
+    arc_line, line_arc = cone_limits()
+    for turn in (arc_line.turn_low + 0.01, arc_line.turn_high - 0.01, line_arc.turn_high - 0.01):
+        target = (POINT[0] + 0.02 * math.cos(turn), POINT[1] + 0.02 * math.sin(turn))
+        choice, heading = exit_heading(target)
+        assert choice.kind == "toward_next"
+        assert wrap_angle(heading - turn) == pytest.approx(0.0, abs=1e-9)
+        end = choice.leg.end
+        assert math.hypot(end.x - POINT[0], end.y - POINT[1]) < 1e-12
+
+
+def test_next_waypoint_right_of_the_cone_takes_the_tightest_arc_line():
+    arc_line, _ = cone_limits()
+    choice, heading = exit_heading((POINT[0] + 0.02, POINT[1] - 0.01))
+    assert choice.kind == "cone_boundary"
+    assert heading == pytest.approx(arc_line.turn_low)
+    assert choice.leg.pieces[0][0] == pytest.approx(1 / 0.03)  # modified MP II
+
+
+def test_next_waypoint_left_of_the_cone_takes_the_line_then_tightest_arc():
+    _, line_arc = cone_limits()
+    choice, heading = exit_heading((POINT[0] - 0.01, POINT[1] + 0.02))
+    assert choice.kind == "cone_boundary"
+    assert heading == pytest.approx(line_arc.turn_high)
+    assert choice.leg.pieces[-1][0] == pytest.approx(1 / 0.03)
+
+
+def test_point_inside_the_turning_circle_turns_away_and_back():
+    choice = choose_exit(START, (0.005, 0.008), (0.03, 0.01), BOUNDS, MODEL, WEIGHTS)
+    assert choice.kind == "turn_away_and_back"
+    signs = [math.copysign(1, k) for k, _ in choice.leg.pieces]
+    assert signs == [-1, 1]
+
+
+@pytest.mark.parametrize("point", [(0.04, 0.012), (0.03, -0.02), (0.02, 0.06), (-0.02, 0.07)])
+def test_end_path_minimiser_matches_a_brute_force_scan(point):
+    choice = end_path(START, point, BOUNDS, MODEL, WEIGHTS)
+    assert choice.kind == "end_path"
+    found = pieces_cost(list(choice.leg.pieces), MODEL, WEIGHTS)
+    (family,) = [i for i in reachable_headings(START, point, BOUNDS) if i.family == "arc_line"]
+    low, high = sorted((family.curvature_low, family.curvature_high))
+    best = math.inf
+    for i in range(20001):
+        k = low + (high - low) * i / 20000
+        leg = arc_line_to_point(START, point, k)
+        assert isinstance(leg, Leg)
+        best = min(best, pieces_cost(list(leg.pieces), MODEL, WEIGHTS))
+    assert found <= best + 1e-9
+    assert found == pytest.approx(best, rel=1e-6)
+
+
+def test_end_path_prefers_the_single_arc_when_changes_are_expensive():
+    expensive = CostWeights(curvature_change=10.0)
+    choice = end_path(START, (0.04, 0.012), BOUNDS, MODEL, expensive)
+    assert len(choice.leg.pieces) == 1  # the MP III arc: no curvature change
