@@ -32,6 +32,7 @@ from needle_planner.primitives import (
     Leg,
     NoSolution,
     arc_line_to_point,
+    arc_line_turn,
     chord_curvature,
     line_arc_to_point,
     tangent_join,
@@ -110,8 +111,8 @@ def reachable_headings(
         if low_k > high_k:
             continue
         # Arc then line: the heading change falls as the curvature rises.
-        turn_tight = _arc_line_turn(px, py, high_k)
-        turn_wide = _arc_line_turn(px, py, low_k)
+        turn_tight = _arc_line_heading(px, py, high_k)
+        turn_wide = _arc_line_heading(px, py, low_k)
         intervals.append(HeadingInterval(side, ARC_LINE, turn_tight, turn_wide, high_k, low_k))
         # Line then arc (point ahead): heading change 2 asin(sqrt(k y / 2)) rises with k.
         if px > 0.0:
@@ -130,11 +131,10 @@ def reachable_headings(
     return intervals
 
 
-def _arc_line_turn(px: float, py: float, k: float) -> float:
-    r = 1.0 / k
-    line = math.sqrt(max(px * px + (py - r) ** 2 - r * r, 0.0))
-    turn = (math.atan2(py - r, px) + math.pi / 2.0 - math.atan2(line, r)) % TAU
-    return 0.0 if turn > TAU - EPS else turn
+def _arc_line_heading(px: float, py: float, k: float) -> float:
+    solved = arc_line_turn(px, py, k)
+    assert solved is not None, "the point lies outside every circle with k >= the single arc's"
+    return solved[0]
 
 
 def _line_arc_turn(py: float, k: float) -> float:

@@ -19,6 +19,7 @@ from needle_planner.plan import CurvatureBounds
 # Relative tolerance of the closed-form constructions: far above the 1e-16 rounding of the
 # formulas, far below any length that matters (1e-12 of a 10 cm path is 0.1 pm).
 EPS = 1e-12
+MAX_RADIUS_RATIO = 1e6
 
 
 @dataclass(frozen=True)
@@ -73,9 +74,9 @@ def _mirrored_local(
 
 
 def _turn_angle(phi: float) -> float:
-    """Heading change wrapped to [0, 2 pi), with rounding next to 2 pi taken as 0."""
+    """Heading change wrapped to [0, 2 pi); within EPS of 0 or 2 pi it is taken as 0."""
     phi %= TAU
-    return 0.0 if phi > TAU - EPS else phi
+    return 0.0 if phi < EPS or phi > TAU - EPS else phi
 
 
 def chord_curvature(px: float, py: float) -> float:
@@ -106,16 +107,20 @@ def arc_to_point(
     return _leg(pose, side, [(k, 2.0 * alpha / k)])
 
 
-def _arc_line_mirrored(px: float, py: float, k: float) -> tuple[float, float] | None:
-    """Heading change phi (rad) and line length (m) of arc k > 0 then line to (px, py >= 0)."""
+def arc_line_turn(px: float, py: float, k: float) -> tuple[float, float] | None:
+    """Heading change phi (rad) and line length (m) of arc k > 0 then line to (px, py).
+
+    In the pose's frame, mirrored so the arc turns left around C = (0, r). Written without
+    cancellation, so that nearly straight arcs (r of kilometres) stay exact: the line is
+    sqrt(|P|^2 - 2 py r) long, and phi is the angle from C->start to C->P, less the angle
+    atan(line / r) between C->tangent point and C->P.
+    """
     r = 1.0 / k
-    dy = py - r
-    excess = px * px + dy * dy - r * r
-    if excess < -EPS * r * r:
+    excess = px * px + py * py - 2.0 * py * r
+    if excess < -EPS * (px * px + py * py):
         return None
     line = math.sqrt(max(excess, 0.0))
-    phi = _turn_angle(math.atan2(dy, px) + math.pi / 2.0 - math.atan2(line, r))
-    return phi, line
+    return _turn_angle(math.atan2(px, r - py) - math.atan2(line, r)), line
 
 
 def arc_line_to_point(
@@ -135,7 +140,7 @@ def arc_line_to_point(
         if abs(py) <= EPS * px and px > 0.0:
             return _leg(pose, side, [(0.0, px)])
         return NoSolution("a straight line does not reach the point")
-    solved = _arc_line_mirrored(px, py, k)
+    solved = arc_line_turn(px, py, k)
     if solved is None:
         return NoSolution(f"the point lies inside the turning circle of radius {1 / k:.6g} m")
     phi, line = solved
@@ -186,15 +191,18 @@ def tangent_join(
         return NoSolution("a heading parallel to the pose needs the point straight ahead")
     one_minus_cos = 2.0 * math.sin(phi / 2.0) ** 2
     sin_phi = math.sin(phi)
+    # Radii beyond MAX_RADIUS_RATIO times the distance are loops of no use whose rounding
+    # (1e-16 of the radius) would show at the point.
+    largest = MAX_RADIUS_RATIO * scale
     # Arc then line.
     r = (px * sin_phi - py * math.cos(phi)) / one_minus_cos
     line = (py * sin_phi - px * one_minus_cos) / one_minus_cos
-    if r > 0.0 and line >= -EPS * scale and bounds.allows(1.0 / r):
+    if 0.0 < r < largest and line >= -EPS * scale and bounds.allows(1.0 / r):
         return _leg(pose, side, [(1.0 / r, phi * r), (0.0, max(line, 0.0))])
     # Line then arc.
     r = py / one_minus_cos
     line = px - r * sin_phi
-    if r > 0.0 and line >= -EPS * scale and bounds.allows(1.0 / r):
+    if 0.0 < r < largest and line >= -EPS * scale and bounds.allows(1.0 / r):
         return _leg(pose, side, [(0.0, max(line, 0.0)), (1.0 / r, phi * r)])
     return NoSolution("no arc within the curvature bounds joins the two tangents")
 

@@ -158,16 +158,18 @@ def test_tangent_join_meets_both_tangents_within_bounds(pose, point, exit_headin
     assert all(BOUNDS.allows(k) for k, _ in leg.pieces)
 
 
-@given(poses, points, curvatures)
-def test_turn_away_and_back_reaches_points_inside_the_circle(pose, point, k):
+@given(poses, curvatures, st.floats(0.05, 0.999), heading, st.sampled_from([1, -1]))
+def test_turn_away_and_back_reaches_points_inside_the_circle(pose, k, fraction, angle, side):
+    r = 1 / k
+    lx, ly = fraction * r * math.cos(angle), side * r + fraction * r * math.sin(angle)
+    c, s = math.cos(pose.heading), math.sin(pose.heading)
+    point = (pose.x + c * lx - s * ly, pose.y + s * lx + c * ly)
     assume(math.dist((pose.x, pose.y), point) > 1e-4)
-    px, py = pose.to_local(*point)
-    assume(math.hypot(px, abs(py) - 1 / k) < 1 / k * 0.999)
     leg = turn_away_and_back(pose, point, k)
     assert isinstance(leg, Leg)
     assert ends_at(leg, point) and tangent_continuous(leg)
     curvature_signs = [math.copysign(1, c) for c, _ in leg.pieces]
-    assert len(set(curvature_signs)) == len(curvature_signs)  # away, then back
+    assert curvature_signs == [-side, side]  # away, then back
     assert all(abs(c) == pytest.approx(k) for c, _ in leg.pieces)
 
 
