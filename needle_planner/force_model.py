@@ -13,6 +13,8 @@ from pathlib import Path
 
 import yaml
 
+from needle_planner.yaml_loader import load_yaml
+
 REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
 OPTIONAL_KEYS = ("example", "fit")
 
@@ -116,7 +118,7 @@ def load_calibration(path: str | Path) -> ForceModel:
     """Read a calibration YAML (keys: a, b, c, force_range, max_force, source)."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except OSError as error:
         raise CalibrationError(f"{path}: cannot read calibration: {error.strerror}") from None
     except yaml.YAMLError as error:

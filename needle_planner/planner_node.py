@@ -18,7 +18,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from needle_planner.cost import CostWeights
@@ -154,8 +154,7 @@ class PlannerNode(Node):
         return plan_request(request, self.model, self.weights())
 
     def publish_views(self, plan: Plan, msg: WaypointList) -> None:
-        header = msg.header
-        header.stamp = self.get_clock().now().to_msg()
+        header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())
         path = Path(header=header)
         step = self.get_parameter("path_step").value
         for segment in plan.segments:

@@ -14,6 +14,7 @@ import yaml
 
 from needle_planner.cost import CostWeights
 from needle_planner.plan import InputError, PlanRequest, Vector3
+from needle_planner.yaml_loader import load_yaml
 
 TOP_KEYS = {"needle", "entry", "waypoints", "obstacles", "margin", "calibration", "cost", "mode"}
 REQUIRED_TOP_KEYS = ("needle", "entry", "waypoints")
@@ -121,7 +122,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and parse a scenario file; raises InputError naming the file and key."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except OSError as error:
         raise InputError(f"{path}: cannot read: {error.strerror}") from None
     except yaml.YAMLError as error:

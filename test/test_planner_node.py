@@ -1,0 +1,293 @@
+"""The planner node across processes over real DDS: the installed `planner` executable in one
+process, a console stand-in (CLIENT below, run with the venv's python) in another, each test on
+a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
+
+The client publishes WaypointLists one at a time (latched QoS, as planner_node.LATCHED), pairs
+each Plan with its request by the echoed header stamp (as needle_planner.console does), and
+prints one JSON line per plan, then one summary line of what it saw on diagnostics, plan_path
+and plan_markers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import pytest
+from conftest import BIN_DIR, REPO_ROOT
+
+from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.plan import Metrics, Plan, Segment
+from needle_planner.planner import curvature_bounds
+from needle_planner.scenario import load_scenario
+from needle_planner.verify import verify_plan
+
+GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
+PARAMS = REPO_ROOT / "config" / "planner.yaml"
+READY_TEXT = "planner ready"
+STARTUP_TIMEOUT = 15.0  # s for the planner to log that it is ready
+REQUEST_TIMEOUT = 8.0  # s for one plan to come back
+CLIENT_TIMEOUT = 45.0  # s for the whole client run (it bounds itself well below this)
+
+CLIENT = r'''
+"""Console stand-in: python client.py REQUESTS.json REQUEST_TIMEOUT_S"""
+import json, sys, time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Path
+from needle_msgs.msg import Obstacle, ObstacleArray, WaypointList
+from needle_msgs.msg import Plan as PlanMsg
+from visualization_msgs.msg import MarkerArray
+
+from needle_planner.plan import plan_to_dict
+from needle_planner.planner_node import LATCHED
+from needle_planner.ros_convert import plan_from_msg, point_msg, waypoint_list_msg
+from needle_planner.scenario import load_scenario
+
+
+def emit(obj):
+    print(json.dumps(obj), flush=True)
+
+
+def build(spec):
+    """A WaypointList from a scenario file, with the spec's fields overridden."""
+    msg = waypoint_list_msg(load_scenario(spec["scenario"]).request)
+    if "points" in spec:
+        msg.points = [point_msg(p) for p in spec["points"]]
+    if "orientation" in spec:
+        o = msg.entry.orientation
+        o.x, o.y, o.z, o.w = (float(c) for c in spec["orientation"])
+    if "min_radius" in spec:
+        msg.min_radius = float(spec["min_radius"])
+    msg.header.frame_id = "world"
+    return msg
+
+
+requests = json.load(open(sys.argv[1]))
+timeout = float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node("test_console")
+waypoints_pub = node.create_publisher(WaypointList, "waypoints", LATCHED)
+obstacles_pub = node.create_publisher(ObstacleArray, "obstacles", LATCHED)
+plans, diagnostics, paths, markers = [], [], [], []
+node.create_subscription(PlanMsg, "plan", plans.append, LATCHED)
+node.create_subscription(DiagnosticArray, "diagnostics", diagnostics.append, 50)
+node.create_subscription(Path, "plan_path", paths.append, LATCHED)
+node.create_subscription(MarkerArray, "plan_markers", markers.append, LATCHED)
+
+
+def spin_until(done, seconds):
+    deadline = time.monotonic() + seconds
+    while not done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return done()
+
+
+# Discovery: the planner's waypoints subscription matched, its diagnostics publisher seen.
+if not spin_until(
+    lambda: waypoints_pub.get_subscription_count() > 0
+    and obstacles_pub.get_subscription_count() > 0
+    and node.count_publishers("diagnostics") > 0,
+    timeout,
+):
+    emit({"error": "the planner was not discovered"})
+    sys.exit(3)
+
+for index, spec in enumerate(requests):
+    answer = []
+    if "obstacles" in spec:
+        # An obstacles update: the planner replans the latest waypoints; take the next plan.
+        seen = len(plans)
+        obstacles_pub.publish(ObstacleArray(obstacles=[
+            Obstacle(vertices=[point_msg((*v, 0.0)) for v in hull]) for hull in spec["obstacles"]
+        ]))
+
+        def paired():
+            answer[:] = plans[seen:]
+            return bool(answer)
+    else:
+        msg = build(spec)
+        # A stamp of its own per request (pairs the answer, as needle_planner.console does).
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + index, 12345
+        waypoints_pub.publish(msg)
+
+        def paired():
+            answer[:] = [p for p in plans if p.header.stamp == msg.header.stamp]
+            return bool(answer)
+
+    if not spin_until(paired, timeout):
+        emit({"error": f"no plan for request {index} within {timeout} s", "plans": len(plans)})
+        sys.exit(4)
+    plan = answer[0]
+    emit({"index": index, "plan_id": plan.plan_id, "frame_id": plan.header.frame_id,
+          "stamp": [plan.header.stamp.sec, plan.header.stamp.nanosec],
+          **plan_to_dict(plan_from_msg(plan))})
+
+# Wait for one diagnostics status per plan and for the views of the last plan.
+final_ok = plan.status == PlanMsg.STATUS_OK
+spin_until(
+    lambda: len(diagnostics) >= len(requests)
+    and (not final_ok or any(p.poses for p in paths))
+    and (not final_ok or any(len(m.markers) > 1 for m in markers)),
+    timeout,
+)
+emit({
+    "diagnostics": [
+        {"level": s.level[0], "warn": s.level == DiagnosticStatus.WARN,
+         "ok": s.level == DiagnosticStatus.OK, "message": s.message,
+         "values": {kv.key: kv.value for kv in s.values}}
+        for array in diagnostics for s in array.status
+    ],
+    "paths": [{"poses": len(p.poses), "frame_id": p.header.frame_id} for p in paths],
+    "markers": [
+        [{"ns": m.ns, "id": m.id, "type": m.type, "action": m.action, "points": len(m.points)}
+         for m in array.markers]
+        for array in markers
+    ],
+})
+node.destroy_node()
+rclpy.try_shutdown()
+'''
+
+
+def run_planner_session(processes, ros_env, tmp_path, requests):
+    """Start the installed planner, send `requests` from a client process; return
+    (plans, summary). The planner must still be running after the last answer."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    planner = processes.start(
+        [BIN_DIR / "planner", "--ros-args", "--params-file", PARAMS], env=env, name="planner"
+    )
+    assert planner.wait_for_output(READY_TEXT, STARTUP_TIMEOUT, stream="stderr"), (
+        "the installed planner did not start\n" + planner.describe()
+    )
+    spec_file = tmp_path / "requests.json"
+    spec_file.write_text(json.dumps(requests))
+    script = tmp_path / "client.py"
+    script.write_text(CLIENT)
+    client = processes.start(
+        [sys.executable, script, spec_file, REQUEST_TIMEOUT], env=env, name="client"
+    )
+    try:
+        code = client.wait(CLIENT_TIMEOUT)
+    except Exception:
+        client.stop()
+        pytest.fail("the client did not finish\n" + client.describe() + "\n" + planner.describe())
+    lines = [json.loads(line) for line in client.stdout().splitlines() if line.startswith("{")]
+    assert code == 0 and len(lines) == len(requests) + 1, (
+        f"client exit {code}\n" + client.describe() + "\n" + planner.describe()
+    )
+    assert planner.returncode is None, "the planner exited\n" + planner.describe()
+    exit_code = planner.stop()
+    assert exit_code == 0, f"the planner did not shut down cleanly on SIGINT\n{planner.describe()}"
+    return lines[:-1], lines[-1]
+
+
+def gentle_request():
+    return load_scenario(GENTLE).request
+
+
+def test_installed_planner_plans_a_bundled_scenario(processes, ros_env, tmp_path):
+    (plan,), _ = run_planner_session(processes, ros_env, tmp_path, [{"scenario": str(GENTLE)}])
+    assert plan["status"] == "ok", plan["reason"]
+    assert plan["reason"] == ""
+    assert plan["plan_id"] == 1
+    assert plan["frame_id"] == "world"  # the request's header is echoed
+    assert plan["segments"]
+
+    segments = [
+        Segment(
+            tuple(s["start"]["position"]), tuple(s["start"]["orientation"]), s["curvature"],
+            s["length"], s["twist"],
+        )
+        for s in plan["segments"]
+    ]
+    request = gentle_request()
+    model = load_calibration(default_calibration_path())
+    assert verify_plan(segments, request, curvature_bounds(request, model)) == []
+    metrics = Metrics(**plan["metrics"])
+    assert Plan("ok", "", tuple(segments), metrics).ok
+    assert metrics.length == pytest.approx(sum(s.length for s in segments))
+    assert metrics.max_curvature == pytest.approx(max(abs(s.curvature) for s in segments))
+    assert metrics.min_clearance is None  # NaN on the wire: no obstacles
+    assert metrics.planning_time_s > 0.0
+
+
+def test_bad_input_is_answered_and_the_planner_keeps_running(processes, ros_env, tmp_path):
+    request = gentle_request()
+    points = [list(p) for p in request.waypoints]
+    entry = list(request.entry_position)
+    base = {"scenario": str(GENTLE)}
+    cases = [
+        ("empty waypoint list", {"points": []}, "waypoints"),
+        ("NaN coordinate", {"points": [points[0], [points[1][0], math.nan, 0.0]] + points[2:]},
+         "waypoints[1]"),
+        ("duplicate consecutive waypoints", {"points": points[:2] + [points[1]] + points[2:]},
+         "waypoints[2]"),
+        ("waypoint at the entry point", {"points": [entry] + points}, "waypoints[0]"),
+        ("zero entry orientation", {"orientation": [0.0, 0.0, 0.0, 0.0]}, "entry.orientation"),
+        ("min_radius 0", {"min_radius": 0.0}, "min_radius"),
+        ("min_radius -1", {"min_radius": -1.0}, "min_radius"),
+    ]
+    requests = [{**base, **fields} for _, fields, _ in cases] + [base]
+    plans, summary = run_planner_session(processes, ros_env, tmp_path, requests)
+
+    for (what, _, field), plan in zip(cases, plans, strict=False):
+        assert plan["status"] == "invalid_input", f"{what}: {plan}"
+        assert field in plan["reason"], f"{what}: reason {plan['reason']!r} does not name {field}"
+        assert plan["segments"] == [], what
+    good = plans[-1]
+    assert good["status"] == "ok", good["reason"]
+    assert good["segments"]
+    # One planner process answered every request, in order.
+    assert [p["plan_id"] for p in plans] == list(range(1, len(requests) + 1))
+
+    statuses = summary["diagnostics"]
+    assert len(statuses) == len(requests), statuses
+    warned = [s for s in statuses if s["warn"]]
+    assert len(warned) == len(cases), statuses
+    assert all(s["level"] == 1 for s in warned)  # DiagnosticStatus.WARN == b'\x01'
+    assert all(s["message"].startswith("invalid_input: ") for s in warned)
+    by_id = {s["values"]["plan_id"]: s for s in statuses}
+    assert by_id["1"]["warn"] and "waypoints" in by_id["1"]["message"]
+    assert by_id[str(len(requests))]["ok"], statuses
+
+
+def test_plan_path_and_markers_are_published(processes, ros_env, tmp_path):
+    (plan,), summary = run_planner_session(
+        processes, ros_env, tmp_path, [{"scenario": str(GENTLE)}]
+    )
+    assert plan["status"] == "ok", plan["reason"]
+    paths = [p for p in summary["paths"] if p["poses"]]
+    assert paths, summary["paths"]
+    # 0.5 mm path_step over a path of some 81 mm.
+    assert paths[-1]["poses"] >= plan["metrics"]["length"] / 0.0005 * 0.9
+    assert paths[-1]["frame_id"] == "world"
+
+    arrays = [a for a in summary["markers"] if len(a) > 1]
+    assert arrays, summary["markers"]
+    markers = arrays[-1]
+    assert markers[0]["action"] == 3  # Marker.DELETEALL clears the previous plan's markers
+    namespaces = {m["ns"] for m in markers}
+    assert {"segments", "waypoints"} <= namespaces
+    segments = [m for m in markers if m["ns"] == "segments"]
+    assert len(segments) == len(plan["segments"])
+    assert all(m["points"] >= 2 for m in segments)
+    (waypoints,) = [m for m in markers if m["ns"] == "waypoints"]
+    assert waypoints["points"] == len(gentle_request().waypoints)
+
+
+def test_replan_on_obstacles_echoes_the_request_header(processes, ros_env, tmp_path):
+    obstacle = [[0.030, 0.030], [0.032, 0.040], [0.025, 0.038]]  # well away from the path
+    first, replan = run_planner_session(
+        processes, ros_env, tmp_path, [{"scenario": str(GENTLE)}, {"obstacles": [obstacle]}]
+    )[0]
+    assert first["status"] == "ok", first["reason"]
+    assert replan["plan_id"] == first["plan_id"] + 1
+    # This planner version refuses obstacles, naming them.
+    assert replan["status"] in ("ok", "invalid_input")
+    if replan["status"] == "invalid_input":
+        assert "obstacles" in replan["reason"]
+    assert replan["frame_id"] == first["frame_id"]
+    assert replan["stamp"] == first["stamp"] == [1000, 12345]
