@@ -9,9 +9,14 @@ one line (the tangent join, MP V) form a cone: seen from the pose, turning towar
 - line then arc, |k| from the same single arc up to the tightest curvature (P ahead only).
 
 The two families meet at the single arc, so the cone is one interval of headings, or two when the
-calibration forbids the smallest curvatures. If the heading toward Q lies inside, the tangent join
-gives the leg exactly; otherwise the leg ends on the nearer cone boundary. A point inside the
-tightest turning circle on its side has no cone: the tip turns away and back (two arcs).
+calibration forbids the smallest curvatures. The candidates are the seed's: the tangent join that
+aims exactly at Q when its heading lies inside the cone, and the cone's boundaries (the tightest
+arc + line, the single arc, the line + tightest arc). The seed takes the aimed leg, else the
+nearer boundary; here the work heuristic decides between them, over this leg plus a closed-form
+estimate of the next. That gives the seed's choice in ordinary cases and refuses its detours:
+for a point nearly behind the pose, the "reachable" aimed heading or the single-arc boundary can
+be an arc of metres. A point inside the tightest turning circle on its side has no cone: the tip
+turns away and back (two arcs).
 
 The last leg has no next waypoint: its free radius minimises the work (seed eqs. 2-6).
 """
@@ -33,6 +38,7 @@ from needle_planner.primitives import (
     NoSolution,
     arc_line_to_point,
     arc_line_turn,
+    arc_to_point,
     chord_curvature,
     line_arc_to_point,
     tangent_join,
@@ -141,11 +147,6 @@ def _line_arc_turn(py: float, k: float) -> float:
     return 2.0 * math.asin(min(math.sqrt(k * py / 2.0), 1.0))
 
 
-def _circular_gap(a: float, b: float) -> float:
-    gap = abs(a - b) % TAU
-    return min(gap, TAU - gap)
-
-
 def _turn_away_and_back(
     pose: Pose2D, point: tuple[float, float], bounds: CurvatureBounds
 ) -> ExitChoice | NoSolution:
@@ -174,27 +175,41 @@ def choose_exit(
     cone = reachable_headings(pose, point, bounds)
     if not cone:
         return _turn_away_and_back(pose, point, bounds)
-    candidates: list[ExitChoice] = []
+
+    def window_cost(choice: ExitChoice) -> float:
+        """Cost of this leg plus a closed-form estimate of the next: the cheaper end of its
+        arc + line family (the single arc, the tightest arc + line), or turning away and back."""
+        end = choice.leg.end
+        last = choice.leg.pieces[-1][0]
+        afters = [
+            leg
+            for leg in (
+                arc_to_point(end, next_point, bounds),
+                arc_line_to_point(end, next_point, bounds.arc_max),
+            )
+            if isinstance(leg, Leg)
+        ]
+        if not afters:
+            after = turn_away_and_back(end, next_point, bounds.arc_max)
+            if isinstance(after, NoSolution):
+                return math.inf
+            afters = [after]
+        return pieces_cost(list(choice.leg.pieces), model, weights, previous_curvature) + min(
+            pieces_cost(list(after.pieces), model, weights, last) for after in afters
+        )
+
+    candidates = [
+        ExitChoice(interval.boundary_leg(pose, point, low), "cone_boundary")
+        for interval in cone
+        for low in (True, False)
+    ]
     for side in sorted({interval.side for interval in cone}):
         turn = (side * (toward - pose.heading)) % TAU
-        inside = [i for i in cone if i.side == side and i.contains(turn)]
-        if inside:
+        if any(i.side == side and i.contains(turn) for i in cone):
             leg = tangent_join(pose, point, toward, bounds, side)
             if isinstance(leg, Leg):
-                candidates.append(ExitChoice(leg, "toward_next"))
-                continue
-        ends = [
-            (_circular_gap(turn, i.turn_low if low else i.turn_high), i, low)
-            for i in cone
-            if i.side == side
-            for low in (True, False)
-        ]
-        _, interval, low = min(ends, key=lambda end: end[0])
-        candidates.append(ExitChoice(interval.boundary_leg(pose, point, low), "cone_boundary"))
-    return min(
-        candidates,
-        key=lambda c: pieces_cost(list(c.leg.pieces), model, weights, previous_curvature),
-    )
+                candidates.insert(0, ExitChoice(leg, "toward_next"))
+    return min(candidates, key=window_cost)
 
 
 def end_path(

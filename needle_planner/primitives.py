@@ -20,6 +20,8 @@ from needle_planner.plan import CurvatureBounds
 # formulas, far below any length that matters (1e-12 of a 10 cm path is 0.1 pm).
 EPS = 1e-12
 MAX_RADIUS_RATIO = 1e6
+# Pieces shorter than this (m) are rounding left-overs (0.001 um): dropped, not planned.
+MIN_PIECE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -50,11 +52,11 @@ class NoSolution:
 
 def _leg(start: Pose2D, side: int, pieces: list[tuple[float, float]]) -> Leg:
     """A leg from mirrored pieces: drop empty pieces, restore the turning side."""
-    scale = max((length for _, length in pieces), default=0.0)
+    shortest = max(MIN_PIECE, EPS * max((length for _, length in pieces), default=0.0))
     kept = tuple(
         (side * curvature if curvature else 0.0, length)
         for curvature, length in pieces
-        if length > EPS * scale
+        if length > shortest
     )
     return Leg(start, kept)
 
@@ -101,6 +103,8 @@ def arc_to_point(
             return _leg(pose, side, [(0.0, px)])
         return NoSolution("the point lies straight behind the pose")
     k = chord_curvature(px, py)
+    if px < 0.0 and k * d * MAX_RADIUS_RATIO < 1.0:
+        return NoSolution("the point lies so nearly behind the pose that the arc is a huge loop")
     if not bounds.allows(k):
         return NoSolution(f"the single arc needs |curvature| {k:.6g} 1/m, outside the bounds")
     alpha = math.atan2(py, px)
@@ -251,9 +255,11 @@ def arc_through_points(
     """
     (ax, ay), (bx, by), (cx, cy) = a, b, c
     cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    scale = max(math.dist(a, b), math.dist(b, c), math.dist(a, c))
-    if scale == 0.0 or abs(cross) <= EPS * scale * scale:
-        return NoSolution("the three points are collinear or coincide")
+    sides = (math.dist(a, b), math.dist(b, c), math.dist(a, c))
+    scale = max(sides)
+    # Two points closer than 1e-6 of the spread leave the circle ill-conditioned.
+    if scale == 0.0 or min(sides) < 1e-6 * scale or abs(cross) <= EPS * scale * scale:
+        return NoSolution("the three points are collinear or (nearly) coincide")
     a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
     ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / (2.0 * cross)
     uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / (2.0 * cross)

@@ -7,6 +7,7 @@ same checks the planner node applies to a WaypointList.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,6 +63,10 @@ def _to_3d(vector: tuple[float, ...]) -> Vector3:
 
 def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
     """A Scenario from parsed YAML; raises InputError naming the offending key."""
+    if not isinstance(data, dict):
+        raise InputError(
+            f"scenario: expected a mapping with keys {', '.join(REQUIRED_TOP_KEYS)}, got {data!r}"
+        )
     top = _mapping(data, "", TOP_KEYS, REQUIRED_TOP_KEYS)
     needle = _mapping(top["needle"], "needle", {"min_radius"}, ("min_radius",))
     entry = _mapping(top["entry"], "entry", {"position", "direction"}, ("position", "direction"))
@@ -95,9 +100,11 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
     weights = CostWeights()
     if "cost" in top:
         cost = _mapping(top["cost"], "cost", {"insertion_force", "curvature_change", "twist"}, ())
-        weights = CostWeights(
-            **{name: _number(value, f"cost.{name}") for name, value in cost.items()}
-        )
+        values = {name: _number(value, f"cost.{name}") for name, value in cost.items()}
+        for name, value in values.items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise InputError(f"cost.{name}: must be a finite number >= 0, got {value}")
+        weights = CostWeights(**values)
     calibration = None
     if "calibration" in top:
         if not isinstance(top["calibration"], str):

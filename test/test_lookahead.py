@@ -59,10 +59,20 @@ def test_next_waypoint_right_of_the_cone_takes_the_tightest_arc_line():
 
 def test_next_waypoint_left_of_the_cone_takes_the_line_then_tightest_arc():
     _, line_arc = cone_limits()
-    choice, heading = exit_heading((POINT[0] - 0.01, POINT[1] + 0.02))
+    far_left = (POINT[0] + 0.04 * math.cos(1.05), POINT[1] + 0.04 * math.sin(1.05))
+    choice, heading = exit_heading(far_left)
     assert choice.kind == "cone_boundary"
     assert heading == pytest.approx(line_arc.turn_high)
     assert choice.leg.pieces[-1][0] == pytest.approx(1 / 0.03)
+
+
+def test_a_reachable_heading_is_not_aimed_at_through_a_huge_arc():
+    # Seen in a generated scenario: the heading toward the next waypoint was reachable only by
+    # a 12 m arc; the look-ahead must weigh that against the cone boundaries.
+    heading = math.radians(163.1)
+    start = Pose2D(0.0359, 0.0014, heading)
+    choice = choose_exit(start, (0.0452, -0.0014), (0.0578, 0.0020), BOUNDS, MODEL, WEIGHTS)
+    assert choice.leg.length < 0.3
 
 
 def test_point_inside_the_turning_circle_turns_away_and_back():

@@ -88,10 +88,14 @@ def test_bad_values_are_invalid_input_naming_the_field(changes, named):
           "waypoints": [[0.02, 0]], "mode": "fastest"}, "mode: expected one of"),
         ({"needle": {"min_radius": 0.03}, "entry": {"position": [0, 0], "direction": [1, 0]},
           "waypoints": [[0.02, 0]], "cost": {"twists": 1}}, "cost.twists: unknown key"),
+        ({"needle": {"min_radius": 0.03}, "entry": {"position": [0, 0], "direction": [1, 0]},
+          "waypoints": [[0.02, 0]], "cost": {"insertion_force": -5}}, "cost.insertion_force"),
+        (None, "scenario: expected a mapping"),
+        ([1, 2], "scenario: expected a mapping"),
     ],
 )
 def test_scenario_key_errors_name_the_key(data, named):
-    with pytest.raises(InputError, match=".*") as error:
+    with pytest.raises(InputError) as error:
         parse_scenario(data)
     assert named in str(error.value)
 
