@@ -7,11 +7,15 @@ PACKAGE = "needle_planner"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["needle_planner"],
+    packages=["needle_planner", "needle_driver"],
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", glob("config/*.yaml") + glob("config/*.xml")),
+        (
+            "share/" + PACKAGE + "/config",
+            glob("config/*.yaml") + glob("config/*.xml") + glob("config/*.dbc")
+            + glob("config/*.csv"),
+        ),
         ("share/" + PACKAGE + "/config/scenarios", glob("config/scenarios/*.yaml")),
     ],
     install_requires=["setuptools"],
@@ -26,6 +30,8 @@ setup(
             "needle-plan = needle_planner.cli:main",
             "needle-console = needle_planner.console:main",
             "needle-demo = needle_planner.demo:main",
+            "needle-calibrate = needle_planner.calibrate:main",
+            "driver = needle_driver.driver_node:main",
         ],
     },
 )

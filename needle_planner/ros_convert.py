@@ -67,10 +67,19 @@ def request_from_msg(msg: WaypointList, obstacles: list[Obstacle]) -> PlanReques
     The request is planar (2D) when the entry pose and every waypoint lie in z = 0 and the
     entry orientation only turns about z.
     """
-    position = _xyz(msg.entry.position)
-    orientation = _quaternion(msg.entry.orientation)
+    return _request(msg.entry, msg.points, msg.min_radius, msg.margin, obstacles)
+
+
+def request_from_plan_msg(msg: PlanMsg) -> PlanRequest:
+    """The request a Plan message says it was made for (for the driver's own verification)."""
+    return _request(msg.entry, msg.waypoints, msg.min_radius, msg.margin, list(msg.obstacles))
+
+
+def _request(entry: Pose, points, min_radius: float, margin: float, obstacles) -> PlanRequest:
+    position = _xyz(entry.position)
+    orientation = _quaternion(entry.orientation)
     direction = entry_direction(orientation)
-    waypoints = tuple(_xyz(p) for p in msg.points)
+    waypoints = tuple(_xyz(p) for p in points)
     hulls = tuple(tuple(_xyz(v) for v in obstacle.vertices) for obstacle in obstacles)
     planar = (
         all(p[2] == 0.0 for p in (position, *waypoints))
@@ -83,8 +92,8 @@ def request_from_msg(msg: WaypointList, obstacles: list[Obstacle]) -> PlanReques
         entry_position=position,
         entry_direction=direction,
         waypoints=waypoints,
-        min_radius=msg.min_radius,
-        margin=msg.margin,
+        min_radius=min_radius,
+        margin=margin,
         obstacles=hulls,
         dimensions=2 if planar else 3,
     )

@@ -1,0 +1,19 @@
+# Parameters of the driver node (ros2 run needle_planner driver --ros-args --params-file ...).
+# On the robot: interface socketcan, channel can0, simulate_actuator false.
+driver:
+  ros__parameters:
+    interface: virtual            # python-can interface: socketcan on hardware
+    channel: needle0              # CAN channel (can0 on hardware)
+    simulate_actuator: true       # run the simulated actuator on the virtual channel
+    calibration_file: ""          # empty: the bundled config/calibration.yaml (example values)
+    dbc_file: ""                  # empty: the bundled config/needle_can.dbc
+    can_log: ""                   # e.g. out/can.log (candump format) or out/can.asc
+    command_rate_hz: 100.0        # command frames per second
+    insertion_speed: 0.002        # m/s
+    max_force_rate: 20.0          # N/s; insertion holds while the force ramps
+    max_twist_rate: 1.0           # rad/s
+    status_timeout: 0.1           # s without a valid actuator status: fault
+    bad_frame_limit: 3            # consecutive bad-checksum or stale-counter frames: fault
+    force_tolerance: 1.0          # N between measured and commanded force ...
+    force_tolerance_time: 0.25    # ... for longer than this (s): fault
+    status_rate_hz: 20.0          # driver_status messages per second

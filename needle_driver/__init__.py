@@ -1,0 +1,1 @@
+"""Drive the ribbon: curvature -> tendon force -> CAN frames, under a safety state machine."""

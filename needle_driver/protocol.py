@@ -1,0 +1,164 @@
+"""The CAN protocol of the actuator: frames from config/needle_can.dbc, counters and checksums.
+
+Every frame ends in an alive counter (4 bits) and a checksum byte: CRC-8/SAE-J1850 (poly 0x1D,
+init 0xFF, final xor 0xFF) over the frame ID (2 bytes, little endian) and every byte before the
+checksum. Encoding is strict: a value outside the DBC's range is an error, never clipped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import cantools
+
+from needle_planner.force_model import default_calibration_path
+
+COMMAND = "NeedleCommand"
+STATUS = "ActuatorStatus"
+EMERGENCY_STOP = "EmergencyStop"
+HEARTBEAT = "DriverHeartbeat"
+
+MODE_IDLE, MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = 0, 1, 2, 3
+STOP_OPERATOR, STOP_FAULT = 1, 2
+ACTUATOR_IDLE, ACTUATOR_MOVING, ACTUATOR_HOLDING, ACTUATOR_STOPPED, ACTUATOR_FAULT = 0, 1, 2, 3, 15
+
+
+class ProtocolError(ValueError):
+    """A frame that cannot be encoded or decoded; the message says which field and why."""
+
+
+def default_dbc_path() -> Path:
+    return default_calibration_path().parent / "needle_can.dbc"
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8/SAE-J1850 of `data` (check value of b"123456789": 0x4B)."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def frame_checksum(frame_id: int, payload: bytes) -> int:
+    """Checksum of a frame: CRC-8 over the ID (2 bytes LE) and the payload before the last byte."""
+    return crc8(frame_id.to_bytes(2, "little") + payload[:-1])
+
+
+class AliveCounter:
+    """The 4-bit counter a sender increments with every frame."""
+
+    def __init__(self) -> None:
+        self.value = 15
+
+    def next(self) -> int:
+        self.value = (self.value + 1) % 16
+        return self.value
+
+
+@dataclass(frozen=True)
+class Command:
+    """A decoded NeedleCommand: force N (signed), depth m, twist rad, mode, counter."""
+
+    tendon_force: float
+    insertion_depth: float
+    twist: float
+    mode: int
+    counter: int
+
+
+@dataclass(frozen=True)
+class Status:
+    """A decoded ActuatorStatus: measured force N, depth m, twist rad, state, fault, counter."""
+
+    measured_force: float
+    measured_depth: float
+    measured_twist: float
+    state: int
+    fault_code: int
+    counter: int
+
+
+class Protocol:
+    """Encode and decode the actuator's frames with the DBC (cantools)."""
+
+    def __init__(self, dbc_path: str | Path | None = None) -> None:
+        path = Path(dbc_path) if dbc_path else default_dbc_path()
+        try:
+            self.database = cantools.database.load_file(str(path))
+        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as error:
+            raise ProtocolError(f"{path}: cannot load the CAN database: {error}") from None
+        self.messages = {
+            name: self.database.get_message_by_name(name)
+            for name in (COMMAND, STATUS, EMERGENCY_STOP, HEARTBEAT)
+        }
+        self.ids = {name: message.frame_id for name, message in self.messages.items()}
+
+    def _encode(self, name: str, values: dict[str, float]) -> can.Message:
+        message = self.messages[name]
+        for key, value in values.items():
+            if not math.isfinite(value):
+                raise ProtocolError(f"{name}.{key}: not finite ({value})")
+        try:
+            payload = bytearray(message.encode({**values, "Checksum": 0}, strict=True))
+        except (cantools.database.EncodeError, ValueError, KeyError) as error:
+            raise ProtocolError(f"{name}: {error}") from None
+        payload[-1] = frame_checksum(message.frame_id, bytes(payload))
+        return can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False)
+
+    def _decode(self, name: str, frame: can.Message) -> dict[str, float]:
+        message = self.messages[name]
+        if frame.arbitration_id != message.frame_id:
+            raise ProtocolError(f"{name}: frame ID 0x{frame.arbitration_id:x} is not {name}")
+        data = bytes(frame.data)
+        if len(data) != message.length:
+            raise ProtocolError(f"{name}: {len(data)} bytes, expected {message.length}")
+        if data[-1] != frame_checksum(message.frame_id, data):
+            raise ProtocolError(f"{name}: bad checksum 0x{data[-1]:02x}")
+        return message.decode(data, decode_choices=False)
+
+    def command(self, force: float, depth: float, twist: float, mode: int, counter: int):
+        return self._encode(
+            COMMAND,
+            {"TendonForce": force, "InsertionDepth": depth, "Twist": twist, "Mode": mode,
+             "AliveCounter": counter},
+        )
+
+    def emergency_stop(self, reason: int, counter: int) -> can.Message:
+        return self._encode(EMERGENCY_STOP, {"StopReason": reason, "AliveCounter": counter})
+
+    def heartbeat(self, driver_state: int, counter: int) -> can.Message:
+        return self._encode(HEARTBEAT, {"DriverState": driver_state, "AliveCounter": counter})
+
+    def status(self, force: float, depth: float, twist: float, state: int, fault: int,
+               counter: int) -> can.Message:
+        return self._encode(
+            STATUS,
+            {"MeasuredForce": force, "MeasuredDepth": depth, "MeasuredTwist": twist,
+             "State": state, "FaultCode": fault, "AliveCounter": counter},
+        )
+
+    def decode_command(self, frame: can.Message) -> Command:
+        v = self._decode(COMMAND, frame)
+        return Command(v["TendonForce"], v["InsertionDepth"], v["Twist"], int(v["Mode"]),
+                       int(v["AliveCounter"]))
+
+    def decode_status(self, frame: can.Message) -> Status:
+        v = self._decode(STATUS, frame)
+        return Status(v["MeasuredForce"], v["MeasuredDepth"], v["MeasuredTwist"], int(v["State"]),
+                      int(v["FaultCode"]), int(v["AliveCounter"]))
+
+    def decode_emergency_stop(self, frame: can.Message) -> int:
+        return int(self._decode(EMERGENCY_STOP, frame)["StopReason"])
+
+    def signal_range(self, name: str, signal: str) -> tuple[float, float]:
+        """(minimum, maximum) of a signal in the DBC."""
+        s = self.messages[name].get_signal_by_name(signal)
+        return s.minimum, s.maximum
+
+    def resolution(self, name: str, signal: str) -> float:
+        return self.messages[name].get_signal_by_name(signal).scale
