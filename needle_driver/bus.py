@@ -48,7 +48,9 @@ class TappedBus(can.BusABC):
     """Wraps a bus: every frame sent or received also goes to `listeners` (a CAN log), and
     while `refuse` is set every send fails as a broken bus would (fault injection)."""
 
-    def __init__(self, bus: can.BusABC, listeners: list | None = None, channel: str = "") -> None:
+    def __init__(
+        self, bus: can.BusABC, listeners: list | None = None, channel: str = "can"
+    ) -> None:
         self.bus = bus
         self.channel = channel
         self.listeners = list(listeners or [])
@@ -105,7 +107,8 @@ class ActuatorSimulator:
     Tendon force follows the command as a first-order lag (time constant `force_tau`, s);
     insertion moves toward the commanded depth at most `max_speed` (m/s); twist follows at most
     `max_twist_rate` (rad/s). Status frames go out every `status_period` (s) from its own thread.
-    An emergency stop or a safe-stop command drops the force to zero and stops at once.
+    An emergency stop or a safe-stop command drops the force to zero and stops at once, and so
+    does silence: no valid command for `command_timeout` (s) while it holds force or moves.
     """
 
     def __init__(
@@ -116,11 +119,14 @@ class ActuatorSimulator:
         max_speed: float = 0.01,
         max_twist_rate: float = 2.0,
         status_period: float = 0.005,
+        command_timeout: float = 0.1,
     ) -> None:
         self.protocol = protocol or Protocol()
         self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         self.force_tau, self.max_speed = force_tau, max_speed
         self.max_twist_rate, self.status_period = max_twist_rate, status_period
+        self.command_timeout = command_timeout
+        self.last_command_time: float | None = None
         self.faults = InjectedFaults()
         self.force = self.depth = self.twist = 0.0
         self.target_force = self.target_depth = self.target_twist = 0.0
@@ -153,6 +159,7 @@ class ActuatorSimulator:
             elif frame.arbitration_id == ids["NeedleCommand"]:
                 command = self.protocol.decode_command(frame)
                 self.commands_received += 1
+                self.last_command_time = time.perf_counter()
                 if command.mode == MODE_SAFE_STOP:
                     self._safe_stop()
                     return
@@ -171,6 +178,10 @@ class ActuatorSimulator:
         self.state = ACTUATOR_STOPPED
 
     def _step(self, dt: float) -> None:
+        silent = self.last_command_time is not None and \
+            time.perf_counter() - self.last_command_time > self.command_timeout
+        if silent and not self.stopped:
+            self._safe_stop()
         self.force += (self.target_force - self.force) * (1.0 - math.exp(-dt / self.force_tau))
         step = self.max_speed * dt
         self.depth += max(-step, min(step, self.target_depth - self.depth))

@@ -299,6 +299,9 @@ class Driver:
                 self.status.segments_done = stream.index + (1 if self.status.state == DONE else 0)
             elif state in (IDLE, ARMED):
                 self._send_command(0.0, self.status.commanded_depth, 0.0, MODE_IDLE)
+            elif state == FAULT:
+                # Keep saying it: a bus that refused the first safe stop may take a later one.
+                self._send_command(0.0, self.status.commanded_depth, 0.0, MODE_SAFE_STOP)
             if now - self._last_heartbeat >= 1.0 / self.config.heartbeat_hz:
                 self._last_heartbeat = now
                 self._send(self.protocol.heartbeat(self.status.state, self.counter.next()))

@@ -1,0 +1,343 @@
+"""The driver's command stream and safety state machine, tick by tick on a virtual CAN bus.
+
+A test-side peer plays the actuator frame by frame on the same virtual channel and a fake clock
+advances one command period per tick, so "within 2 command periods" is counted exactly. Frames
+are decoded with cantools straight from the DBC, independently of needle_driver.protocol.
+"""
+
+import itertools
+import math
+from dataclasses import replace
+
+import can
+import cantools
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from needle_driver.bus import TappedBus
+from needle_driver.executor import (
+    ARMED,
+    DONE,
+    EXECUTING,
+    FAULT,
+    IDLE,
+    PAUSED,
+    Driver,
+    DriverConfig,
+    PlanRefused,
+)
+from needle_driver.protocol import AliveCounter, Protocol, default_dbc_path
+from needle_planner.force_model import ForceModel, default_calibration_path, load_calibration
+from needle_planner.plan import PlanRequest
+from needle_planner.planner import plan_request
+from needle_planner.scenario import load_scenario
+
+MODEL = load_calibration(default_calibration_path())
+DBC = cantools.database.load_file(str(default_dbc_path()))
+SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "gentle.yaml")
+PLAN = plan_request(SCENARIO.request, MODEL)
+CONFIG = DriverConfig(command_rate_hz=100.0, insertion_speed=0.05)
+PERIOD = 1.0 / CONFIG.command_rate_hz
+_channels = itertools.count()
+
+MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = 1, 2, 3
+
+
+def decode(frame):
+    return DBC.decode_message(frame.arbitration_id, bytes(frame.data), decode_choices=False)
+
+
+class Rig:
+    """A driver, a peer playing the actuator, and a fake clock."""
+
+    def __init__(self, config=CONFIG, model=MODEL, listeners=()):
+        channel = f"test-executor-{next(_channels)}"
+        self.peer = can.Bus(interface="virtual", channel=channel)
+        self.bus = TappedBus(can.Bus(interface="virtual", channel=channel), list(listeners))
+        self.time = 0.0
+        self.driver = Driver(self.bus, model, config, Protocol(), clock=lambda: self.time)
+        self.protocol = Protocol()
+        self.counter = AliveCounter()
+        self.frames = []
+        self.period = 1.0 / config.command_rate_hz
+
+    def drain(self):
+        while (frame := self.peer.recv(timeout=0.0)) is not None:
+            self.frames.append(frame)
+
+    def commands(self):
+        self.drain()
+        return [decode(f) for f in self.frames if f.arbitration_id == 0x100]
+
+    def send_status(self, force_offset=0.0, bad_checksum=False, stale=False):
+        force = self.driver.status.commanded_force + force_offset
+        counter = self.counter.value if stale else self.counter.next()
+        frame = self.protocol.status(force, self.driver.status.commanded_depth, 0.0, 1, 0, counter)
+        if bad_checksum:
+            frame.data[-1] ^= 0xFF
+        self.peer.send(frame)
+
+    def tick(self, count=1, status=True, **fault):
+        for _ in range(count):
+            if status:
+                self.send_status(**fault)
+            self.time += self.period
+            self.driver.tick(self.period)
+        self.drain()
+
+    def run_until(self, state, limit=20000):
+        for _ in range(limit):
+            if self.driver.status.state == state:
+                return
+            self.tick()
+        raise AssertionError(f"state {self.driver.status.state} after {limit} ticks")
+
+    def shutdown(self):
+        self.bus.shutdown()
+        self.peer.shutdown()
+
+
+@pytest.fixture
+def rig():
+    rigs = []
+
+    def make(**kwargs):
+        rigs.append(Rig(**kwargs))
+        return rigs[-1]
+
+    yield make
+    for r in rigs:
+        r.shutdown()
+
+
+def expected_force(segment):
+    return math.copysign(MODEL.tendon_force(segment.curvature), segment.curvature)
+
+
+def test_executed_forces_equal_f_of_k_at_every_depth_in_the_can_log(rig, tmp_path):
+    log = tmp_path / "can.log"
+    r = rig(listeners=[can.Logger(str(log))])
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=7)
+    assert r.driver.status.state == ARMED
+    r.tick(3)
+    assert r.driver.start() == "executing"
+    r.run_until(DONE)
+    r.shutdown()
+
+    sent = [m for m in can.LogReader(str(log)) if m.arbitration_id == 0x100 and not m.is_rx]
+    inserts = [decode(m) for m in sent if decode(m)["Mode"] == MODE_INSERT]
+    bounds, start = [], 0.0
+    for segment in PLAN.segments:
+        bounds.append((start, start + segment.length, expected_force(segment)))
+        start += segment.length
+    resolution = DBC.get_message_by_name("NeedleCommand").get_signal_by_name("InsertionDepth").scale
+    covered = set()
+    for command in inserts:
+        depth = command["InsertionDepth"]
+        for i, (begin, end, force) in enumerate(bounds):
+            if begin + resolution < depth < end - resolution:
+                assert command["TendonForce"] == pytest.approx(force, abs=0.0006), (i, depth)
+                covered.add(i)
+    assert covered == set(range(len(PLAN.segments)))
+    final = decode(sent[-1])
+    assert final["Mode"] == MODE_HOLD  # DONE holds the last force at the plan's end
+    assert final["InsertionDepth"] == pytest.approx(start, abs=resolution)
+    assert final["TendonForce"] == pytest.approx(bounds[-1][2], abs=0.0006)
+    assert all(abs(c["TendonForce"]) <= MODEL.max_force for c in map(decode, sent))
+
+
+def test_force_changes_are_rate_limited_with_insertion_held(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.run_until(DONE)
+    commands = r.commands()
+    step = CONFIG.max_force_rate * PERIOD
+    for a, b in zip(commands, commands[1:], strict=False):
+        assert abs(b["TendonForce"] - a["TendonForce"]) <= step + 0.0011
+        if abs(b["TendonForce"] - a["TendonForce"]) > 0.0011:
+            assert b["InsertionDepth"] == a["InsertionDepth"]  # no insertion while ramping
+
+
+def test_pause_holds_depth_and_resume_continues(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.tick(60)
+    assert r.driver.pause() == "paused" and r.driver.status.state == PAUSED
+    before = len(r.commands())
+    r.tick(20)
+    held = r.commands()[before:]
+    assert {c["Mode"] for c in held} == {MODE_HOLD}
+    assert len({c["InsertionDepth"] for c in held}) == 1
+    r.driver.resume()
+    r.tick(20)
+    assert r.commands()[-1]["InsertionDepth"] > held[-1]["InsertionDepth"]
+
+
+def start_midway(r, ticks=40):  # inside the first arc: ramp 20 ticks, arc 32 ticks
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.tick(ticks)
+    assert r.driver.status.state == EXECUTING
+    assert abs(r.driver.status.commanded_force) > 0.1
+
+
+def assert_safe_stop_within(r, periods, inject):
+    before = len(r.commands())
+    for _ in range(periods):
+        inject()
+        if r.driver.status.state == FAULT:
+            break
+    else:
+        raise AssertionError(f"no FAULT within {periods} periods")
+    after = r.commands()[before:]
+    assert after and after[-1]["Mode"] == MODE_SAFE_STOP and after[-1]["TendonForce"] == 0.0
+
+
+def test_status_timeout_is_a_fault(rig):
+    r = rig()
+    start_midway(r)
+    limit = math.ceil(CONFIG.status_timeout / PERIOD) + 2
+    assert_safe_stop_within(r, limit, lambda: r.tick(status=False))
+    assert "no valid actuator status" in r.driver.status.fault
+
+
+@pytest.mark.parametrize("fault, reason", [("bad_checksum", "bad checksum"),
+                                           ("stale", "stale alive counter")])
+def test_bad_status_frames_in_a_row_are_a_fault(rig, fault, reason):
+    r = rig()
+    start_midway(r)
+    assert_safe_stop_within(r, CONFIG.bad_frame_limit + 2, lambda: r.tick(**{fault: True}))
+    assert reason in r.driver.status.fault
+
+
+def test_a_single_bad_frame_is_tolerated(rig):
+    r = rig()
+    start_midway(r)
+    r.tick(bad_checksum=True)
+    r.tick(5)
+    assert r.driver.status.state == EXECUTING
+
+
+def test_force_away_from_the_command_too_long_is_a_fault(rig):
+    r = rig()
+    start_midway(r)
+    limit = math.ceil(CONFIG.force_tolerance_time / PERIOD) + 2
+    assert_safe_stop_within(r, limit, lambda: r.tick(force_offset=3.0))
+    assert "measured force" in r.driver.status.fault
+
+
+def test_a_can_error_frame_is_a_fault(rig):
+    r = rig()
+    start_midway(r)
+
+    def inject():
+        r.peer.send(can.Message(is_error_frame=True, arbitration_id=0x20000004))
+        r.tick()
+
+    assert_safe_stop_within(r, 2, inject)
+    assert "error frame" in r.driver.status.fault
+
+
+def test_refused_sends_are_a_fault_and_the_safe_stop_follows_when_the_bus_returns(rig):
+    r = rig()
+    start_midway(r)
+    r.bus.refuse = True
+    r.tick()
+    assert r.driver.status.state == FAULT and "send failed" in r.driver.status.fault
+    r.bus.refuse = False
+    before = len(r.commands())
+    r.tick()
+    last = r.commands()[before:][-1]
+    assert last["Mode"] == MODE_SAFE_STOP and last["TendonForce"] == 0.0
+
+
+def test_emergency_stop_reaches_fault_before_the_next_period(rig):
+    r = rig()
+    start_midway(r)
+    before = len(r.commands())
+    r.driver.emergency_stop()  # no tick: within one command period means at once here
+    r.drain()
+    assert r.driver.status.state == FAULT and "emergency stop" in r.driver.status.fault
+    assert any(f.arbitration_id == 0x80 for f in r.frames)
+    last = r.commands()[before:][-1]
+    assert last["Mode"] == MODE_SAFE_STOP and last["TendonForce"] == 0.0
+    assert r.driver.start().startswith("cannot start")
+    assert r.driver.stop() == "idle" and r.driver.status.state == IDLE
+
+
+def tampered(index, **changes):
+    segments = list(PLAN.segments)
+    segments[index] = replace(segments[index], **changes)
+    return replace(PLAN, segments=tuple(segments))
+
+
+NARROW = ForceModel(a=0.2, b=3.0, c=0.0, force_min=0.0, force_max=10.0, max_force=4.0)
+
+
+@pytest.mark.parametrize(
+    "plan, model, reason",
+    [
+        (tampered(0, curvature=math.nan), MODEL, "non-finite"),
+        (tampered(1, length=-0.01), MODEL, "length"),
+        (tampered(2, length=PLAN.segments[2].length * 1.01), MODEL, "position gap"),
+        (replace(PLAN, status="infeasible", reason="x"), MODEL, "status infeasible"),
+        (PLAN, NARROW, "calibrated range"),  # needs more than the narrow model's 4 N
+    ],
+)
+def test_refused_plans_never_produce_a_motion_frame(rig, plan, model, reason):
+    r = rig(model=model)
+    with pytest.raises(PlanRefused, match=reason):
+        r.driver.load_plan(plan, SCENARIO.request)
+    assert r.driver.status.state == FAULT
+    assert r.driver.start().startswith("cannot start")
+    r.tick(50)
+    assert all(c["Mode"] not in (MODE_INSERT, MODE_HOLD) for c in r.commands())
+    assert all(c["TendonForce"] == 0.0 for c in r.commands())
+
+
+WIDE = ForceModel(a=0.0, b=30.0, c=0.0, force_min=0.0, force_max=10.0, max_force=10.0)
+steps = st.lists(st.tuples(st.floats(0.004, 0.02), st.floats(-2.0, 2.0)), min_size=1, max_size=5)
+
+
+@given(steps, st.floats(0.004, 0.05), st.sampled_from([None, math.nan, math.inf, 1e3, -80.0]),
+       st.integers(0, 20))
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_no_frame_ever_carries_a_non_finite_or_excessive_force(rig, path, min_radius, bad, where):
+    """Random plans, some made for a stiffer model (up to 300 1/m) and some corrupted: every
+    frame that reaches the bus is finite with |force| <= the model's max force."""
+    x, y, heading, points = 0.0, 0.0, 0.0, []
+    for distance, turn in path:
+        heading += turn
+        x, y = x + distance * math.cos(heading), y + distance * math.sin(heading)
+        points.append((x, y, 0.0))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), min_radius)
+    plan = plan_request(request, WIDE)
+    if plan.ok and bad is not None:
+        plan = tampered_plan(plan, where % len(plan.segments), bad)
+    r = rig(config=replace(CONFIG, insertion_speed=0.5))
+    try:
+        r.driver.load_plan(plan, request)
+        r.driver.start()
+    except PlanRefused:
+        pass
+    for _ in range(400):
+        r.tick()
+        if r.driver.status.state in (DONE, FAULT):
+            break
+    for frame in r.frames:
+        values = decode(frame)
+        assert all(math.isfinite(v) for v in values.values())
+        if frame.arbitration_id == 0x100:
+            assert abs(values["TendonForce"]) <= MODEL.max_force
+    r.shutdown()
+
+
+def tampered_plan(plan, index, value):
+    segments = list(plan.segments)
+    segments[index] = replace(segments[index], curvature=value)
+    return replace(plan, segments=tuple(segments))
