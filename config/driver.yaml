@@ -16,4 +16,7 @@ driver:
     bad_frame_limit: 3            # consecutive bad-checksum or stale-counter frames: fault
     force_tolerance: 1.0          # N between measured and commanded force ...
     force_tolerance_time: 0.25    # ... for longer than this (s): fault
+    max_depth_lead: 0.0005        # m the command may run ahead of the measured depth
+    depth_tolerance: 0.0001       # m between the needle and the plan's end that counts as done
+    depth_stall_time: 1.0         # s the needle may stay further behind: fault
     status_rate_hz: 20.0          # driver_status messages per second

@@ -21,6 +21,7 @@ from needle_driver.bus import ActuatorSimulator, BusError, TappedBus, open_bus, 
 from needle_driver.executor import (
     EXECUTING,
     FAULT,
+    FAULT_SETUP,
     STATE_NAMES,
     CommandLoop,
     Driver,
@@ -42,6 +43,9 @@ FLOAT_PARAMETERS = {
     "status_timeout": (0.1, 0.005, 5.0, "Actuator status silence that is a fault (s)"),
     "force_tolerance": (1.0, 0.01, 10.0, "Allowed |measured - commanded| force (N)"),
     "force_tolerance_time": (0.25, 0.001, 10.0, "How long the force may be off (s)"),
+    "max_depth_lead": (0.0005, 1e-5, 0.01, "How far the command may run ahead of the needle (m)"),
+    "depth_tolerance": (0.0001, 1e-5, 0.005, "Needle-to-end distance that counts as done (m)"),
+    "depth_stall_time": (1.0, 0.01, 60.0, "How long the needle may stay too far behind (s)"),
     "status_rate_hz": (20.0, 1.0, 200.0, "driver_status messages per second"),
 }
 
@@ -169,7 +173,7 @@ class DriverNode(Node):
         msg = DriverStatus()
         msg.header.stamp = self.get_clock().now().to_msg()
         if self.driver is None:
-            msg.state = DriverStatus.STATE_FAULT
+            msg.state, msg.fault_code = DriverStatus.STATE_FAULT, FAULT_SETUP
             msg.fault = f"driver not started: {self.setup_error}"
             self.status_pub.publish(msg)
             return

@@ -52,6 +52,8 @@ FAULT_BUS = 5
 FAULT_FORCE_TRACKING = 6
 FAULT_EMERGENCY_STOP = 7
 FAULT_ACTUATOR = 8
+FAULT_INSERTION = 9
+FAULT_SETUP = 10
 
 
 class PlanRefused(ValueError):
@@ -71,10 +73,14 @@ class DriverConfig:
     force_tolerance: float = 1.0  # N between command and measurement ...
     force_tolerance_time: float = 0.25  # ... for longer than this (s)
     heartbeat_hz: float = 10.0
+    max_depth_lead: float = 0.0005  # m the command may run ahead of the measured depth
+    depth_tolerance: float = 0.0001  # m between the needle and the plan's end for DONE
+    depth_stall_time: float = 1.0  # s the needle may stay too far behind
 
     def __post_init__(self) -> None:
         for name in ("command_rate_hz", "insertion_speed", "max_force_rate", "max_twist_rate",
-                     "status_timeout", "force_tolerance", "force_tolerance_time", "heartbeat_hz"):
+                     "status_timeout", "force_tolerance", "force_tolerance_time", "heartbeat_hz",
+                     "max_depth_lead", "depth_tolerance", "depth_stall_time"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be a positive number, got {value!r}")
@@ -116,6 +122,7 @@ class CommandStream:
     force: float = 0.0
     twist: float = 0.0
     index: int = 0
+    driven: int = 0  # the segment whose force and twist the latest step commanded
 
     @property
     def done(self) -> bool:
@@ -125,6 +132,7 @@ class CommandStream:
 
     def step(self, dt: float) -> None:
         drive = self.profile[self.index]
+        self.driven = self.index
         if self.force != drive.force or self.twist != drive.twist:
             # Hold insertion while the tendon force and the twist reach this segment's values.
             df = self.config.max_force_rate * dt
@@ -161,6 +169,7 @@ class _Health:
     last_counter: int | None = None
     bad_in_row: int = 0
     off_force_since: float | None = None
+    behind_since: float | None = None
 
 
 class Driver:
@@ -199,6 +208,15 @@ class Driver:
                 raise PlanRefused(self.status.fault)
             if self.status.state == FAULT:
                 raise PlanRefused(f"in FAULT ({self.status.fault}): call stop to acknowledge")
+            measured = self.status.measured
+            if measured is not None and measured.measured_depth > self.config.depth_tolerance:
+                depth_mm = measured.measured_depth * 1e3
+                reason = (
+                    f"plan {plan_id} refused: the needle is inserted {depth_mm:.2f} mm and a plan "
+                    "starts at the entry"
+                )
+                self._fault(FAULT_PLAN, reason)
+                raise PlanRefused(reason)
             try:
                 profile = self._check(plan, request)
             except PlanRefused as error:
@@ -206,7 +224,7 @@ class Driver:
                 raise
             self.stream = CommandStream(profile, self.config)
             self.total_length = profile[-1].end_depth
-            self.status = DriverStatusSnapshot(state=ARMED, plan_id=plan_id)
+            self.status = self._fresh_status(ARMED, plan_id)
 
     def refuse(self, reason: str) -> None:
         """A plan that could not even be read: a FAULT like any refused plan."""
@@ -264,8 +282,15 @@ class Driver:
         with self.lock:
             self._send_command(0.0, self.status.commanded_depth, 0.0, MODE_SAFE_STOP)
             self.stream = None
-            self.status = DriverStatusSnapshot(state=IDLE, plan_id=self.status.plan_id)
+            self.status = self._fresh_status(IDLE, self.status.plan_id)
             return "idle"
+
+    def _fresh_status(self, state: int, plan_id: int) -> DriverStatusSnapshot:
+        """A new snapshot that still knows where the needle is."""
+        return DriverStatusSnapshot(
+            state=state, plan_id=plan_id, measured=self.status.measured,
+            commanded_depth=self.status.commanded_depth,
+        )
 
     def emergency_stop(self) -> str:
         with self.lock:
@@ -287,14 +312,14 @@ class Driver:
                 self._check_health(now)
             state = self.status.state
             if state in (EXECUTING, PAUSED, DONE) and self.stream is not None:
-                stream = self.stream
                 if state == EXECUTING:
-                    stream.step(dt)
-                    if stream.done:
-                        self.status.state = DONE
-                mode = MODE_INSERT if self.status.state == EXECUTING else MODE_HOLD
+                    self._advance(now, dt)
+                stream = self.stream
+                if stream is None:  # the advance found a fault
+                    return
+                mode = MODE_INSERT if state == EXECUTING else MODE_HOLD
+                self.status.segment_index = stream.driven
                 self._send_command(stream.force, stream.depth, stream.twist, mode)
-                self.status.segment_index = stream.index
                 self.status.progress = stream.depth / self.total_length
                 self.status.segments_done = stream.index + (1 if self.status.state == DONE else 0)
             elif state in (IDLE, ARMED):
@@ -305,6 +330,29 @@ class Driver:
             if now - self._last_heartbeat >= 1.0 / self.config.heartbeat_hz:
                 self._last_heartbeat = now
                 self._send(self.protocol.heartbeat(self.status.state, self.counter.next()))
+
+    def _advance(self, now: float, dt: float) -> None:
+        """Step the stream, paced by the actuator: the command never runs more than
+        max_depth_lead ahead of the measured depth, and DONE needs the needle at the end."""
+        stream, measured, c = self.stream, self.status.measured, self.config
+        if measured is None:
+            return
+        lag = stream.depth - measured.measured_depth
+        if lag <= c.max_depth_lead:
+            self.health.behind_since = None
+            if not stream.done:
+                stream.step(dt)
+        elif self.health.behind_since is None:
+            self.health.behind_since = now
+        elif now - self.health.behind_since > c.depth_stall_time:
+            self._fault(
+                FAULT_INSERTION,
+                f"insertion stalled: the needle is {lag * 1e3:.2f} mm behind the command for "
+                f"{c.depth_stall_time} s",
+            )
+            return
+        if stream.done and abs(stream.depth - measured.measured_depth) <= c.depth_tolerance:
+            self.status.state = DONE
 
     def _read_frames(self, now: float) -> None:
         while True:

@@ -1,7 +1,11 @@
-"""needle-demo: the planner node and a console stand-in as two processes over DDS.
+"""needle-demo: the planner, the driver and a console stand-in over DDS, end to end.
 
-Starts the planner, publishes a bundled scenario's waypoints from a second process as the
-surgical console would, prints the plan it receives and writes the plot.
+Starts the planner node and the driver node (simulated actuator on a virtual CAN channel, all
+CAN traffic written to a candump log) as processes; a second process publishes a bundled
+scenario's waypoints as the surgical console would, prints the plan it receives and writes the
+plot. The demo itself then waits for the driver to arm the plan, starts it, shows the insertion
+depth as it goes and ends with a summary. Exit status 0 only when the plan was executed to the
+end without a fault.
 """
 
 from __future__ import annotations
@@ -11,11 +15,16 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from needle_planner.force_model import default_calibration_path
 
 CONFIG = default_calibration_path().parent
+# needle_msgs/DriverStatus states and needle_msgs/TendonCommand modes (as in the .msg files).
+STATE_NAMES = ("IDLE", "ARMED", "EXECUTING", "PAUSED", "DONE", "FAULT")
+IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = range(6)
+SPEED_RANGE = (1e-5, 0.02)  # m/s, the driver's insertion_speed parameter range
 
 
 def _tool(name: str, module: str) -> list[str]:
@@ -26,38 +35,336 @@ def _tool(name: str, module: str) -> list[str]:
     return [sys.executable, "-m", module]
 
 
+def _speed(text: str) -> float:
+    value = float(text)
+    if not SPEED_RANGE[0] <= value <= SPEED_RANGE[1]:
+        raise argparse.ArgumentTypeError(
+            f"must lie in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}] m/s, got {text}"
+        )
+    return value
+
+
+class Demo(Exception):
+    """The demo cannot go on; the message says why."""
+
+
+class Children:
+    """The processes the demo started; `stop_all` stops them (SIGINT, then SIGKILL)."""
+
+    def __init__(self) -> None:
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+
+    def start(self, name: str, args: list[str], env: dict[str, str],
+              log: Path | None = None) -> subprocess.Popen:
+        """Start a process in a session of its own (a Ctrl-C reaches it through `stop_all`
+        only, once); its output goes to `log`, or to this terminal."""
+        out = open(log, "wb") if log else None  # noqa: SIM115 (closed once the child has it)
+        try:
+            proc = subprocess.Popen(args, env=env, stdin=subprocess.DEVNULL, stdout=out,
+                                    stderr=subprocess.STDOUT if out else None,
+                                    start_new_session=True)
+        finally:
+            if out:
+                out.close()
+        self.procs[name] = proc
+        if log:
+            self.logs[name] = log
+        return proc
+
+    def check_running(self, *names: str) -> None:
+        for name in names:
+            code = self.procs[name].poll()
+            if code is not None:
+                raise Demo(f"the {name} exited (code {code})")
+
+    def stop_all(self, timeout: float = 10.0) -> dict[str, int]:
+        """Stop every child still running; return each one's exit code."""
+        running = [p for p in self.procs.values() if p.poll() is None]
+        for proc in running:
+            _signal_group(proc, signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        for proc in running:
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, signal.SIGKILL)
+                proc.wait()
+        return {name: proc.returncode for name, proc in self.procs.items()}
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        log = self.logs.get(name)
+        if log is None or not log.is_file():
+            return ""
+        text = log.read_text(errors="replace").splitlines()[-lines:]
+        return "\n".join(f"  {name}| {line}" for line in text)
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+class ProgressBar:
+    """One line updated in place (carriage return) on a terminal; elsewhere a line at each
+    quarter of the way and at every change of state."""
+
+    WIDTH = 30
+
+    def __init__(self, stream=sys.stdout) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.last_quarter = -1
+        self.last_state: int | None = None
+        self.shown = False
+
+    def show(self, state: int, progress: float, depth: float, total: float | None,
+             segment: int, segments: int | None) -> None:
+        progress = min(max(progress, 0.0), 1.0)
+        filled = int(progress * self.WIDTH)
+        line = (f"insertion [{'#' * filled}{'-' * (self.WIDTH - filled)}] {progress:4.0%}"
+                f"  {depth * 1e3:6.1f}" + (f" / {total * 1e3:.1f}" if total else "") + " mm"
+                + (f"  segment {segment + 1}/{segments}" if segments else "")
+                + f"  {STATE_NAMES[state] if state < len(STATE_NAMES) else state}")
+        if self.tty:
+            self.stream.write("\r" + line.ljust(90))
+        else:
+            quarter = int(progress * 4)
+            if quarter == self.last_quarter and state == self.last_state:
+                return
+            self.last_quarter = quarter
+            self.stream.write(line + "\n")
+        self.last_state = state
+        self.shown = True
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self.shown:
+            self.stream.write("\n")
+            self.stream.flush()
+        self.shown = False
+
+
+class Operator:
+    """The demo's own ROS node: watches the driver and calls its services."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from needle_msgs.msg import DriverStatus, TendonCommand
+        from needle_msgs.msg import Plan as PlanMsg
+        from rclpy.signals import SignalHandlerOptions
+        from std_srvs.srv import Trigger
+
+        from needle_planner.planner_node import LATCHED
+
+        self.rclpy, self.Trigger = rclpy, Trigger
+        # The demo handles SIGINT and SIGTERM itself, so its children are always stopped.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("demo_operator")
+        self.status = None
+        self.plan = None
+        self.fault = ""
+        self.commands = 0
+        self.max_force = 0.0
+        self.node.create_subscription(DriverStatus, "driver_status", self._on_status, 50)
+        self.node.create_subscription(TendonCommand, "tendon_command", self._on_command, 1000)
+        self.node.create_subscription(PlanMsg, "plan", self._on_plan, LATCHED)
+        self.start_client = self.node.create_client(Trigger, "start")
+
+    def _on_status(self, msg) -> None:
+        self.status = msg
+        if msg.state == FAULT and not self.fault:
+            self.fault = msg.fault or f"fault code {msg.fault_code}"
+
+    def _on_command(self, msg) -> None:
+        self.commands += 1
+        self.max_force = max(self.max_force, abs(msg.tendon_force))
+
+    def _on_plan(self, msg) -> None:
+        self.plan = msg
+
+    def spin(self, seconds: float) -> None:
+        self.rclpy.spin_once(self.node, timeout_sec=seconds)
+
+    def spin_until(self, done, seconds: float, children: Children) -> bool:
+        deadline = time.monotonic() + seconds
+        while not done() and time.monotonic() < deadline:
+            children.check_running("planner", "driver")
+            self.spin(0.02)
+        return bool(done())
+
+    def call_start(self, children: Children, timeout: float = 10.0) -> str:
+        if not self.spin_until(self.start_client.service_is_ready, timeout, children):
+            raise Demo(f"the driver's start service did not appear within {timeout} s")
+        future = self.start_client.call_async(self.Trigger.Request())
+        if not self.spin_until(future.done, timeout, children):
+            raise Demo(f"the driver's start service did not answer within {timeout} s")
+        answer = future.result()
+        if not answer.success:
+            raise Demo(f"the driver refused to start: {answer.message}")
+        return answer.message
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def _execute(op: Operator, children: Children, speed: float, console: subprocess.Popen,
+             bar: ProgressBar) -> None:
+    """Wait for the console, then for ARMED; start; follow the driver until DONE or FAULT."""
+    while console.poll() is None:  # spinning meanwhile lets discovery and the plan come in
+        children.check_running("planner", "driver")
+        op.spin(0.05)
+    if console.returncode != 0:
+        raise Demo(f"the console got no executable plan (needle-console exit {console.returncode})")
+    if not op.spin_until(lambda: op.status is not None and op.status.state in (ARMED, FAULT),
+                         15.0, children):
+        state = "no status" if op.status is None else STATE_NAMES[op.status.state]
+        raise Demo(f"the driver did not arm the plan within 15 s ({state})")
+    if op.status.state == FAULT:
+        raise Demo(f"the driver is in FAULT: {op.status.fault}")
+    op.spin_until(lambda: op.plan is not None, 2.0, children)  # for the length and segments
+    print(f"driver armed plan {op.status.plan_id}; start: {op.call_start(children)}", flush=True)
+
+    total = op.plan.metrics.length if op.plan is not None else None
+    segments = len(op.plan.segments) if op.plan is not None else None
+    budget = (total or 0.2) / speed * 1.5 + 10.0
+    deadline = time.monotonic() + budget
+    last = None
+    while time.monotonic() < deadline:
+        children.check_running("planner", "driver")
+        op.spin(0.02)
+        status = op.status
+        if status is not last:
+            last = status
+            bar.show(status.state, status.progress, status.commanded_depth, total,
+                     status.segment_index, segments)
+            if status.state in (DONE, FAULT, IDLE):
+                break
+    bar.close()
+    op.spin_until(lambda: False, 0.2, children)  # the last commands on their way
+    if last is None or last.state not in (DONE, FAULT, IDLE):
+        raise Demo(f"the plan did not finish within {budget:.0f} s")
+
+
+def _count_lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(1 for _ in f)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="needle-demo", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "scenario", nargs="?", default=str(CONFIG / "scenarios" / "both_ways.yaml")
     )
     parser.add_argument("--plot", default="out/demo_plan.png", help="PNG file for the plan")
+    parser.add_argument("--can-log", default="out/demo_can.log",
+                        help="candump log of all CAN traffic; the nodes' logs go beside it")
+    parser.add_argument("--insertion-speed", type=_speed, default=0.01, metavar="M_PER_S",
+                        help="the driver's insertion speed (default 0.01 m/s)")
     args = parser.parse_args(argv)
-    env = dict(os.environ)
+    began = time.monotonic()
+    env = os.environ  # this process's own node uses the same DDS settings as its children
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(CONFIG / "fastdds_loopback.xml"))
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
+    env = dict(env)
+    can_log = Path(args.can_log).resolve()
     Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+    can_log.parent.mkdir(parents=True, exist_ok=True)
+    can_log.unlink(missing_ok=True)  # the summary reports this run's log, not an old one
 
-    params = ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")]
-    print(f"starting the planner node (DDS profile {env['FASTRTPS_DEFAULT_PROFILES_FILE']})")
-    planner = subprocess.Popen(
-        _tool("planner", "needle_planner.planner_node") + params, env=env
-    )
+    def interrupted(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started ignoring it
+    signal.signal(signal.SIGTERM, interrupted)
+    children = Children()
+    op: Operator | None = None
+    bar = ProgressBar()
+    error, code = "", 1
+    print(f"starting the planner and driver nodes (DDS profile "
+          f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
     try:
-        console = subprocess.run(
+        children.start(
+            "planner",
+            _tool("planner", "needle_planner.planner_node")
+            + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")],
+            env, can_log.parent / "demo_planner.log",
+        )
+        children.start(
+            "driver",
+            _tool("driver", "needle_driver.driver_node")
+            + ["--ros-args", "--params-file", str(CONFIG / "driver.yaml"),
+               "-p", f"can_log:={can_log}", "-p", f"insertion_speed:={args.insertion_speed}"],
+            env, can_log.parent / "demo_driver.log",
+        )
+        op = Operator()
+        console = children.start(
+            "console",
             _tool("needle-console", "needle_planner.console")
             + [args.scenario, "--plot", args.plot],
-            env=env,
-            check=False,
+            env,
         )
+        _execute(op, children, args.insertion_speed, console, bar)
+    except Demo as why:
+        error = str(why)
+    except KeyboardInterrupt:
+        error, code = "interrupted", 130
     finally:
-        planner.send_signal(signal.SIGINT)
-        try:
-            planner.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            planner.kill()
-    print("demo finished" if console.returncode == 0 else f"demo failed ({console.returncode})")
-    return console.returncode
+        bar.close()
+        # A second Ctrl-C must not leave the children running: ignore it while they stop.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        exits = children.stop_all()
+        if op is not None:
+            op.close()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    status = op.status if op is not None else None
+    unclean = [f"{name} exit {c}" for name, c in exits.items()
+               if name != "console" and c not in (0, None)]
+    done = status is not None and status.state == DONE and not op.fault
+    sys.stdout.flush()
+    print("\nsummary")
+    if op is not None and op.plan is not None and op.plan.status != op.plan.STATUS_OK:
+        print(f"  plan:              {op.plan.plan_id}, not executable: {op.plan.reason}")
+    elif op is not None and op.plan is not None:
+        segments = len(op.plan.segments)
+        executed = 0 if status is None else min(
+            segments, status.segment_index + (1 if status.state == DONE else 0))
+        print(f"  plan:              {op.plan.plan_id}, {segments} segments, "
+              f"{op.plan.metrics.length * 1e3:.1f} mm")
+        print(f"  segments executed: {executed} of {segments}")
+    if status is not None:
+        print(f"  driver state:      {STATE_NAMES[status.state]}, insertion "
+              f"{status.commanded_depth * 1e3:.1f} mm commanded, "
+              f"{status.measured_depth * 1e3:.1f} mm measured")
+    if op is not None:
+        print(f"  max |force| sent:  {op.max_force:.3f} N ({op.commands} tendon commands)")
+        print(f"  faults:            {op.fault or 'none'}")
+    if can_log.is_file():
+        print(f"  CAN log:           {can_log} ({_count_lines(can_log)} frames)")
+    else:
+        print(f"  CAN log:           {can_log} (not written)")
+    print(f"  node logs:         {', '.join(str(p) for p in children.logs.values())}")
+    print(f"  time:              {time.monotonic() - began:.1f} s")
+    if unclean:
+        error = error or "a node did not shut down cleanly: " + ", ".join(unclean)
+    if not error and not done:
+        error = "the plan was not executed to the end" + (f": {op.fault}" if op.fault else "")
+    if error:
+        print(f"demo failed: {error}", file=sys.stderr)
+        for name in ("driver", "planner"):
+            tail = children.tail(name)
+            if tail and code != 130:
+                print(f"last lines of the {name}'s log:\n{tail}", file=sys.stderr)
+        return code
+    print("demo finished")
+    return 0
 
 
 if __name__ == "__main__":

@@ -70,10 +70,12 @@ class Rig:
         self.drain()
         return [decode(f) for f in self.frames if f.arbitration_id == 0x100]
 
-    def send_status(self, force_offset=0.0, bad_checksum=False, stale=False):
+    def send_status(self, force_offset=0.0, bad_checksum=False, stale=False, depth=None):
+        """A status frame; by default the actuator is exactly where it was commanded."""
         force = self.driver.status.commanded_force + force_offset
         counter = self.counter.value if stale else self.counter.next()
-        frame = self.protocol.status(force, self.driver.status.commanded_depth, 0.0, 1, 0, counter)
+        depth = self.driver.status.commanded_depth if depth is None else depth
+        frame = self.protocol.status(force, depth, 0.0, 1, 0, counter)
         if bad_checksum:
             frame.data[-1] ^= 0xFF
         self.peer.send(frame)
@@ -141,7 +143,7 @@ def test_executed_forces_equal_f_of_k_at_every_depth_in_the_can_log(rig, tmp_pat
                 covered.add(i)
     assert covered == set(range(len(PLAN.segments)))
     final = decode(sent[-1])
-    assert final["Mode"] == MODE_HOLD  # DONE holds the last force at the plan's end
+    assert final["Mode"] == MODE_INSERT  # the last increment is an insertion, then DONE
     assert final["InsertionDepth"] == pytest.approx(start, abs=resolution)
     assert final["TendonForce"] == pytest.approx(bounds[-1][2], abs=0.0006)
     assert all(abs(c["TendonForce"]) <= MODEL.max_force for c in map(decode, sent))
@@ -158,6 +160,78 @@ def test_force_changes_are_rate_limited_with_insertion_held(rig):
         assert abs(b["TendonForce"] - a["TendonForce"]) <= step + 0.0011
         if abs(b["TendonForce"] - a["TendonForce"]) > 0.0011:
             assert b["InsertionDepth"] == a["InsertionDepth"]  # no insertion while ramping
+
+
+def test_done_holds_at_the_end(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.run_until(DONE)
+    before = len(r.commands())
+    r.tick(10)
+    held = r.commands()[before:]
+    assert {c["Mode"] for c in held} == {MODE_HOLD}
+    assert all(c["InsertionDepth"] == pytest.approx(PLAN.metrics.length, abs=1e-5) for c in held)
+
+
+def test_insertion_is_paced_by_the_measured_depth(rig):
+    # The actuator moves at 10 mm/s, the command would go at 50 mm/s: the command waits.
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    measured = 0.0
+    for _ in range(300):
+        commanded = r.driver.status.commanded_depth
+        measured += min(commanded - measured, 0.01 * PERIOD)
+        r.tick(depth=measured)
+        assert r.driver.status.commanded_depth - measured <= CONFIG.max_depth_lead + 1e-5 + \
+            CONFIG.insertion_speed * PERIOD
+    assert r.driver.status.state == EXECUTING
+
+
+def test_done_needs_the_needle_at_the_end(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.run_until(DONE)
+    r2 = rig()
+    r2.driver.load_plan(PLAN, SCENARIO.request)
+    r2.driver.start()
+    for _ in range(5000):  # the needle stops 0.3 mm short of the end: never DONE
+        depth = min(r2.driver.status.commanded_depth, PLAN.metrics.length - 0.0003)
+        r2.tick(depth=depth)
+        if r2.driver.status.state != EXECUTING:
+            break
+    assert r2.driver.status.state == EXECUTING
+    r2.tick(count=3)
+    assert r2.driver.status.state == DONE
+
+
+def test_a_stalled_insertion_is_a_fault(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.tick(40)
+    stuck = r.driver.status.commanded_depth - 0.001  # 1 mm behind, and it stays there
+    limit = math.ceil(CONFIG.depth_stall_time / PERIOD) + 3
+    assert_safe_stop_within(r, limit, lambda: r.tick(depth=stuck))
+    assert "insertion stalled" in r.driver.status.fault
+
+
+def test_a_plan_is_refused_while_the_needle_is_inserted(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.run_until(DONE)
+    r.tick(3)
+    with pytest.raises(PlanRefused, match="inserted"):
+        r.driver.load_plan(PLAN, SCENARIO.request, plan_id=2)
+    r.driver.stop()
+    r.tick(3)
+    with pytest.raises(PlanRefused, match="FAULT|inserted"):
+        r.driver.load_plan(PLAN, SCENARIO.request, plan_id=3)
+    assert not any(c["Mode"] == MODE_INSERT and c["InsertionDepth"] < 0.05
+                   for c in r.commands()[-10:])
 
 
 def test_pause_holds_depth_and_resume_continues(rig):

@@ -1,0 +1,455 @@
+"""The driver node across processes over real DDS: the installed `planner` and `driver`
+executables, and a client (CLIENT below, run with the venv's python) that plays the operator,
+each test on a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
+
+The client runs a list of steps (publish a scenario's waypoints, wait for a driver state or a
+progress, call a Trigger service, spin, mark), records every tendon_command and driver_status it
+receives, and prints one JSON line at the end: the events of the steps (with how many commands
+and statuses had arrived by then), the commands, the statuses and the last plan it saw.
+
+The driver runs on a python-can virtual channel with its simulated actuator (config/driver.yaml)
+and, with `can_log`, writes all CAN traffic as a candump .log, which is decoded here with cantools
+and python-can alone; the checksum is recomputed here, independently of needle_driver.protocol.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import sys
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
+
+from needle_planner.force_model import default_calibration_path, load_calibration
+
+GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
+PLANNER_PARAMS = REPO_ROOT / "config" / "planner.yaml"
+DRIVER_PARAMS = REPO_ROOT / "config" / "driver.yaml"
+DBC = REPO_ROOT / "config" / "needle_can.dbc"
+# The calibration the installed driver loads when calibration_file is empty.
+INSTALLED_CALIBRATION = (
+    INSTALL_PREFIX / "needle_planner" / "share" / "needle_planner" / "config" / "calibration.yaml"
+)
+# Insertion speeds (m/s). The simulated actuator moves at most 0.01 m/s, so the driver runs
+# ahead of it above that (and at DONE holds it wherever it got to): the run to the end goes at
+# TRACKING, about 10 s for the gentle plan (~81 mm); the others only need to be under way.
+TRACKING = 0.01
+FAST = 0.02
+COMMAND_RATE_HZ = 100.0  # config/driver.yaml
+CLIENT_TIMEOUT = 45.0  # s for a whole client run (its steps bound themselves well below this)
+
+# needle_msgs constants, spelled out so the test does not depend on the messages' Python modules.
+IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = range(6)
+MODE_IDLE, MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = range(4)
+
+CLIENT = r'''
+"""Operator stand-in: python client.py STEPS.json"""
+import json, sys, time
+
+import rclpy
+from needle_msgs.msg import DriverStatus, TendonCommand, WaypointList
+from needle_msgs.msg import Plan as PlanMsg
+from std_srvs.srv import Trigger
+
+from needle_planner.plan import plan_to_dict
+from needle_planner.planner_node import LATCHED
+from needle_planner.ros_convert import plan_from_msg, waypoint_list_msg
+from needle_planner.scenario import load_scenario
+
+STATES = {"IDLE": 0, "ARMED": 1, "EXECUTING": 2, "PAUSED": 3, "DONE": 4, "FAULT": 5}
+steps = json.load(open(sys.argv[1]))
+rclpy.init()
+node = rclpy.create_node("test_operator")
+commands, statuses, plans, events = [], [], [], []
+node.create_subscription(TendonCommand, "tendon_command", commands.append, 2000)
+node.create_subscription(DriverStatus, "driver_status", statuses.append, 200)
+node.create_subscription(PlanMsg, "plan", plans.append, LATCHED)
+waypoints_pub = node.create_publisher(WaypointList, "waypoints", LATCHED)
+services = {}
+
+
+def spin_until(done, seconds):
+    deadline = time.monotonic() + seconds
+    while not done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return done()
+
+
+def event(kind, **fields):
+    events.append({"step": kind, "commands": len(commands), "statuses": len(statuses), **fields})
+
+
+def report(code, error=""):
+    print(json.dumps({
+        "error": error,
+        "events": events,
+        "commands": [[c.mode, c.insertion_depth, c.tendon_force, c.segment_index, c.plan_id,
+                      c.counter] for c in commands],
+        "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
+                      s.measured_depth] for s in statuses],
+        "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
+                 if plans else None),
+    }), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    sys.exit(code)
+
+
+for step in steps:
+    timeout = float(step.get("timeout", 15.0))
+    if "publish" in step:
+        msg = waypoint_list_msg(load_scenario(step["publish"]).request)
+        msg.header.frame_id = "world"
+        msg.header.stamp = node.get_clock().now().to_msg()
+        waypoints_pub.publish(msg)
+        event("publish")
+    elif "wait_state" in step:
+        want = STATES[step["wait_state"]]
+        if not spin_until(lambda: statuses and statuses[-1].state == want, timeout):
+            last = statuses[-1].state if statuses else None
+            report(3, f"no {step['wait_state']} within {timeout} s (last state {last})")
+        event("wait_state", state=want)
+    elif "wait_progress" in step:
+        least = float(step["wait_progress"])
+        if not spin_until(lambda: statuses and statuses[-1].progress >= least, timeout):
+            report(3, f"no progress {least} within {timeout} s")
+        event("wait_progress")
+    elif "call" in step:
+        name = step["call"]
+        client = services.setdefault(name, node.create_client(Trigger, name))
+        if not spin_until(client.service_is_ready, timeout):
+            report(3, f"service {name} not available within {timeout} s")
+        future = client.call_async(Trigger.Request())
+        if not spin_until(future.done, timeout):
+            report(3, f"service {name} did not answer within {timeout} s")
+        answer = future.result()
+        event("call", name=name, success=answer.success, message=answer.message)
+    elif "spin" in step:
+        spin_until(lambda: False, float(step["spin"]))
+        event("spin")
+    elif "mark" in step:
+        event("mark", name=step["mark"])
+spin_until(lambda: False, 0.2)  # what is still on its way
+report(0)
+'''
+
+
+# --- helpers -----------------------------------------------------------------------------------
+
+def crc8_sae_j1850(data: bytes) -> int:
+    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, no reflection, final xor 0xFF."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def test_crc_matches_the_catalogued_check_value():
+    assert crc8_sae_j1850(b"123456789") == 0x4B  # the CRC catalogue's check value
+
+
+def driver_args(*extra: str) -> list:
+    return [BIN_DIR / "driver", "--ros-args", "--params-file", DRIVER_PARAMS, *extra]
+
+
+def start_nodes(processes, env, *driver_extra: str, planner: bool = True):
+    started = []
+    if planner:
+        started.append(processes.start(
+            [BIN_DIR / "planner", "--ros-args", "--params-file", PLANNER_PARAMS], env=env,
+            name="planner"))
+    started.append(processes.start(driver_args(*driver_extra), env=env, name="driver"))
+    return started
+
+
+def run_client(processes, env, tmp_path, steps, nodes) -> dict:
+    """Run the client's `steps`; return its report (asserting it ran them all)."""
+    steps_file = tmp_path / "steps.json"
+    steps_file.write_text(json.dumps(steps))
+    script = tmp_path / "client.py"
+    script.write_text(CLIENT)
+    client = processes.start([sys.executable, script, steps_file], env=env, name="client")
+    context = lambda: "\n".join(p.describe() for p in (client, *nodes))  # noqa: E731
+    try:
+        code = client.wait(CLIENT_TIMEOUT)
+    except Exception:
+        client.stop()
+        pytest.fail("the client did not finish\n" + context())
+    lines = [line for line in client.stdout().splitlines() if line.startswith("{")]
+    assert lines, f"client exit {code}, no report\n" + context()
+    report = json.loads(lines[-1])
+    assert code == 0 and not report["error"], f"client: {report['error']}\n" + context()
+    for proc in nodes:
+        assert proc.returncode is None, f"{proc.name} exited\n" + proc.describe()
+    return report
+
+
+def stop_cleanly(proc) -> None:
+    code = proc.stop()
+    assert code == 0, f"{proc.name} did not shut down cleanly on SIGINT\n" + proc.describe()
+    assert "Traceback" not in proc.stderr(), proc.describe()
+
+
+def calls(report) -> dict:
+    return {e["name"]: e for e in report["events"] if e["step"] == "call"}
+
+
+def marks(report) -> dict:
+    return {e["name"]: e for e in report["events"] if e["step"] == "mark"}
+
+
+def read_can_log(path):
+    """Every frame of a candump .log, decoded with the DBC; checksums checked here."""
+    database = cantools.database.load_file(str(DBC))
+    frames = []
+    for msg in can.LogReader(str(path)):
+        message = database.get_message_by_frame_id(msg.arbitration_id)
+        data = bytes(msg.data)
+        assert len(data) == message.length, (message.name, data.hex())
+        expected = crc8_sae_j1850(msg.arbitration_id.to_bytes(2, "little") + data[:-1])
+        assert data[-1] == expected, (
+            f"{message.name} {data.hex()}: checksum 0x{data[-1]:02x}, expected 0x{expected:02x}"
+        )
+        frames.append((message.name, msg.is_rx, message.decode(data, decode_choices=False)))
+    return frames
+
+
+# --- tests -------------------------------------------------------------------------------------
+
+def test_a_plan_is_executed_to_the_end(processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    can_log = tmp_path / "can.log"
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}",
+                        "-p", f"can_log:={can_log}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_state": "DONE", "timeout": 25},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    assert calls(report)["start"]["success"], report["events"]
+    plan = report["plan"]
+    assert plan is not None and plan["status"] == "ok", plan
+    final = report["statuses"][-1]
+    assert final[0] == DONE and final[1] == 1.0, final
+    assert [s for s in report["statuses"] if s[0] == FAULT or s[2] != 0 or s[3]] == []
+    assert final[5] == plan["plan_id"]
+
+    segments = plan["segments"]
+    model = load_calibration(
+        INSTALLED_CALIBRATION if INSTALLED_CALIBRATION.is_file() else default_calibration_path()
+    )
+    signed = [math.copysign(model.tendon_force(abs(s["curvature"])), s["curvature"])
+              if s["curvature"] else 0.0 for s in segments]
+    expected_max = max(abs(f) for f in signed)
+    assert expected_max > 0.5  # the gentle plan bends
+
+    run = [c for c in report["commands"] if c[0] in (MODE_INSERT, MODE_HOLD)]
+    assert run, report["commands"][-5:]
+    assert {c[4] for c in run} == {plan["plan_id"]}
+    assert max(abs(c[2]) for c in report["commands"]) == pytest.approx(expected_max, abs=0.002)
+    depths = [c[1] for c in run]
+    assert all(b >= a for a, b in zip(depths, depths[1:], strict=False)), "insertion went back"
+    assert depths[-1] == pytest.approx(sum(s["length"] for s in segments), abs=1e-9)
+    # The (simulated) actuator got there too, within two command periods of insertion.
+    assert final[6] == pytest.approx(depths[-1], abs=2 * TRACKING / COMMAND_RATE_HZ)
+    # Wherever the needle advances, it is driven with its segment's force (holds for ramps).
+    for previous, command in zip(run, run[1:], strict=False):
+        if command[1] > previous[1]:
+            assert command[2] == pytest.approx(signed[command[3]], abs=1e-9), command
+    assert {c[3] for c in run} == set(range(len(segments)))
+
+    # The CAN log: every frame decodes with the DBC and carries a valid checksum.
+    assert can_log.is_file() and can_log.stat().st_size > 0
+    frames = read_can_log(can_log)
+    sent = [values for name, rx, values in frames if name == "NeedleCommand" and not rx]
+    assert len(sent) >= len(report["commands"])
+    assert any(name == "ActuatorStatus" and rx for name, rx, _ in frames)
+    assert any(name == "DriverHeartbeat" for name, _, _ in frames)
+    counters = [v["AliveCounter"] for v in sent]
+    assert all(a != b for a, b in zip(counters, counters[1:], strict=False)), "stale counter"
+    assert max(abs(v["TendonForce"]) for v in sent) == pytest.approx(expected_max, abs=0.002)
+    assert max(v["InsertionDepth"] for v in sent) == pytest.approx(depths[-1], abs=1e-5)
+
+
+def test_emergency_stop_during_execution(processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    can_log = tmp_path / "can.log"
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}",
+                        "-p", f"can_log:={can_log}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": 0.2, "timeout": 10},
+        {"mark": "estop"},
+        {"call": "emergency_stop"},
+        {"wait_state": "FAULT", "timeout": 5},
+        {"spin": 0.3},
+        {"mark": "before_stop"},
+        {"call": "stop"},
+        {"wait_state": "IDLE", "timeout": 5},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    events = calls(report)
+    assert events["emergency_stop"]["success"], events
+    assert "emergency stop" in events["emergency_stop"]["message"]
+    statuses = report["statuses"]
+    faulted = [s for s in statuses if s[0] == FAULT]
+    assert faulted and all("emergency stop" in s[3] for s in faulted), faulted[:3]
+    assert all(s[2] != 0 for s in faulted)
+    executing_before = statuses[:marks(report)["estop"]["statuses"]]
+    assert executing_before[-1][0] == EXECUTING
+
+    commands = report["commands"][:marks(report)["before_stop"]["commands"]]
+    last = commands[-1]
+    assert last[0] == MODE_SAFE_STOP and last[2] == 0.0, commands[-5:]
+    # From the first safe stop on, the driver repeats it at the depth reached until `stop`.
+    first = next(i for i, c in enumerate(commands) if c[0] == MODE_SAFE_STOP)
+    assert all(c[0] == MODE_SAFE_STOP and c[2] == 0.0 and c[1] == last[1]
+               for c in commands[first:]), commands[first:first + 5]
+    assert commands[first - 1][0] == MODE_INSERT and commands[first - 1][1] == last[1]
+    assert 0.0 < last[1] < 0.08  # stopped part way
+
+    after = report["commands"][marks(report)["before_stop"]["commands"]:]
+    assert after and after[-1][0] == MODE_IDLE and after[-1][2] == 0.0, after[-3:]
+    assert statuses[-1][0] == IDLE and statuses[-1][3] == "" and statuses[-1][2] == 0
+
+    # On the bus: one EmergencyStop frame, from the operator (StopReason 1).
+    frames = read_can_log(can_log)
+    stops = [values for name, rx, values in frames if name == "EmergencyStop"]
+    assert [v["StopReason"] for v in stops] == [1], stops
+
+
+def test_pause_holds_the_depth_and_resume_goes_on(processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": 0.2, "timeout": 10},
+        {"call": "pause"},
+        {"wait_state": "PAUSED", "timeout": 5},
+        {"spin": 0.3},
+        {"mark": "paused"},
+        {"spin": 1.0},
+        {"mark": "resume"},
+        {"call": "resume"},
+        {"wait_state": "DONE", "timeout": 20},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    events = calls(report)
+    assert events["pause"]["success"] and events["resume"]["success"], events
+    commands = report["commands"]
+    paused = commands[marks(report)["paused"]["commands"]:marks(report)["resume"]["commands"]]
+    assert len(paused) > 50, len(paused)  # 1.0 s at 100 Hz
+    assert {c[0] for c in paused} == {MODE_HOLD}, paused[:3]
+    (held,) = {c[1] for c in paused}
+    assert held > 0.0
+    assert all(s[0] == PAUSED for s in report["statuses"][
+        marks(report)["paused"]["statuses"]:marks(report)["resume"]["statuses"]])
+
+    after = commands[marks(report)["resume"]["commands"]:]
+    inserting = [c for c in after if c[0] == MODE_INSERT]
+    assert inserting and max(c[1] for c in inserting) > held + 0.01, after[-3:]
+    assert min(c[1] for c in after) >= held  # resumed from where it stopped
+    assert report["statuses"][-1][0] == DONE and report["statuses"][-1][1] == 1.0
+
+
+def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", "interface:=bogus", "-p", "simulate_actuator:=false",
+                        planner=False)
+    report = run_client(processes, env, tmp_path, [
+        {"wait_state": "FAULT", "timeout": 20},
+        {"call": "start"},
+        {"spin": 0.5},
+    ], nodes)
+    (driver,) = nodes
+    assert driver.returncode is None, driver.describe()
+
+    start = calls(report)["start"]
+    assert start["success"] is False
+    assert "bogus" in start["message"] and "interface" in start["message"], start
+    statuses = report["statuses"]
+    assert statuses and all(s[0] == FAULT for s in statuses), statuses[:3]
+    assert all("bogus" in s[3] for s in statuses), statuses[:3]
+    assert report["commands"] == []  # never a command without a bus
+    stop_cleanly(driver)
+    assert "bogus" in driver.stderr()  # the reason is logged too
+
+
+# --- the demo (needle-demo: planner, driver, console and the demo's own operator node) ----------
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found |= {int(c) for c in (task / "children").read_text().split()}
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+    return "\nState:\tZ" not in status
+
+
+def test_the_demo_drives_a_plan_to_the_end(processes, ros_env, tmp_path):
+    can_log = tmp_path / "out" / "can.log"
+    demo = processes.start(
+        [BIN_DIR / "needle-demo", GENTLE, "--plot", tmp_path / "out" / "plan.png",
+         "--can-log", can_log, "--insertion-speed", str(TRACKING)],
+        env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")), name="demo", cwd=tmp_path)
+    try:
+        code = demo.wait(40)
+    except Exception:
+        pytest.fail("the demo did not finish\n" + demo.describe())
+    out = demo.stdout()
+    assert code == 0, demo.describe()
+    assert "plan 1 from the planner: ok" in out  # the console's table
+    assert (tmp_path / "out" / "plan.png").is_file()
+    assert "insertion [" in out and "DONE" in out  # the progress lines (not a terminal here)
+    summary = out[out.index("\nsummary"):]
+    assert re.search(r"segments executed: (\d+) of \1\n", summary), summary
+    assert "faults:            none" in summary
+    force = float(re.search(r"max \|force\| sent:\s+([\d.]+) N", summary).group(1))
+    assert 0.5 < force <= 10.0
+    (log_line,) = [line for line in summary.splitlines() if "CAN log:" in line]
+    path = Path(log_line.split("CAN log:")[1].split(" (")[0].strip())
+    assert path.is_absolute() and path == can_log and can_log.stat().st_size > 0
+    assert "demo finished" in out
+    assert "Traceback" not in demo.stderr(), demo.describe()
+
+
+def test_the_demo_stops_its_children_on_sigint(processes, ros_env, tmp_path):
+    demo = processes.start(
+        [BIN_DIR / "needle-demo", GENTLE, "--plot", tmp_path / "plan.png",
+         "--can-log", tmp_path / "can.log", "--insertion-speed", str(TRACKING)],
+        env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")), name="demo", cwd=tmp_path)
+    assert demo.wait_for_output("driver armed plan", 30), demo.describe()
+    children = _children(demo.pid)
+    assert len(children) >= 2, children  # the planner and the driver (the console is done)
+    os.kill(demo.pid, signal.SIGINT)  # the demo alone: its children are in sessions of their own
+    assert demo.wait(20) == 130, demo.describe()
+    assert not [pid for pid in children if _alive(pid)], demo.describe()
+    assert "demo failed: interrupted" in demo.stderr()
+    assert "Traceback" not in demo.stderr(), demo.describe()
