@@ -177,6 +177,11 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
         driver.start()
         pending.append((index, t0))
 
+    def retract() -> None:
+        """The needle back at the entry, and a status frame saying so, before the next plan."""
+        simulator.retract()
+        time.sleep(3 * simulator.status_period)
+
     def collect(timeout: float) -> None:
         deadline = time.perf_counter() + timeout
         while pending and time.perf_counter() < deadline:
@@ -197,6 +202,7 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
             faults.append(state.fault)
         if state.state in (IDLE, DONE, FAULT):
             driver.stop()
+            retract()
             arrive()
         collect(0.0)
         time.sleep(0.01)
@@ -207,6 +213,7 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
     # Extra restarts, each at a random phase of the command period, for the latency alone.
     for _ in range(trials):
         driver.stop()
+        retract()
         time.sleep(rng.uniform(0.5, 1.5) * period)
         arrive()
         collect(1.0)

@@ -150,6 +150,12 @@ class ActuatorSimulator:
             self._thread.join(timeout=2.0)
         self.bus.shutdown()
 
+    def retract(self) -> None:
+        """Put the simulated needle back at the entry, as after a manual retraction."""
+        self.force = self.target_force = 0.0
+        self.depth = self.target_depth = 0.0
+        self.twist = self.target_twist = 0.0
+
     def _handle(self, frame: can.Message) -> None:
         ids = self.protocol.ids
         try:
