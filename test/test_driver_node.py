@@ -396,6 +396,35 @@ def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path):
     assert "bogus" in driver.stderr()  # the reason is logged too
 
 
+@pytest.mark.parametrize(
+    "content, named",
+    [
+        (None, "cannot read"),
+        ("a: 0.2\nb: 3.0\nc: 0.0\nforce_range: [0, 10]\nmax_force: 10\n", "source"),
+        ("a: 0.2\nb: 3.0\nc: zero\nforce_range: [0, 10]\nmax_force: 10\nsource: x\n", "c"),
+    ],
+    ids=["missing", "missing-key", "bad-value"],
+)
+def test_bad_calibration_is_a_fault_naming_the_key(processes, ros_env, tmp_path, content, named):
+    calibration = tmp_path / "calibration.yaml"
+    if content is not None:
+        calibration.write_text(content)
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"calibration_file:={calibration}", planner=False)
+    report = run_client(processes, env, tmp_path, [
+        {"wait_state": "FAULT", "timeout": 20},
+        {"call": "start"},
+    ], nodes)
+    (driver,) = nodes
+    assert driver.returncode is None, driver.describe()
+    assert calls(report)["start"]["success"] is False
+    fault = report["statuses"][-1][3]
+    assert str(calibration) in fault and named in fault, fault
+    assert report["commands"] == []
+    stop_cleanly(driver)
+    assert "Traceback" not in driver.stderr()
+
+
 # --- the demo (needle-demo: planner, driver, console and the demo's own operator node) ----------
 
 def _children(pid: int) -> set[int]:
