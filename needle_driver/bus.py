@@ -78,7 +78,8 @@ class TappedBus(can.BusABC):
 
     def shutdown(self) -> None:
         for listener in self.listeners:
-            listener.stop()
+            if hasattr(listener, "stop"):  # a can.Listener (a log); plain callables need none
+                listener.stop()
         super().shutdown()
         self.bus.shutdown()
 

@@ -1,0 +1,113 @@
+"""The simulated actuator's fault injection against the real-time command loop, and bus errors."""
+
+import itertools
+import time
+
+import can
+import pytest
+
+from needle_driver.bus import ActuatorSimulator, BusError, TappedBus, open_bus
+from needle_driver.executor import DONE, EXECUTING, FAULT, CommandLoop, Driver, DriverConfig
+from needle_driver.protocol import MODE_SAFE_STOP
+from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.planner import plan_request
+from needle_planner.scenario import load_scenario
+
+MODEL = load_calibration(default_calibration_path())
+SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "gentle.yaml")
+PLAN = plan_request(SCENARIO.request, MODEL)
+CONFIG = DriverConfig(command_rate_hz=200.0, insertion_speed=0.005)
+_channels = itertools.count()
+
+
+@pytest.fixture
+def running():
+    """A driver executing the gentle plan against the simulator, in real time."""
+    channel = f"test-sim-{next(_channels)}"
+    simulator = ActuatorSimulator(channel).start()
+    sent = []
+    bus = TappedBus(can.Bus(interface="virtual", channel=channel), [sent.append])
+    driver = Driver(bus, MODEL, CONFIG)
+    loop = CommandLoop(driver).start()
+    time.sleep(0.05)
+    driver.load_plan(PLAN, SCENARIO.request)
+    driver.start()
+    deadline = time.monotonic() + 5.0
+    while abs(driver.snapshot().commanded_force) < 1.0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert driver.snapshot().state == EXECUTING
+    yield simulator, bus, driver, sent
+    loop.stop()
+    bus.shutdown()
+    simulator.stop()
+
+
+def wait_for_fault(driver, seconds=2.0):
+    deadline = time.monotonic() + seconds
+    while driver.snapshot().state != FAULT and time.monotonic() < deadline:
+        time.sleep(0.002)
+    return driver.snapshot()
+
+
+@pytest.mark.parametrize(
+    "inject, reason",
+    [
+        (lambda sim, bus: setattr(sim.faults, "drop_status", True), "no valid actuator status"),
+        (lambda sim, bus: setattr(sim.faults, "bad_checksum", True), "bad checksum"),
+        (lambda sim, bus: setattr(sim.faults, "stall_counter", True), "stale alive counter"),
+        (lambda sim, bus: setattr(sim.faults, "force_offset", 3.0), "measured force"),
+        (lambda sim, bus: setattr(bus, "refuse", True), "send failed"),
+    ],
+    ids=["dropped-status", "bad-checksum", "stalled-counter", "force-off", "refused-sends"],
+)
+def test_every_injected_fault_ends_in_fault_with_zero_force(running, inject, reason):
+    simulator, bus, driver, sent = running
+    inject(simulator, bus)
+    status = wait_for_fault(driver)
+    assert status.state == FAULT and reason in status.fault
+    bus.refuse = False
+    time.sleep(3 / CONFIG.command_rate_hz)
+    last = driver.protocol.decode_command([f for f in sent if f.arbitration_id == 0x100][-1])
+    assert last.mode == MODE_SAFE_STOP and last.tendon_force == 0.0
+    time.sleep(0.2)
+    assert abs(simulator.force) < 0.01  # the actuator let go of the tendon
+
+
+def test_the_simulator_lets_go_when_commands_stop(running):
+    simulator, bus, driver, _ = running
+    bus.refuse = True  # the driver goes silent on the bus
+    time.sleep(simulator.command_timeout + 0.1)
+    assert simulator.stopped and simulator.force == 0.0
+
+
+def test_a_plan_runs_to_done_on_the_simulator():
+    channel = f"test-sim-{next(_channels)}"
+    simulator = ActuatorSimulator(channel).start()
+    bus = TappedBus(can.Bus(interface="virtual", channel=channel))
+    driver = Driver(bus, MODEL, DriverConfig(command_rate_hz=200.0, insertion_speed=0.02))
+    loop = CommandLoop(driver).start()
+    try:
+        time.sleep(0.05)
+        driver.load_plan(PLAN, SCENARIO.request)
+        driver.start()
+        deadline = time.monotonic() + 30.0
+        while driver.snapshot().state not in (DONE, FAULT) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        status = driver.snapshot()
+        assert status.state == DONE, status.fault
+        # The simulator moves at 10 mm/s, slower than commanded: the driver waited for it.
+        assert simulator.depth == pytest.approx(PLAN.metrics.length, abs=CONFIG.depth_tolerance)
+    finally:
+        loop.stop()
+        bus.shutdown()
+        simulator.stop()
+
+
+@pytest.mark.parametrize(
+    "interface, channel, named",
+    [("bogus", "can0", "'bogus' is not a python-can interface"),
+     ("socketcan", "nocan7", "'socketcan' channel 'nocan7'")],
+)
+def test_unknown_interfaces_and_channels_are_named_errors(interface, channel, named):
+    with pytest.raises(BusError, match=named):
+        open_bus(interface, channel)
