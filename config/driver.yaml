@@ -1,10 +1,11 @@
 # Parameters of the driver node (ros2 run needle_planner driver --ros-args --params-file ...).
-# On the robot: interface socketcan, channel can0, simulate_actuator false.
+# On the robot change one line: interface: socketcan (channel can0; the simulator only runs on
+# the virtual interface).
 driver:
   ros__parameters:
     interface: virtual            # python-can interface: socketcan on hardware
-    channel: needle0              # CAN channel (can0 on hardware)
-    simulate_actuator: true       # run the simulated actuator on the virtual channel
+    channel: can0                 # CAN channel
+    simulate_actuator: true       # simulate the actuator when the interface is virtual
     calibration_file: ""          # empty: the bundled config/calibration.yaml (example values)
     dbc_file: ""                  # empty: the bundled config/needle_can.dbc
     can_log: ""                   # e.g. out/can.log (candump format) or out/can.asc

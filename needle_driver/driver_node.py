@@ -56,10 +56,11 @@ class DriverNode(Node):
         self.declare_parameter("interface", "virtual", ParameterDescriptor(
             description="python-can interface: socketcan on hardware, virtual for simulation",
             read_only=True))
-        self.declare_parameter("channel", "needle0", ParameterDescriptor(
+        self.declare_parameter("channel", "can0", ParameterDescriptor(
             description="CAN channel, e.g. can0", read_only=True))
         self.declare_parameter("simulate_actuator", True, ParameterDescriptor(
-            description="Run the actuator simulator on the (virtual) channel", read_only=True))
+            description="Run the actuator simulator when the interface is virtual (ignored on a "
+            "real bus)", read_only=True))
         self.declare_parameter("calibration_file", "", ParameterDescriptor(
             description="Calibration YAML; empty: bundled file", read_only=True))
         self.declare_parameter("dbc_file", "", ParameterDescriptor(
@@ -106,9 +107,7 @@ class DriverNode(Node):
             bad_frame_limit=value("bad_frame_limit").value,
         )
         interface, channel = value("interface").value, value("channel").value
-        if value("simulate_actuator").value:
-            if interface != "virtual":
-                raise BusError(f"simulate_actuator needs interface 'virtual', not {interface!r}")
+        if value("simulate_actuator").value and interface == "virtual":
             self.simulator = ActuatorSimulator(channel, protocol).start()
         listeners = [open_can_log(value("can_log").value)] if value("can_log").value else []
         bus = TappedBus(open_bus(interface, channel), listeners, channel)

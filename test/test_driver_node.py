@@ -373,10 +373,18 @@ def test_pause_holds_the_depth_and_resume_goes_on(processes, ros_env, tmp_path):
     assert report["statuses"][-1][0] == DONE and report["statuses"][-1][1] == 1.0
 
 
-def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path):
+@pytest.mark.parametrize(
+    "arguments, named",
+    [
+        (["-p", "interface:=bogus", "-p", "simulate_actuator:=false"], "bogus"),
+        # The one change for the robot, on a machine without a CAN interface: a clear fault.
+        (["-p", "interface:=socketcan"], "socketcan"),
+    ],
+    ids=["bogus", "socketcan-without-can0"],
+)
+def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path, arguments, named):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
-    nodes = start_nodes(processes, env, "-p", "interface:=bogus", "-p", "simulate_actuator:=false",
-                        planner=False)
+    nodes = start_nodes(processes, env, *arguments, planner=False)
     report = run_client(processes, env, tmp_path, [
         {"wait_state": "FAULT", "timeout": 20},
         {"call": "start"},
@@ -387,13 +395,14 @@ def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path):
 
     start = calls(report)["start"]
     assert start["success"] is False
-    assert "bogus" in start["message"] and "interface" in start["message"], start
+    assert named in start["message"] and "interface" in start["message"], start
     statuses = report["statuses"]
     assert statuses and all(s[0] == FAULT for s in statuses), statuses[:3]
-    assert all("bogus" in s[3] for s in statuses), statuses[:3]
+    assert all(named in s[3] for s in statuses), statuses[:3]
     assert report["commands"] == []  # never a command without a bus
     stop_cleanly(driver)
-    assert "bogus" in driver.stderr()  # the reason is logged too
+    assert named in driver.stderr()  # the reason is logged too
+    assert "Traceback" not in driver.stderr()
 
 
 @pytest.mark.parametrize(
