@@ -24,6 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from needle_planner.cost import CostWeights
 from needle_planner.force_model import CalibrationError, default_calibration_path, load_calibration
 from needle_planner.geometry import sample_segment
+from needle_planner.obstacles import convex_hull
 from needle_planner.plan import STATUS_INVALID_INPUT, InputError, Plan, failed
 from needle_planner.planner import plan_request
 from needle_planner.ros_convert import plan_msg, point_msg, pose_msg, request_from_msg
@@ -169,6 +170,14 @@ class PlannerNode(Node):
         waypoints.points = [p for p in msg.points if all(map(math.isfinite, (p.x, p.y, p.z)))]
         waypoints.pose.orientation.w = 1.0
         markers.markers.append(waypoints)
+        for j, obstacle in enumerate(self.obstacles.obstacles):
+            outline = Marker(header=header, ns="obstacles", id=j, type=Marker.LINE_STRIP)
+            outline.scale.x = 0.0003
+            outline.pose.orientation.w = 1.0
+            outline.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0)
+            hull = convex_hull(sorted({(v.x, v.y) for v in obstacle.vertices}))
+            outline.points = [point_msg((x, y, 0.0)) for x, y in hull + hull[:1]]
+            markers.markers.append(outline)
         limit = plan.metrics.max_curvature
         for i, segment in enumerate(plan.segments):
             line = Marker(header=header, ns="segments", id=i, type=Marker.LINE_STRIP)

@@ -10,8 +10,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.patches import Polygon  # noqa: E402
 
 from needle_planner.geometry import sample_segment  # noqa: E402
+from needle_planner.obstacles import Obstacle, convex_hull, offset_corners  # noqa: E402
 from needle_planner.plan import Plan, PlanRequest  # noqa: E402
 
 SAMPLE_STEP = 0.0002  # m between drawn points
@@ -43,6 +45,14 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
             collection.set_clim(-limit, limit)
             axis.add_collection(collection)
             figure.colorbar(collection, ax=axis, label="curvature (1/m)")
+        for j, vertices in enumerate(request.obstacles):
+            hull = convex_hull(sorted({(v[0] * 1e3, v[1] * 1e3) for v in vertices}))
+            axis.add_patch(Polygon(hull, closed=True, facecolor="0.55", edgecolor="0.25",
+                                   alpha=0.8, label="obstacles" if j == 0 else None))
+            if request.margin > 0.0:
+                ring = convex_hull(offset_corners(Obstacle(tuple(hull)), request.margin * 1e3))
+                axis.add_patch(Polygon(ring, closed=True, fill=False, edgecolor="0.4",
+                                       linestyle=":", linewidth=0.8))
         (ex, ey, _), (dx, dy, _) = request.entry_position, request.entry_direction
         norm = math.hypot(dx, dy) or 1.0
         axis.annotate(
@@ -59,6 +69,8 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
             axis.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
         subtitle = (
             f"{plan.metrics.length * 1e3:.1f} mm, {plan.metrics.curvature_changes} changes"
+            + (f", clearance {plan.metrics.min_clearance * 1e3:.2f} mm"
+               if plan.metrics.min_clearance is not None else "")
             if plan.ok
             else f"{plan.status}: {plan.reason}"
         )

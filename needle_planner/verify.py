@@ -8,7 +8,8 @@ segment from the formula of ARCHITECTURE.md with 3D rotation matrices and checks
 - position and tangent continuity at every joint, orientations consistent with the twists;
 - every waypoint passed, in order, and the plan ends at the last one;
 - every |curvature| within the needle's bound and the calibrated range;
-- in 2D: every segment in the xy plane with zero twist.
+- in 2D: every segment in the xy plane with zero twist, and at least the margin from every
+  obstacle (exact distance between each line or arc and each obstacle's convex hull).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import math
 
 from needle_planner.geometry import (
     Matrix,
+    Pose2D,
     matmul,
     quaternion_to_matrix,
     rot_x,
@@ -24,6 +26,7 @@ from needle_planner.geometry import (
     segment_end,
     segment_point,
 )
+from needle_planner.obstacles import Obstacle, convex_hull, piece_distance
 from needle_planner.plan import CurvatureBounds, PlanRequest, Segment
 
 POSITION_TOLERANCE = 1e-7  # m
@@ -127,6 +130,9 @@ def verify_plan(
         if angle > ANGLE_TOLERANCE:
             problems.append(f"joint {i}: orientation differs by {angle:.3g} rad from the twist")
 
+    if request.dimensions == 2 and request.obstacles and not problems:
+        problems += _clearance_problems(segments, request)
+
     index, s_from = 0, 0.0
     for j, waypoint in enumerate(request.waypoints):
         while index < len(segments):
@@ -142,4 +148,24 @@ def verify_plan(
         end_position, _ = segment_end(segments[-1])
         if math.dist(end_position, request.waypoints[-1]) > POSITION_TOLERANCE:
             problems.append("the plan does not end at the last waypoint")
+    return problems
+
+
+def _clearance_problems(segments, request: PlanRequest) -> list[str]:
+    hulls = [
+        Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
+        for vertices in request.obstacles
+    ]
+    problems = []
+    for i, seg in enumerate(segments):
+        x, y, z, w = seg.orientation
+        start = Pose2D(seg.position[0], seg.position[1], 2.0 * math.atan2(z, w))
+        for j, hull in enumerate(hulls):
+            distance = piece_distance(hull, start, seg.curvature, seg.length)
+            if distance <= 0.0 or distance < request.margin * (1.0 - 1e-9):
+                problems.append(
+                    f"segment {i}: {distance * 1e3:.4f} mm from obstacles[{j}], inside the "
+                    f"margin of {request.margin * 1e3:.4f} mm" if distance > 0.0 else
+                    f"segment {i}: collides with obstacles[{j}]"
+                )
     return problems

@@ -115,7 +115,10 @@ def test_json_prints_one_line_per_scenario_with_the_documented_keys():
         assert all(s["start"]["position"][2] == 0.0 for s in obj["segments"])  # 2D: z = 0
         assert all(s["twist"] == 0.0 for s in obj["segments"])
         metrics = obj["metrics"]
-        assert metrics["min_clearance"] is None
+        if "obstacles" in obj["scenario"]:
+            assert metrics["min_clearance"] >= 0.001  # the scenario's margin
+        else:
+            assert metrics["min_clearance"] is None
         assert metrics["twists"] == 0
         assert isinstance(metrics["curvature_changes"], int)
         assert metrics["length"] == pytest.approx(sum(s["length"] for s in obj["segments"]))

@@ -278,16 +278,17 @@ def test_plan_path_and_markers_are_published(processes, ros_env, tmp_path):
     assert waypoints["points"] == len(gentle_request().waypoints)
 
 
-def test_replan_on_obstacles_echoes_the_request_header(processes, ros_env, tmp_path):
-    obstacle = [[0.030, 0.030], [0.032, 0.040], [0.025, 0.038]]  # well away from the path
+def test_obstacles_arriving_after_the_waypoints_trigger_a_replan_around_them(
+    processes, ros_env, tmp_path
+):
+    obstacle = [[0.069, 0.0088], [0.071, 0.0088], [0.070, 0.0101]]  # across the gentle path
     first, replan = run_planner_session(
         processes, ros_env, tmp_path, [{"scenario": str(GENTLE)}, {"obstacles": [obstacle]}]
     )[0]
     assert first["status"] == "ok", first["reason"]
     assert replan["plan_id"] == first["plan_id"] + 1
-    # This planner version refuses obstacles, naming them.
-    assert replan["status"] in ("ok", "invalid_input")
-    if replan["status"] == "invalid_input":
-        assert "obstacles" in replan["reason"]
+    assert replan["status"] == "ok", replan["reason"]
+    assert replan["metrics"]["min_clearance"] > 0.0  # it goes around, not through
+    assert replan["segments"] != first["segments"]
     assert replan["frame_id"] == first["frame_id"]
     assert replan["stamp"] == first["stamp"] == [1000, 12345]

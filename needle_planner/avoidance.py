@@ -1,0 +1,170 @@
+"""Routing around convex obstacles (seed II.G, done properly): visibility graph + A*.
+
+The graph's nodes are the corners of every obstacle's offset polygon (`offset_corners`, at least
+the margin away), the leg's start and its goal; an edge is a straight segment that keeps the
+margin from every obstacle, tested exactly. A* (Euclidean heuristic) finds the cheapest corner
+route for the seed's cost, length plus a penalty per corner (each is a curvature change or two);
+Yen's algorithm yields the next-best routes in order, so when the curved path through one route
+collides the planner tries the next instead of giving up. Edges are tested lazily and cached,
+and every step is polynomial in the number of obstacles (the seed's permutations are factorial).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+from needle_planner.cost import CostWeights
+from needle_planner.geometry import Pose2D
+from needle_planner.obstacles import (
+    Obstacle,
+    Point,
+    offset_corners,
+    piece_distance,
+    point_distance,
+    segment_distance,
+)
+
+# Corners sit this much further out than the margin (relative), so that straight edges between
+# them keep the margin despite rounding.
+CORNER_SLACK = 1e-6
+
+
+def keeps_margin(distance: float, margin: float) -> bool:
+    """A path keeps the margin when it is at least `margin` away and never touches (m)."""
+    return distance > 0.0 and distance >= margin
+
+
+@dataclass
+class ObstacleField:
+    """The obstacles of a request with the required margin (m), and cached visibility."""
+
+    obstacles: list[Obstacle]
+    margin: float
+    _boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
+    _visible: dict[tuple[Point, Point], bool] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        m = self.margin
+        self._boxes = [
+            (x0 - m, y0 - m, x1 + m, y1 + m)
+            for x0, y0, x1, y1 in (o.bounding_box() for o in self.obstacles)
+        ]
+
+    def _near(self, x0: float, y0: float, x1: float, y1: float) -> Iterator[int]:
+        for i, (bx0, by0, bx1, by1) in enumerate(self._boxes):
+            if x0 <= bx1 and bx0 <= x1 and y0 <= by1 and by0 <= y1:
+                yield i
+
+    def visible(self, a: Point, b: Point) -> bool:
+        """True when the segment a-b keeps the margin from every obstacle."""
+        key = (a, b) if a <= b else (b, a)
+        if key not in self._visible:
+            box = (min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1]))
+            self._visible[key] = all(
+                keeps_margin(segment_distance(self.obstacles[i], a, b), self.margin)
+                for i in self._near(*box)
+            )
+        return self._visible[key]
+
+    def free(self, p: Point) -> bool:
+        return all(keeps_margin(point_distance(o, p), self.margin) for o in self.obstacles)
+
+    def clearance(self, start: Pose2D, pieces: list[tuple[float, float]]) -> tuple[float, int]:
+        """(smallest distance m, obstacle index) of consecutive pieces from `start`."""
+        best, which = math.inf, -1
+        pose = start
+        for curvature, length in pieces:
+            end = pose.advance(curvature, length)
+            # A piece stays within its chord's box grown by the sagitta bound length / 2.
+            grow = length / 2.0 if curvature else 0.0
+            box = (min(pose.x, end.x) - grow, min(pose.y, end.y) - grow,
+                   max(pose.x, end.x) + grow, max(pose.y, end.y) + grow)
+            for i in self._near(*box):
+                distance = piece_distance(self.obstacles[i], pose, curvature, length)
+                if distance < best:
+                    best, which = distance, i
+            pose = end
+        return best, which
+
+
+def _route_cost(points: list[Point], weights: CostWeights) -> float:
+    length = sum(math.dist(a, b) for a, b in zip(points, points[1:], strict=False))
+    return weights.insertion_force * length + 2.0 * weights.curvature_change * (len(points) - 2)
+
+
+class VisibilityGraph:
+    """Corner nodes of all obstacles around a leg from `start` to `goal`."""
+
+    def __init__(self, obstacle_field: ObstacleField, start: Point, goal: Point,
+                 extra: float = 0.0) -> None:
+        self.field = obstacle_field
+        reach = obstacle_field.margin * (1.0 + CORNER_SLACK) + CORNER_SLACK * 1e-3 + extra
+        corners = [c for o in obstacle_field.obstacles for c in offset_corners(o, reach)]
+        self.nodes: list[Point] = [start, goal] + [c for c in corners if obstacle_field.free(c)]
+
+    def shortest(
+        self, weights: CostWeights, banned_edges: set[tuple[int, int]], banned_nodes: set[int],
+        source: int = 0, prefix_cost: float = 0.0,
+    ) -> list[int] | None:
+        """A* from `source` to node 1 (the goal) for the route cost; None when unreachable."""
+        nodes, goal = self.nodes, self.nodes[1]
+        corner_cost = 2.0 * weights.curvature_change
+        force = weights.insertion_force
+
+        def heuristic(i: int) -> float:
+            return force * math.dist(nodes[i], goal)
+
+        best = {source: prefix_cost}
+        parent: dict[int, int] = {}
+        queue = [(prefix_cost + heuristic(source), prefix_cost, source)]
+        while queue:
+            _, cost, u = heapq.heappop(queue)
+            if u == 1:
+                path = [u]
+                while path[-1] != source:
+                    path.append(parent[path[-1]])
+                return path[::-1]
+            if cost > best.get(u, math.inf):
+                continue
+            for v in range(len(nodes)):
+                if v == u or v in banned_nodes or (u, v) in banned_edges or v == source:
+                    continue
+                step = force * math.dist(nodes[u], nodes[v]) + (corner_cost if v != 1 else 0.0)
+                total = cost + step
+                if total < best.get(v, math.inf) and self.field.visible(nodes[u], nodes[v]):
+                    best[v] = total
+                    parent[v] = u
+                    heapq.heappush(queue, (total + heuristic(v), total, v))
+        return None
+
+    def routes(self, weights: CostWeights, count: int) -> Iterator[list[Point]]:
+        """Up to `count` loopless corner routes from start to goal, cheapest first (Yen)."""
+        first = self.shortest(weights, set(), set())
+        if first is None:
+            return
+        found = [first]
+        candidates: list[tuple[float, list[int]]] = []
+        yield [self.nodes[i] for i in first]
+        while len(found) < count:
+            last = found[-1]
+            for j in range(len(last) - 1):
+                root = last[: j + 1]
+                banned_edges = {
+                    (p[j], p[j + 1]) for p in found if len(p) > j + 1 and p[: j + 1] == root
+                }
+                banned_nodes = set(root[:-1])
+                root_cost = _route_cost([self.nodes[i] for i in root], weights)
+                spur = self.shortest(weights, banned_edges, banned_nodes, root[-1], root_cost)
+                if spur is not None:
+                    path = root[:-1] + spur
+                    if path not in found and all(path != c for _, c in candidates):
+                        cost = _route_cost([self.nodes[i] for i in path], weights)
+                        heapq.heappush(candidates, (cost, path))
+            if not candidates:
+                return
+            _, path = heapq.heappop(candidates)
+            found.append(path)
+            yield [self.nodes[i] for i in path]

@@ -1,0 +1,220 @@
+"""Convex obstacles in the plane: hulls, exact distances to lines and arcs, offset corners.
+
+An obstacle is the convex hull of its vertices. Clearance is the exact Euclidean distance
+between a path piece (line segment or circular arc) and the hull, no sampling: the margin
+inflates an obstacle to its true offset (the hull grown by a disk of radius margin, with
+rounded corners), and a piece keeps the margin exactly when its distance is >= margin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from needle_planner.geometry import TAU, Pose2D
+
+Point = tuple[float, float]
+
+
+def convex_hull(points: list[Point]) -> list[Point]:
+    """The convex hull, counter-clockwise, without collinear or repeated points (monotone chain).
+
+    One point or two give a degenerate hull of that many points.
+    """
+    unique = sorted(set(points))
+    if len(unique) <= 2:
+        return unique
+
+    def cross(o: Point, a: Point, b: Point) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[Point] = []
+    for p in unique:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0.0:
+            lower.pop()
+        lower.append(p)
+    upper: list[Point] = []
+    for p in reversed(unique):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0.0:
+            upper.pop()
+        upper.append(p)
+    hull = lower[:-1] + upper[:-1]
+    return hull if len(hull) >= 2 else unique[:1] + unique[-1:]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A convex obstacle: hull vertices counter-clockwise (m), 1 to n points."""
+
+    vertices: tuple[Point, ...]
+
+    @property
+    def edges(self) -> list[tuple[Point, Point]]:
+        v = self.vertices
+        if len(v) == 1:
+            return [(v[0], v[0])]
+        if len(v) == 2:
+            return [(v[0], v[1])]
+        return [(v[i], v[(i + 1) % len(v)]) for i in range(len(v))]
+
+    def contains(self, p: Point) -> bool:
+        """True when p lies inside or on the hull (never for a degenerate hull)."""
+        v = self.vertices
+        if len(v) < 3:
+            return False
+        for a, b in self.edges:
+            if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) < 0.0:
+                return False
+        return True
+
+    def bounding_box(self) -> tuple[float, float, float, float]:
+        xs = [p[0] for p in self.vertices]
+        ys = [p[1] for p in self.vertices]
+        return min(xs), min(ys), max(xs), max(ys)
+
+
+def point_segment_distance(p: Point, a: Point, b: Point) -> float:
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    length2 = dx * dx + dy * dy
+    t = 0.0 if length2 == 0.0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy)
+                                               / length2))
+    return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
+
+
+def _segments_cross(a: Point, b: Point, c: Point, d: Point) -> bool:
+    def orient(p: Point, q: Point, r: Point) -> float:
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    d1, d2 = orient(c, d, a), orient(c, d, b)
+    d3, d4 = orient(a, b, c), orient(a, b, d)
+    return ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and d1 * d2 < 0 and d3 * d4 < 0
+
+
+def segment_segment_distance(a: Point, b: Point, c: Point, d: Point) -> float:
+    if _segments_cross(a, b, c, d):
+        return 0.0
+    return min(point_segment_distance(a, c, d), point_segment_distance(b, c, d),
+               point_segment_distance(c, a, b), point_segment_distance(d, a, b))
+
+
+def point_distance(obstacle: Obstacle, p: Point) -> float:
+    """Distance (m) from a point to the obstacle, 0 inside."""
+    if obstacle.contains(p):
+        return 0.0
+    return min(point_segment_distance(p, a, b) for a, b in obstacle.edges)
+
+
+def segment_distance(obstacle: Obstacle, a: Point, b: Point) -> float:
+    """Exact distance (m) between the segment a-b and the obstacle, 0 when they meet."""
+    if obstacle.contains(a) or obstacle.contains(b):
+        return 0.0
+    return min(segment_segment_distance(a, b, c, d) for c, d in obstacle.edges)
+
+
+@dataclass(frozen=True)
+class _Circle:
+    cx: float
+    cy: float
+    r: float
+    start_angle: float  # angle of the arc's start seen from the centre (rad)
+    sweep: float  # signed sweep angle (rad), |sweep| <= 2 pi
+
+    def on_arc(self, angle: float) -> bool:
+        if self.sweep >= 0.0:
+            return (angle - self.start_angle) % TAU <= self.sweep
+        return (self.start_angle - angle) % TAU <= -self.sweep
+
+    def point(self, angle: float) -> Point:
+        return (self.cx + self.r * math.cos(angle), self.cy + self.r * math.sin(angle))
+
+
+def _circle(start: Pose2D, curvature: float, length: float) -> _Circle:
+    r = 1.0 / curvature  # signed: centre to the left for positive curvature
+    cx = start.x - r * math.sin(start.heading)
+    cy = start.y + r * math.cos(start.heading)
+    start_angle = math.atan2(start.y - cy, start.x - cx)
+    return _Circle(cx, cy, abs(r), start_angle, curvature * length)
+
+
+def _arc_point_distance(circle: _Circle, p: Point) -> float:
+    angle = math.atan2(p[1] - circle.cy, p[0] - circle.cx)
+    ends = [circle.point(circle.start_angle), circle.point(circle.start_angle + circle.sweep)]
+    best = min(math.dist(p, e) for e in ends)
+    if circle.on_arc(angle):
+        best = min(best, abs(math.hypot(p[0] - circle.cx, p[1] - circle.cy) - circle.r))
+    return best
+
+
+def _arc_segment_distance(circle: _Circle, a: Point, b: Point) -> float:
+    """Exact distance between an arc and a segment: 0 where they meet, else the least of
+    endpoint-to-other distances and the circle's closest approach to the segment's line."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    length2 = dx * dx + dy * dy
+    ends = [circle.point(circle.start_angle), circle.point(circle.start_angle + circle.sweep)]
+    candidates = [point_segment_distance(e, a, b) for e in ends]
+    candidates += [_arc_point_distance(circle, a), _arc_point_distance(circle, b)]
+    if length2 > 0.0:
+        # Foot of the perpendicular from the centre onto the line a-b.
+        t = ((circle.cx - a[0]) * dx + (circle.cy - a[1]) * dy) / length2
+        fx, fy = a[0] + t * dx, a[1] + t * dy
+        h = math.hypot(circle.cx - fx, circle.cy - fy)
+        length = math.sqrt(length2)
+        if h <= circle.r:
+            # The line meets the circle at foot +- half-chord along the line.
+            half = math.sqrt(circle.r * circle.r - h * h) / length
+            for s in (t - half, t + half):
+                if 0.0 <= s <= 1.0:
+                    x, y = a[0] + s * dx, a[1] + s * dy
+                    if circle.on_arc(math.atan2(y - circle.cy, x - circle.cx)):
+                        return 0.0
+        elif 0.0 <= t <= 1.0 and h > 0.0:
+            angle = math.atan2(fy - circle.cy, fx - circle.cx)
+            if circle.on_arc(angle):
+                candidates.append(h - circle.r)
+    return min(candidates)
+
+
+def piece_distance(obstacle: Obstacle, start: Pose2D, curvature: float, length: float) -> float:
+    """Exact distance (m) between a path piece (line or arc) and the obstacle, 0 when they meet."""
+    end = start.advance(curvature, length)
+    if curvature == 0.0:
+        return segment_distance(obstacle, (start.x, start.y), (end.x, end.y))
+    if obstacle.contains((start.x, start.y)) or obstacle.contains((end.x, end.y)):
+        return 0.0
+    circle = _circle(start, curvature, length)
+    return min(_arc_segment_distance(circle, c, d) for c, d in obstacle.edges)
+
+
+def offset_corners(obstacle: Obstacle, margin: float) -> list[Point]:
+    """Corners of a polygon that encloses the obstacle's margin offset, each at least `margin`
+    from the obstacle: a corner turning by more than 45 degrees is circumscribed with several.
+
+    These are the visibility graph's nodes: a path through them can round the obstacle.
+    """
+    v = obstacle.vertices
+    n = len(v)
+    if n == 1:
+        directions = [i * TAU / 8 for i in range(8)]
+        reach = margin / math.cos(math.pi / 8)
+        return [(v[0][0] + reach * math.cos(a), v[0][1] + reach * math.sin(a)) for a in directions]
+    corners: list[Point] = []
+    for i in range(n):
+        p = v[i]
+        if n == 2:
+            prev_edge = (v[i][0] - v[1 - i][0], v[i][1] - v[1 - i][1])
+            out_in = math.atan2(prev_edge[1], prev_edge[0]) - math.pi / 2
+            turn = math.pi
+        else:
+            a, b = v[i - 1], v[(i + 1) % n]
+            prev_edge = (p[0] - a[0], p[1] - a[1])
+            next_edge = (b[0] - p[0], b[1] - p[1])
+            out_in = math.atan2(prev_edge[1], prev_edge[0]) - math.pi / 2  # outward normal
+            turn = (math.atan2(next_edge[1], next_edge[0])
+                    - math.atan2(prev_edge[1], prev_edge[0])) % TAU
+        pieces = max(1, math.ceil(turn / (math.pi / 4)))
+        step = turn / pieces
+        reach = margin / math.cos(step / 2)
+        for j in range(pieces):
+            angle = out_in + step * (j + 0.5)
+            corners.append((p[0] + reach * math.cos(angle), p[1] + reach * math.sin(angle)))
+    return corners

@@ -1,0 +1,165 @@
+"""Routing around obstacles: A* and Yen against brute force, margins kept, bad input named."""
+
+import math
+from dataclasses import replace
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from needle_planner.avoidance import ObstacleField, VisibilityGraph, _route_cost
+from needle_planner.cost import CostWeights
+from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.geometry import sample_segment
+from needle_planner.obstacles import Obstacle, convex_hull, point_distance, segment_distance
+from needle_planner.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, PlanRequest
+from needle_planner.planner import curvature_bounds, plan_request
+from needle_planner.scenario import load_scenario
+from needle_planner.verify import verify_plan
+
+MODEL = load_calibration(default_calibration_path())
+WEIGHTS = CostWeights()
+OBSTACLES = load_scenario(default_calibration_path().parent / "scenarios" / "obstacles.yaml")
+
+box = st.tuples(st.floats(0.0, 0.04), st.floats(-0.01, 0.01))
+
+
+def square(cx, cy, half):
+    return Obstacle(tuple(convex_hull([(cx - half, cy - half), (cx + half, cy - half),
+                                       (cx + half, cy + half), (cx - half, cy + half)])))
+
+
+def brute_force_costs(graph: VisibilityGraph) -> list[float]:
+    """Every loopless route from node 0 to node 1 over visible edges, cost sorted."""
+    costs, nodes = [], graph.nodes
+
+    def walk(path):
+        if path[-1] == 1:
+            costs.append(_route_cost([nodes[i] for i in path], WEIGHTS))
+            return
+        for v in range(len(nodes)):
+            if v not in path and graph.field.visible(nodes[path[-1]], nodes[v]):
+                walk(path + [v])
+
+    walk([0])
+    return sorted(costs)
+
+
+@given(st.lists(st.tuples(box, st.floats(0.001, 0.004)), min_size=1, max_size=3))
+@settings(max_examples=40, deadline=None)
+def test_a_star_and_yen_match_brute_force_on_small_graphs(squares):
+    field = ObstacleField([square(x, y, h) for (x, y), h in squares], margin=0.0005)
+    start, goal = (-0.01, 0.0), (0.05, 0.001)
+    assume(field.free(start) and field.free(goal))
+    graph = VisibilityGraph(field, start, goal)
+    graph.nodes = graph.nodes[:7]  # start, goal and five corners: brute force stays small
+    expected = brute_force_costs(graph)
+    found = [_route_cost(route, WEIGHTS) for route in graph.routes(WEIGHTS, 4)]
+    if not expected:
+        assert found == []
+        return
+    assert found == pytest.approx(expected[: len(found)], rel=1e-12)
+    assert len(found) == min(4, len(expected))
+
+
+def test_the_bundled_obstacle_scenario_has_chords_across_obstacles_and_rounds_them():
+    request = OBSTACLES.request
+    points = [request.entry_position[:2]] + [w[:2] for w in request.waypoints]
+    hulls = [Obstacle(tuple(convex_hull([v[:2] for v in o]))) for o in request.obstacles]
+    blocked = [
+        any(segment_distance(h, a, b) < request.margin for h in hulls)
+        for a, b in zip(points, points[1:], strict=False)
+    ]
+    assert sum(blocked) >= 2
+    plan = plan_request(request, MODEL)
+    assert plan.ok, plan.reason
+    assert plan.metrics.min_clearance >= request.margin
+    assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
+
+
+def sampled_clearance(plan, hulls):
+    points = [p for s in plan.segments for p, _ in sample_segment(s, 0.0002)]
+    return min(point_distance(h, p[:2]) for h in hulls for p in points)
+
+
+smooth_steps = st.lists(st.tuples(st.floats(0.012, 0.025), st.floats(-0.4, 0.4)),
+                        min_size=2, max_size=5)
+
+
+@given(smooth_steps, st.lists(st.tuples(st.floats(0.0, 1.0), st.floats(-0.006, 0.006),
+                                        st.floats(0.0008, 0.002)), min_size=1, max_size=5))
+@settings(max_examples=60, deadline=None)
+def test_every_planned_path_keeps_the_margin(steps, placements):
+    x, y, heading, points = 0.0, 0.0, 0.0, []
+    for distance, turn in steps:
+        heading += turn
+        x, y = x + distance * math.cos(heading), y + distance * math.sin(heading)
+        points.append((x, y, 0.0))
+    # Obstacles near the straight chords, but clear of every waypoint and the entry.
+    chain = [(0.0, 0.0)] + [p[:2] for p in points]
+    obstacles = []
+    for i, (fraction, offset, half) in enumerate(placements):
+        a, b = chain[i % (len(chain) - 1)], chain[i % (len(chain) - 1) + 1]
+        cx, cy = a[0] + fraction * (b[0] - a[0]), a[1] + fraction * (b[1] - a[1]) + offset
+        hull = square(cx, cy, half)
+        if all(point_distance(hull, p) > 0.004 for p in chain):
+            obstacles.append(tuple((vx, vy, 0.0) for vx, vy in hull.vertices))
+    assume(obstacles)
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), 0.03, margin=0.0005,
+                          obstacles=tuple(obstacles))
+    plan = plan_request(request, MODEL)
+    if not plan.ok:
+        assert plan.status == STATUS_INFEASIBLE and plan.reason.startswith("waypoints[")
+        return
+    assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
+    hulls = [Obstacle(tuple(convex_hull([v[:2] for v in o]))) for o in obstacles]
+    assert plan.metrics.min_clearance >= request.margin
+    assert sampled_clearance(plan, hulls) >= request.margin * (1 - 1e-9)
+
+
+BASE = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), ((0.03, 0.0, 0.0), (0.06, 0.002, 0.0)),
+                   0.03, margin=0.001)
+
+
+@pytest.mark.parametrize(
+    "vertices, named",
+    [
+        (((0.055, 0.0, 0.0), (0.065, 0.0, 0.0), (0.06, 0.006, 0.0)), "waypoints[1] lies inside"),
+        (((0.0607, 0.002, 0.0), (0.07, 0.0, 0.0), (0.07, 0.004, 0.0)), "waypoints[1] lies 0.7"),
+        (((-0.004, -0.003, 0.0), (0.004, -0.003, 0.0), (0.0, 0.004, 0.0)), "entry.position"),
+    ],
+)
+def test_a_waypoint_or_entry_within_an_obstacle_is_invalid_naming_both(vertices, named):
+    plan = plan_request(replace(BASE, obstacles=(vertices,)), MODEL)
+    assert plan.status == STATUS_INVALID_INPUT
+    assert named in plan.reason and "obstacles[0]" in plan.reason
+
+
+def test_an_enclosed_waypoint_is_infeasible_naming_the_leg():
+    # Four walls around the second waypoint, with gaps narrower than twice the margin.
+    cx, cy = 0.06, 0.002
+    walls = [
+        ((cx - 0.006, cy - 0.006), (cx + 0.0055, cy - 0.005)),
+        ((cx + 0.005, cy - 0.006), (cx + 0.006, cy + 0.0055)),
+        ((cx - 0.0055, cy + 0.005), (cx + 0.006, cy + 0.006)),
+        ((cx - 0.006, cy - 0.0055), (cx - 0.005, cy + 0.006)),
+    ]
+    obstacles = tuple(
+        ((x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0), (x0, y1, 0.0)) for (x0, y0), (x1, y1) in walls
+    )
+    plan = plan_request(replace(BASE, obstacles=obstacles), MODEL)
+    assert plan.status == STATUS_INFEASIBLE
+    assert plan.reason.startswith("waypoints[1]: no collision-free leg")
+
+
+def test_a_non_convex_vertex_set_is_taken_as_its_hull_and_the_plan_says_so():
+    vertices = ((0.014, 0.004, 0.0), (0.018, 0.004, 0.0), (0.016, 0.008, 0.0), (0.016, 0.005, 0.0))
+    plan = plan_request(replace(BASE, obstacles=(vertices,)), MODEL)
+    assert plan.ok
+    assert "obstacles[0]: taken as the convex hull" in plan.reason
+
+
+def test_without_obstacles_nothing_changes():
+    plain = plan_request(BASE, MODEL)
+    far = ((0.5, 0.5, 0.0), (0.51, 0.5, 0.0), (0.5, 0.51, 0.0))
+    assert plan_request(replace(BASE, obstacles=(far,)), MODEL).segments == plain.segments
