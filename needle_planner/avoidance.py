@@ -32,9 +32,13 @@ from needle_planner.obstacles import (
 CORNER_SLACK = 1e-6
 
 
+# Closer than this (m) is touching, whatever rounding says (a line through two corners).
+TOUCHING = 1e-12
+
+
 def keeps_margin(distance: float, margin: float) -> bool:
     """A path keeps the margin when it is at least `margin` away and never touches (m)."""
-    return distance > 0.0 and distance >= margin
+    return distance > TOUCHING and distance >= margin
 
 
 @dataclass

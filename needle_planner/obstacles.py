@@ -104,9 +104,30 @@ def point_distance(obstacle: Obstacle, p: Point) -> float:
     return min(point_segment_distance(p, a, b) for a, b in obstacle.edges)
 
 
+def _segment_meets_hull(obstacle: Obstacle, a: Point, b: Point) -> bool:
+    """True when the segment a-b has a point inside or on the hull (Cyrus-Beck clipping
+    against every edge's half-plane: robust where the segment runs through corners)."""
+    low, high = 0.0, 1.0
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    for (px, py), (qx, qy) in obstacle.edges:
+        nx, ny = -(qy - py), qx - px  # inward normal of a counter-clockwise edge
+        value = nx * (a[0] - px) + ny * (a[1] - py)
+        rate = nx * dx + ny * dy
+        if rate == 0.0:
+            if value < 0.0:
+                return False
+        elif rate > 0.0:
+            low = max(low, -value / rate)
+        else:
+            high = min(high, -value / rate)
+        if low > high:
+            return False
+    return True
+
+
 def segment_distance(obstacle: Obstacle, a: Point, b: Point) -> float:
     """Exact distance (m) between the segment a-b and the obstacle, 0 when they meet."""
-    if obstacle.contains(a) or obstacle.contains(b):
+    if len(obstacle.vertices) >= 3 and _segment_meets_hull(obstacle, a, b):
         return 0.0
     return min(segment_segment_distance(a, b, c, d) for c, d in obstacle.edges)
 
@@ -209,8 +230,11 @@ def offset_corners(obstacle: Obstacle, margin: float) -> list[Point]:
             prev_edge = (p[0] - a[0], p[1] - a[1])
             next_edge = (b[0] - p[0], b[1] - p[1])
             out_in = math.atan2(prev_edge[1], prev_edge[0]) - math.pi / 2  # outward normal
-            turn = (math.atan2(next_edge[1], next_edge[0])
-                    - math.atan2(prev_edge[1], prev_edge[0])) % TAU
+            # Exterior angle in [0, pi) for a convex counter-clockwise corner; a collinear
+            # vertex rounds to a tiny negative turn, which is none.
+            cross = prev_edge[0] * next_edge[1] - prev_edge[1] * next_edge[0]
+            dot = prev_edge[0] * next_edge[0] + prev_edge[1] * next_edge[1]
+            turn = max(0.0, math.atan2(cross, dot))
         pieces = max(1, math.ceil(turn / (math.pi / 4)))
         step = turn / pieces
         reach = margin / math.cos(step / 2)
