@@ -24,7 +24,8 @@ from needle_planner.obstacles import (
     offset_corners,
     piece_distance,
     point_distance,
-    segment_distance,
+    segment_meets_hull,
+    segments_closer_than,
 )
 
 # Corners sit this much further out than the margin (relative), so that straight edges between
@@ -49,6 +50,7 @@ class ObstacleField:
     margin: float
     _boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
     _visible: dict[tuple[Point, Point], bool] = field(default_factory=dict)
+    _corners: dict[float, list[tuple[int, Point]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         m = self.margin
@@ -68,13 +70,29 @@ class ObstacleField:
         if key not in self._visible:
             box = (min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1]))
             self._visible[key] = all(
-                keeps_margin(segment_distance(self.obstacles[i], a, b), self.margin)
+                segment_keeps_margin(self.obstacles[i], a, b, self.margin)
                 for i in self._near(*box)
             )
         return self._visible[key]
 
     def free(self, p: Point) -> bool:
-        return all(keeps_margin(point_distance(o, p), self.margin) for o in self.obstacles)
+        return all(
+            keeps_margin(point_distance(self.obstacles[i], p), self.margin)
+            for i in self._near(p[0], p[1], p[0], p[1])
+        )
+
+    def corners(self, extra: float) -> list[tuple[int, Point]]:
+        """(obstacle index, corner) of every offset polygon `extra` (m) beyond the margin that
+        keeps the margin from all obstacles; computed once per offset."""
+        if extra not in self._corners:
+            reach = self.margin * (1.0 + CORNER_SLACK) + CORNER_SLACK * 1e-3 + extra
+            self._corners[extra] = [
+                (i, c)
+                for i, o in enumerate(self.obstacles)
+                for c in offset_corners(o, reach)
+                if self.free(c)
+            ]
+        return self._corners[extra]
 
     def clearance(self, start: Pose2D, pieces: list[tuple[float, float]]) -> tuple[float, int]:
         """(smallest distance m, obstacle index) of consecutive pieces from `start`."""
@@ -94,6 +112,14 @@ class ObstacleField:
         return best, which
 
 
+def segment_keeps_margin(obstacle: Obstacle, a: Point, b: Point, margin: float) -> bool:
+    """segment_distance(obstacle, a, b) keeps the margin, stopping at the first edge too close."""
+    if len(obstacle.vertices) >= 3 and segment_meets_hull(obstacle, a, b):
+        return False
+    limit = max(margin, TOUCHING)
+    return not any(segments_closer_than(a, b, c, d, limit) for c, d in obstacle.edges)
+
+
 def _route_cost(points: list[Point], weights: CostWeights) -> float:
     length = sum(math.dist(a, b) for a, b in zip(points, points[1:], strict=False))
     return weights.insertion_force * length + 2.0 * weights.curvature_change * (len(points) - 2)
@@ -103,11 +129,16 @@ class VisibilityGraph:
     """Corner nodes of all obstacles around a leg from `start` to `goal`."""
 
     def __init__(self, obstacle_field: ObstacleField, start: Point, goal: Point,
-                 extra: float = 0.0) -> None:
+                 extra: float = 0.0, reach: float = math.inf) -> None:
+        """Nodes: start, goal and the corners of the obstacles within `reach` (m) of the box
+        around start and goal (all obstacles by default)."""
         self.field = obstacle_field
-        reach = obstacle_field.margin * (1.0 + CORNER_SLACK) + CORNER_SLACK * 1e-3 + extra
-        corners = [c for o in obstacle_field.obstacles for c in offset_corners(o, reach)]
-        self.nodes: list[Point] = [start, goal] + [c for c in corners if obstacle_field.free(c)]
+        x0, y0 = min(start[0], goal[0]) - reach, min(start[1], goal[1]) - reach
+        x1, y1 = max(start[0], goal[0]) + reach, max(start[1], goal[1]) + reach
+        near = set(obstacle_field._near(x0, y0, x1, y1))
+        self.nodes: list[Point] = [start, goal] + [
+            c for i, c in obstacle_field.corners(extra) if i in near
+        ]
 
     def shortest(
         self, weights: CostWeights, banned_edges: set[tuple[int, int]], banned_nodes: set[int],

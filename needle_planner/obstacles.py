@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from needle_planner.geometry import TAU, Pose2D
 
@@ -48,7 +49,7 @@ class Obstacle:
 
     vertices: tuple[Point, ...]
 
-    @property
+    @cached_property
     def edges(self) -> list[tuple[Point, Point]]:
         v = self.vertices
         if len(v) == 1:
@@ -97,6 +98,14 @@ def segment_segment_distance(a: Point, b: Point, c: Point, d: Point) -> float:
                point_segment_distance(c, a, b), point_segment_distance(d, a, b))
 
 
+def segments_closer_than(a: Point, b: Point, c: Point, d: Point, limit: float) -> bool:
+    """segment_segment_distance(a, b, c, d) < limit, stopping at the first close endpoint."""
+    if _segments_cross(a, b, c, d):
+        return True
+    return (point_segment_distance(a, c, d) < limit or point_segment_distance(b, c, d) < limit
+            or point_segment_distance(c, a, b) < limit or point_segment_distance(d, a, b) < limit)
+
+
 def point_distance(obstacle: Obstacle, p: Point) -> float:
     """Distance (m) from a point to the obstacle, 0 inside."""
     if obstacle.contains(p):
@@ -104,7 +113,7 @@ def point_distance(obstacle: Obstacle, p: Point) -> float:
     return min(point_segment_distance(p, a, b) for a, b in obstacle.edges)
 
 
-def _segment_meets_hull(obstacle: Obstacle, a: Point, b: Point) -> bool:
+def segment_meets_hull(obstacle: Obstacle, a: Point, b: Point) -> bool:
     """True when the segment a-b has a point inside or on the hull (Cyrus-Beck clipping
     against every edge's half-plane: robust where the segment runs through corners)."""
     low, high = 0.0, 1.0
@@ -127,7 +136,7 @@ def _segment_meets_hull(obstacle: Obstacle, a: Point, b: Point) -> bool:
 
 def segment_distance(obstacle: Obstacle, a: Point, b: Point) -> float:
     """Exact distance (m) between the segment a-b and the obstacle, 0 when they meet."""
-    if len(obstacle.vertices) >= 3 and _segment_meets_hull(obstacle, a, b):
+    if len(obstacle.vertices) >= 3 and segment_meets_hull(obstacle, a, b):
         return 0.0
     return min(segment_segment_distance(a, b, c, d) for c, d in obstacle.edges)
 

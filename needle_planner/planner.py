@@ -210,8 +210,11 @@ def _leg_around_obstacles(pose, goal, following, obstacles, bounds, model, weigh
     if _clear(pose, direct, obstacles):
         return direct
     tried = 0
+    # Corners of the obstacles around the leg: a detour further out than the leg is long, or
+    # than two turning circles, would not be taken.
+    reach = max(math.dist((pose.x, pose.y), goal), 2.0 / bounds.arc_max)
     for extra in EXTRA_OFFSETS:
-        graph = VisibilityGraph(obstacles, (pose.x, pose.y), goal, extra)
+        graph = VisibilityGraph(obstacles, (pose.x, pose.y), goal, extra, reach)
         for route in graph.routes(weights, ROUTES_PER_OFFSET):
             tried += 1
             legs = _leg_through(pose, route[1:], following, bounds, model, weights, previous)
