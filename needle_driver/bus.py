@@ -8,7 +8,6 @@ the actuator on the same virtual channel for tests and the demo.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from dataclasses import dataclass
 
@@ -25,6 +24,7 @@ from needle_driver.protocol import (
     Protocol,
     ProtocolError,
 )
+from needle_driver.worker import Worker
 
 
 class BusError(RuntimeError):
@@ -102,7 +102,7 @@ class InjectedFaults:
     force_offset: float = 0.0  # N added to the measured force (a slipping tendon)
 
 
-class ActuatorSimulator:
+class ActuatorSimulator(Worker):
     """The actuator on a virtual CAN channel.
 
     Tendon force follows the command as a first-order lag (time constant `force_tau`, s);
@@ -136,19 +136,12 @@ class ActuatorSimulator:
         self.commands_received = 0
         self.bad_commands = 0
         self.counter = AliveCounter()
-        self._running = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__()
 
-    def start(self) -> ActuatorSimulator:
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="actuator-sim", daemon=True)
-        self._thread.start()
-        return self
+    thread_name = "actuator-sim"
 
     def stop(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        super().stop()
         self.bus.shutdown()
 
     def retract(self) -> None:

@@ -35,6 +35,7 @@ from needle_driver.protocol import (
     ProtocolError,
     Status,
 )
+from needle_driver.worker import Worker
 from needle_planner.force_model import CurvatureOutOfRange, ForceModel
 from needle_planner.plan import Plan, PlanRequest
 from needle_planner.planner import curvature_bounds
@@ -470,26 +471,16 @@ class LoopStats:
     periods_s: list[float] = field(default_factory=list)
 
 
-class CommandLoop:
+class CommandLoop(Worker):
     """Runs `driver.tick` every 1/command_rate_hz on its own thread, on absolute deadlines."""
 
+    thread_name = "command-loop"
+
     def __init__(self, driver: Driver, record_periods: bool = False) -> None:
+        super().__init__()
         self.driver = driver
         self.stats = LoopStats()
         self.record_periods = record_periods
-        self._running = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> CommandLoop:
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="command-loop", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
         period = 1.0 / self.driver.config.command_rate_hz

@@ -159,6 +159,3 @@ class Protocol:
         """(minimum, maximum) of a signal in the DBC."""
         s = self.messages[name].get_signal_by_name(signal)
         return s.minimum, s.maximum
-
-    def resolution(self, name: str, signal: str) -> float:
-        return self.messages[name].get_signal_by_name(signal).scale

@@ -54,35 +54,6 @@ class Pose2D:
         return c * dx + s * dy, -s * dx + c * dy
 
 
-@dataclass(frozen=True)
-class Arc2D:
-    """A planar constant-curvature piece: start pose, signed curvature (1/m), length (m)."""
-
-    start: Pose2D
-    curvature: float
-    length: float
-
-    @property
-    def end(self) -> Pose2D:
-        return self.start.advance(self.curvature, self.length)
-
-    def point_at(self, s: float) -> tuple[float, float]:
-        """Position (m) at arc length s (m) from the start."""
-        pose = self.start.advance(self.curvature, s)
-        return pose.x, pose.y
-
-
-def chain(start: Pose2D, pieces: list[tuple[float, float]]) -> list[Arc2D]:
-    """Consecutive arcs from (curvature, length) pieces starting at `start`."""
-    arcs = []
-    pose = start
-    for curvature, length in pieces:
-        arc = Arc2D(pose, curvature, length)
-        arcs.append(arc)
-        pose = arc.end
-    return arcs
-
-
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """Quaternion (x, y, z, w) of a rotation by `yaw` (rad) about +z."""
     return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))

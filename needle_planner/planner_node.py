@@ -46,6 +46,18 @@ def _range(low: float, high: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
+FLOAT_PARAMETERS = {
+    # name: (default, low, high, description)
+    "insertion_force": (CostWeights.insertion_force, 0.0, 100.0,
+                        "Force to advance the needle through tissue (N), for the work cost"),
+    "curvature_change_cost": (CostWeights.curvature_change, 0.0, 100.0,
+                              "Cost of one curvature change (J) when choosing between paths"),
+    "twist_cost": (CostWeights.twist, 0.0, 100.0,
+                   "Cost of one twist of the ribbon (J) when choosing between paths"),
+    "path_step": (0.0005, 1e-5, 0.01, "Spacing of the poses in plan_path (m)"),
+}
+
+
 class PlannerNode(Node):
     def __init__(self) -> None:
         super().__init__("planner")
@@ -57,38 +69,9 @@ class PlannerNode(Node):
                 read_only=True,
             ),
         )
-        self.declare_parameter(
-            "insertion_force",
-            CostWeights.insertion_force,
-            ParameterDescriptor(
-                description="Force to advance the needle through tissue (N), for the work cost",
-                floating_point_range=_range(0.0, 100.0),
-            ),
-        )
-        self.declare_parameter(
-            "curvature_change_cost",
-            CostWeights.curvature_change,
-            ParameterDescriptor(
-                description="Cost of one curvature change (J) when choosing between paths",
-                floating_point_range=_range(0.0, 100.0),
-            ),
-        )
-        self.declare_parameter(
-            "twist_cost",
-            CostWeights.twist,
-            ParameterDescriptor(
-                description="Cost of one twist of the ribbon (J) when choosing between paths",
-                floating_point_range=_range(0.0, 100.0),
-            ),
-        )
-        self.declare_parameter(
-            "path_step",
-            0.0005,
-            ParameterDescriptor(
-                description="Spacing of the poses in plan_path (m)",
-                floating_point_range=_range(1e-5, 0.01),
-            ),
-        )
+        for name, (default, low, high, text) in FLOAT_PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, floating_point_range=_range(low, high)))
         calibration = self.get_parameter("calibration_file").value or str(
             default_calibration_path()
         )
