@@ -124,27 +124,25 @@ def jitter_stats(periods: list[float], nominal: float) -> dict:
     }
 
 
+class _IdleDriver:
+    """What CommandLoop needs of a driver, doing nothing on each tick."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.config = DriverConfig(command_rate_hz=rate_hz)
+
+    def tick(self, dt: float) -> None:
+        pass
+
+
 def sleep_loop(rate_hz: float, seconds: float) -> dict:
-    """CommandLoop's absolute-deadline loop with an empty tick (the time.sleep baseline)."""
+    """CommandLoop itself with an empty tick (the time.sleep baseline)."""
     period = 1.0 / rate_hz
-    periods, missed = [], 0
-    deadline = last = time.perf_counter()
-    end = deadline + seconds
+    loop = CommandLoop(_IdleDriver(rate_hz), record_periods=True)
     cpu = time.process_time()
-    while True:
-        now = time.perf_counter()
-        if now >= end:
-            break
-        periods.append(now - last)
-        last = now
-        deadline += period
-        delay = deadline - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        elif -delay > period:
-            skipped = int(-delay / period)
-            missed += skipped
-            deadline += skipped * period
+    loop.start()
+    time.sleep(seconds)
+    loop.stop()
+    periods, missed = loop.stats.periods_s, loop.stats.missed
     cpu = time.process_time() - cpu
     result = jitter_stats(periods[1:], period)
     result.update(rate=len(periods) / seconds, missed=missed, cpu=cpu / seconds, latencies=[],
