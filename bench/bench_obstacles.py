@@ -72,7 +72,7 @@ KEEP_OFF = 0.003  # m, least distance of every obstacle from the entry and every
 GROW = 0.020  # m, the scatter box is the waypoints' bounding box grown by this
 ATTEMPTS = 20  # draws per chord obstacle before its leg is skipped
 SEED = 20240612
-SCENARIOS_200 = 3  # scenarios at N = 200: an infeasible one takes over 10 s
+SCENARIOS_200 = 10  # scenarios at N = 200
 
 
 def random_obstacle(rng: random.Random, cx: float, cy: float) -> Obstacle:
@@ -345,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         f"scenario, of {WAYPOINTS} legs); scatter family: scattered ones only. Baseline: the "
         "same scenarios without obstacles, same run. Times include plans that end infeasible; "
         "clearance, length and loops are over ok plans."
-        + (f" N = 200: only the first {args.scenarios_200} scenarios (each takes seconds)."
+        + (f" N = 200: only the first {args.scenarios_200} scenarios."
            if args.scenarios_200 < args.scenarios else "")
     )
     print_table("chord family (one obstacle across each leg's chord, then scattered)", base,

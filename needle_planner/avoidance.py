@@ -24,6 +24,7 @@ from needle_planner.obstacles import (
     offset_corners,
     piece_distance,
     point_distance,
+    point_segment_distance,
     segment_meets_hull,
     segments_closer_than,
 )
@@ -50,7 +51,7 @@ class ObstacleField:
     margin: float
     _boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
     _visible: dict[tuple[Point, Point], bool] = field(default_factory=dict)
-    _corners: dict[float, list[tuple[int, Point]]] = field(default_factory=dict)
+    _corners: dict[float, list[tuple[int, Point, Point, Point]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         m = self.margin
@@ -81,18 +82,44 @@ class ObstacleField:
             for i in self._near(p[0], p[1], p[0], p[1])
         )
 
-    def corners(self, extra: float) -> list[tuple[int, Point]]:
-        """(obstacle index, corner) of every offset polygon `extra` (m) beyond the margin that
-        keeps the margin from all obstacles; computed once per offset."""
+    def corners(self, extra: float) -> list[tuple[int, Point, Point, Point]]:
+        """(obstacle index, corner, previous corner, next corner) of every offset polygon
+        `extra` (m) beyond the margin, for the corners that keep the margin from all obstacles;
+        the neighbours along the polygon are for the tangent test. Computed once per offset."""
         if extra not in self._corners:
             reach = self.margin * (1.0 + CORNER_SLACK) + CORNER_SLACK * 1e-3 + extra
-            self._corners[extra] = [
-                (i, c)
-                for i, o in enumerate(self.obstacles)
-                for c in offset_corners(o, reach)
-                if self.free(c)
-            ]
+            found = []
+            for i, o in enumerate(self.obstacles):
+                ring = offset_corners(o, reach)
+                found += [
+                    (i, c, ring[j - 1], ring[(j + 1) % len(ring)])
+                    for j, c in enumerate(ring)
+                    if self.free(c)
+                ]
+            self._corners[extra] = found
         return self._corners[extra]
+
+    def keeps_margin_along(self, start: Pose2D, pieces: list[tuple[float, float]]) -> bool:
+        """True when consecutive pieces from `start` keep the margin from every obstacle; stops
+        at the first piece too close. Exact: an obstacle is skipped only when a lower bound of
+        its distance (`_piece_bound`) already keeps the margin."""
+        limit = max(self.margin, TOUCHING) * (1.0 + 1e-9) + TOUCHING
+        pose = start
+        for curvature, length in pieces:
+            end = pose.advance(curvature, length)
+            grow = length / 2.0 if curvature else 0.0
+            box = (min(pose.x, end.x) - grow, min(pose.y, end.y) - grow,
+                   max(pose.x, end.x) + grow, max(pose.y, end.y) + grow)
+            bound = _piece_bound(pose, end, curvature, length)
+            for i in self._near(*box):
+                obstacle = self.obstacles[i]
+                if bound(*obstacle.enclosing_circle) > limit:
+                    continue
+                if not keeps_margin(piece_distance(obstacle, pose, curvature, length),
+                                    self.margin):
+                    return False
+            pose = end
+        return True
 
     def clearance(self, start: Pose2D, pieces: list[tuple[float, float]]) -> tuple[float, int]:
         """(smallest distance m, obstacle index) of consecutive pieces from `start`."""
@@ -104,7 +131,10 @@ class ObstacleField:
             grow = length / 2.0 if curvature else 0.0
             box = (min(pose.x, end.x) - grow, min(pose.y, end.y) - grow,
                    max(pose.x, end.x) + grow, max(pose.y, end.y) + grow)
+            bound = _piece_bound(pose, end, curvature, length)
             for i in self._near(*box):
+                if bound(*self.obstacles[i].enclosing_circle) > best:
+                    continue  # cannot be the closest
                 distance = piece_distance(self.obstacles[i], pose, curvature, length)
                 if distance < best:
                     best, which = distance, i
@@ -112,11 +142,36 @@ class ObstacleField:
         return best, which
 
 
+def _piece_bound(start: Pose2D, end: Pose2D, curvature: float, length: float):
+    """A function of an obstacle's enclosing circle (centre, radius) giving a lower bound of
+    the piece's distance to the obstacle: for a line its distance to the centre; for an arc the
+    larger of the distance from its middle (every point of it lies within length / 2 of there)
+    and the distance from its whole circle, less the radius."""
+    if curvature == 0.0:
+        a, b = (start.x, start.y), (end.x, end.y)
+        return lambda centre, radius: point_segment_distance(centre, a, b) - radius
+    middle = start.advance(curvature, length / 2.0)
+    r = 1.0 / curvature
+    cx, cy = start.x - r * math.sin(start.heading), start.y + r * math.cos(start.heading)
+    r = abs(r)
+    half = length / 2.0
+
+    def bound(centre: Point, radius: float) -> float:
+        from_middle = math.hypot(centre[0] - middle.x, centre[1] - middle.y) - half
+        from_circle = abs(math.hypot(centre[0] - cx, centre[1] - cy) - r)
+        return max(from_middle, from_circle) - radius
+
+    return bound
+
+
 def segment_keeps_margin(obstacle: Obstacle, a: Point, b: Point, margin: float) -> bool:
     """segment_distance(obstacle, a, b) keeps the margin, stopping at the first edge too close."""
+    limit = max(margin, TOUCHING)
+    centre, radius = obstacle.enclosing_circle
+    if point_segment_distance(centre, a, b) - radius > limit * (1.0 + 1e-9) + TOUCHING:
+        return True  # far from every point of the obstacle, rounding included
     if len(obstacle.vertices) >= 3 and segment_meets_hull(obstacle, a, b):
         return False
-    limit = max(margin, TOUCHING)
     return not any(segments_closer_than(a, b, c, d, limit) for c, d in obstacle.edges)
 
 
@@ -136,9 +191,41 @@ class VisibilityGraph:
         x0, y0 = min(start[0], goal[0]) - reach, min(start[1], goal[1]) - reach
         x1, y1 = max(start[0], goal[0]) + reach, max(start[1], goal[1]) + reach
         near = set(obstacle_field._near(x0, y0, x1, y1))
-        self.nodes: list[Point] = [start, goal] + [
-            c for i, c in obstacle_field.corners(extra) if i in near
+        corners = [c for c in obstacle_field.corners(extra) if c[0] in near]
+        self.nodes: list[Point] = [start, goal] + [c for _, c, _, _ in corners]
+        self._neighbours: list[tuple[Point, Point] | None] = [None, None] + [
+            (before, after) for _, _, before, after in corners
         ]
+        self._adjacent: dict[int, list[tuple[int, float]]] = {}
+
+    def _tangent(self, u: int, v: int) -> bool:
+        """The line u - v is tangent to the offset polygon at each end that is a corner (both of
+        its neighbours on one side): a shortest route bends only where it wraps an obstacle."""
+        a, b = self.nodes[u], self.nodes[v]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        for around in (self._neighbours[u], self._neighbours[v]):
+            if around is not None:
+                (px, py), (qx, qy) = around
+                first = dx * (py - a[1]) - dy * (px - a[0])
+                if first * (dx * (qy - a[1]) - dy * (qx - a[0])) < 0.0:
+                    return False
+        return True
+
+    def _steps(self, u: int) -> list[tuple[int, float]]:
+        """(v, distance) of the tangent lines from u, computed once per node."""
+        if u not in self._adjacent:
+            a = self.nodes[u]
+            self._adjacent[u] = [
+                (v, math.dist(a, b))
+                for v, b in enumerate(self.nodes)
+                if v != u and self._tangent(u, v)
+            ]
+        return self._adjacent[u]
+
+    def edge(self, u: int, v: int) -> bool:
+        """True when the graph has the edge u - v: a tangent line (`_tangent`) whose segment
+        keeps the margin."""
+        return self._tangent(u, v) and self.field.visible(self.nodes[u], self.nodes[v])
 
     def shortest(
         self, weights: CostWeights, banned_edges: set[tuple[int, int]], banned_nodes: set[int],
@@ -164,11 +251,10 @@ class VisibilityGraph:
                 return path[::-1]
             if cost > best.get(u, math.inf):
                 continue
-            for v in range(len(nodes)):
-                if v == u or v in banned_nodes or (u, v) in banned_edges or v == source:
+            for v, distance in self._steps(u):
+                if v in banned_nodes or (u, v) in banned_edges or v == source:
                     continue
-                step = force * math.dist(nodes[u], nodes[v]) + (corner_cost if v != 1 else 0.0)
-                total = cost + step
+                total = cost + force * distance + (corner_cost if v != 1 else 0.0)
                 if total < best.get(v, math.inf) and self.field.visible(nodes[u], nodes[v]):
                     best[v] = total
                     parent[v] = u

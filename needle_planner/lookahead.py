@@ -176,27 +176,8 @@ def choose_exit(
     if not cone:
         return _turn_away_and_back(pose, point, bounds)
 
-    def window_cost(choice: ExitChoice) -> float:
-        """Cost of this leg plus a closed-form estimate of the next: the cheaper end of its
-        arc + line family (the single arc, the tightest arc + line), or turning away and back."""
-        end = choice.leg.end
-        last = choice.leg.pieces[-1][0]
-        afters = [
-            leg
-            for leg in (
-                arc_to_point(end, next_point, bounds),
-                arc_line_to_point(end, next_point, bounds.arc_max),
-            )
-            if isinstance(leg, Leg)
-        ]
-        if not afters:
-            after = turn_away_and_back(end, next_point, bounds.arc_max)
-            if isinstance(after, NoSolution):
-                return math.inf
-            afters = [after]
-        return pieces_cost(list(choice.leg.pieces), model, weights, previous_curvature) + min(
-            pieces_cost(list(after.pieces), model, weights, last) for after in afters
-        )
+    def cost(choice: ExitChoice) -> float:
+        return window_cost(choice.leg, next_point, bounds, model, weights, previous_curvature)
 
     candidates = [
         ExitChoice(interval.boundary_leg(pose, point, low), "cone_boundary")
@@ -209,7 +190,66 @@ def choose_exit(
             leg = tangent_join(pose, point, toward, bounds, side)
             if isinstance(leg, Leg):
                 candidates.insert(0, ExitChoice(leg, "toward_next"))
-    return min(candidates, key=window_cost)
+    return min(candidates, key=cost)
+
+
+def window_cost(
+    leg: Leg,
+    next_point: tuple[float, float] | None,
+    bounds: CurvatureBounds,
+    model: ForceModel,
+    weights: CostWeights,
+    previous_curvature: float | None = None,
+) -> float:
+    """Cost of a leg plus a closed-form estimate of the next one to `next_point` (none for the
+    last leg): the cheaper end of its arc + line family (the single arc, the tightest arc +
+    line), or turning away and back."""
+    own = pieces_cost(list(leg.pieces), model, weights, previous_curvature)
+    if next_point is None:
+        return own
+    end = leg.end
+    last = leg.pieces[-1][0] if leg.pieces else previous_curvature
+    afters = [
+        after
+        for after in (
+            arc_to_point(end, next_point, bounds),
+            arc_line_to_point(end, next_point, bounds.arc_max),
+        )
+        if isinstance(after, Leg)
+    ]
+    if not afters:
+        after = turn_away_and_back(end, next_point, bounds.arc_max)
+        if isinstance(after, NoSolution):
+            return math.inf
+        afters = [after]
+    return own + min(pieces_cost(list(after.pieces), model, weights, last) for after in afters)
+
+
+def cone_legs(
+    pose: Pose2D, point: tuple[float, float], bounds: CurvatureBounds, samples: int
+) -> list[Leg]:
+    """Legs to `point` spread over its whole cone of exit headings: in each family `samples`
+    + 1 curvatures evenly from one end of its range to the other, and turning away and back
+    when there is no cone. The alternatives where the look-ahead's own leg meets an obstacle."""
+    cone = reachable_headings(pose, point, bounds)
+    legs = []
+    for interval in cone:
+        low = min(interval.curvature_low, interval.curvature_high)
+        high = max(interval.curvature_low, interval.curvature_high)
+        for j in range(samples + 1):
+            k = low + (high - low) * j / samples
+            leg = (
+                arc_line_to_point(pose, point, k, interval.side)
+                if interval.family == ARC_LINE
+                else line_arc_to_point(pose, point, k)
+            )
+            if isinstance(leg, Leg):
+                legs.append(leg)
+    if not cone and bounds.arc_min <= bounds.arc_max:
+        leg = turn_away_and_back(pose, point, bounds.arc_max)
+        if isinstance(leg, Leg):
+            legs.append(leg)
+    return legs
 
 
 def end_path(

@@ -68,6 +68,15 @@ class Obstacle:
                 return False
         return True
 
+    @cached_property
+    def enclosing_circle(self) -> tuple[Point, float]:
+        """(centre, radius m) of a circle around every vertex: the vertices' mean and the
+        largest distance to it. A cheap lower bound: distance(x, obstacle) >=
+        distance(x, centre) - radius, for any point set x."""
+        n = len(self.vertices)
+        centre = (sum(p[0] for p in self.vertices) / n, sum(p[1] for p in self.vertices) / n)
+        return centre, max(math.dist(centre, p) for p in self.vertices)
+
     def bounding_box(self) -> tuple[float, float, float, float]:
         xs = [p[0] for p in self.vertices]
         ys = [p[1] for p in self.vertices]

@@ -9,8 +9,8 @@ from dataclasses import replace
 from needle_planner.avoidance import ObstacleField, VisibilityGraph, keeps_margin
 from needle_planner.cost import CostWeights, curvature_changes, work
 from needle_planner.force_model import ForceModel
-from needle_planner.geometry import Pose2D, yaw_quaternion
-from needle_planner.lookahead import choose_exit, end_path
+from needle_planner.geometry import TAU, Pose2D, yaw_quaternion
+from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
 from needle_planner.obstacles import Obstacle, convex_hull, point_distance
 from needle_planner.plan import (
     STATUS_INFEASIBLE,
@@ -24,7 +24,7 @@ from needle_planner.plan import (
     Segment,
     failed,
 )
-from needle_planner.primitives import NoSolution
+from needle_planner.primitives import Leg, NoSolution
 from needle_planner.verify import verify_plan
 
 # Two waypoints closer than this (m) are taken as the same point: 1 um is far below the
@@ -135,36 +135,31 @@ def plan_request(
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error), elapsed())
     (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
-    pose = Pose2D(x, y, math.atan2(dy, dx))
+    start = Pose2D(x, y, math.atan2(dy, dx))
+    points = [(p[0], p[1]) for p in request.waypoints]
+    legs = _plan_legs(start, points, obstacles, bounds, model, weights)
+    if isinstance(legs, NoSolution):
+        return failed(STATUS_INFEASIBLE, legs.reason, elapsed())
+    pose = start
     pieces: list[tuple[float, float]] = []
     segments: list[Segment] = []
-    points = [(p[0], p[1]) for p in request.waypoints]
-    for i, point in enumerate(points):
-        following = points[i + 1] if i + 1 < len(points) else None
-        previous = pieces[-1][0] if pieces else None
-        legs = _leg_around_obstacles(pose, point, following, obstacles, bounds, model, weights,
-                                     previous)
-        if isinstance(legs, NoSolution):
-            return failed(STATUS_INFEASIBLE, f"waypoints[{i}]: {legs.reason}", elapsed())
-        for curvature, length in (piece for leg in legs for piece in leg.pieces):
-            if pieces and pieces[-1][0] == curvature:
-                # One segment where a leg continues with the previous leg's curvature.
-                pieces[-1] = (curvature, pieces[-1][1] + length)
-                start = segments.pop()
-                segments.append(replace(start, length=pieces[-1][1]))
-            else:
-                segments.append(
-                    Segment((pose.x, pose.y, 0.0), yaw_quaternion(pose.heading), curvature, length)
-                )
-                pieces.append((curvature, length))
-            pose = pose.advance(curvature, length)
+    for curvature, length in (piece for leg in legs for piece in leg.pieces):
+        if pieces and pieces[-1][0] == curvature:
+            # One segment where a leg continues with the previous leg's curvature.
+            pieces[-1] = (curvature, pieces[-1][1] + length)
+            segments.append(replace(segments.pop(), length=pieces[-1][1]))
+        else:
+            segments.append(
+                Segment((pose.x, pose.y, 0.0), yaw_quaternion(pose.heading), curvature, length)
+            )
+            pieces.append((curvature, length))
+        pose = pose.advance(curvature, length)
     problems = verify_plan(segments, request, bounds)
     if problems:
         # A planner defect, never expected: refuse rather than publish an unverified plan.
         return failed(
             STATUS_INFEASIBLE, "plan failed verification: " + "; ".join(problems), elapsed()
         )
-    start = Pose2D(x, y, math.atan2(dy, dx))
     clearance = obstacles.clearance(start, pieces)[0] if obstacles.obstacles else None
     metrics = Metrics(
         length=sum(length for _, length in pieces),
@@ -178,53 +173,184 @@ def plan_request(
     return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
 
 
-# Alternatives tried per leg: corner routes (cheapest first) at growing offsets (m, added to
-# the margin) that leave the curved path more room to round a corner.
-ROUTES_PER_OFFSET = 6
+# Alternatives tried per leg where the look-ahead's leg meets an obstacle: legs over the whole
+# cone of exit headings (SCAN_SAMPLES + 1 curvatures per family), then corner routes (cheapest
+# first) at growing offsets (m, added to the margin) that leave the curved path more room to
+# round a corner.
+REACH = 0.25
+SCAN_SAMPLES = 16
+PRE_TURNS = tuple(math.radians(a) for a in (5.0, 10.0, 20.0, 40.0))
+ROUTES_PER_OFFSET = 4
 EXTRA_OFFSETS = (0.0, 0.001, 0.003)
+# When a waypoint cannot be reached from the exit chosen at the one before, up to this many of
+# the earlier leg's collision-free alternatives are tried (depth one: polynomial, not a search
+# over every combination); alternatives differ in exit heading by at least DISTINCT_EXIT rad.
+BACKTRACK = 4
+DISTINCT_EXIT = math.radians(5.0)
 
 
-def _leg_through(pose, route, following, bounds, model, weights, previous):
-    """Legs through the route's points (corners, then the waypoint), looking ahead each time."""
-    legs = []
-    for j, point in enumerate(route):
-        after = route[j + 1] if j + 1 < len(route) else following
-        if after is None:
-            choice = end_path(pose, point, bounds, model, weights, previous)
-        else:
-            choice = choose_exit(pose, point, after, bounds, model, weights, previous)
-        if isinstance(choice, NoSolution):
-            return choice
-        legs.append(choice.leg)
-        pose = choice.leg.end
-        previous = choice.leg.pieces[-1][0] if choice.leg.pieces else previous
-    return legs
+def _plan_legs(start, points, obstacles, bounds, model, weights):
+    """Legs through every point in order, or NoSolution naming the waypoint not reached.
+
+    Each leg takes the first of its options (`_options`); when the next waypoint has none from
+    its end, the leg's next options are tried, up to BACKTRACK of them."""
+    chosen: list[Leg] = []
+
+    def options(i: int, pose: Pose2D, previous: float | None, reasons: list[str]):
+        following = points[i + 1] if i + 1 < len(points) else None
+        return _options(pose, points[i], following, obstacles, bounds, model, weights, previous,
+                        reasons)
+
+    reasons: list[str] = []
+    current = options(0, start, None, reasons)
+    option = next(current, None)
+    if option is None:
+        return NoSolution(f"waypoints[0]: {reasons[-1]}")
+    for i in range(len(points) - 1):
+        for _ in range(BACKTRACK):
+            pose, previous = _end_of(option, start if not chosen else chosen[-1].end)
+            next_reasons: list[str] = []
+            upcoming = options(i + 1, pose, previous, next_reasons)
+            following = next(upcoming, None)
+            if following is not None:
+                break
+            option = next(current, None)
+            if option is None:
+                break
+        if following is None:
+            return NoSolution(
+                f"waypoints[{i + 1}]: {next_reasons[-1]}, from every exit tried at "
+                f"waypoints[{i}]"
+            )
+        chosen.extend(option)
+        current, option = upcoming, following
+    chosen.extend(option)
+    return chosen
 
 
-def _leg_around_obstacles(pose, goal, following, obstacles, bounds, model, weights, previous):
-    """The leg to `goal`: direct if its curved path keeps the margin, else through the
-    visibility graph's corner routes, next-best after next-best, until one keeps it."""
-    direct = _leg_through(pose, [goal], following, bounds, model, weights, previous)
-    if not obstacles.obstacles or isinstance(direct, NoSolution):
-        return direct
-    if _clear(pose, direct, obstacles):
-        return direct
-    tried = 0
-    # Corners of the obstacles around the leg: a detour further out than the leg is long, or
-    # than two turning circles, would not be taken.
-    reach = max(math.dist((pose.x, pose.y), goal), 2.0 / bounds.arc_max)
+def _end_of(legs, fallback):
+    last = legs[-1]
+    return last.end, last.pieces[-1][0] if last.pieces else None
+
+
+def _options(pose, goal, following, obstacles, bounds, model, weights, previous, reasons):
+    """Collision-free legs to `goal` (each a list of legs), best first: the look-ahead's leg,
+    then the cone's other legs by window cost, then legs through the visibility graph's corner
+    routes, next-best after next-best. Appends the reason to `reasons` when none is left."""
+    direct = _choose(pose, goal, following, bounds, model, weights, previous)
+    if isinstance(direct, NoSolution):
+        reasons.append(direct.reason)
+        return
+    if not obstacles.obstacles:
+        yield [direct]
+        return
+    exits: list[float] = []
+
+    def distinct(legs) -> bool:
+        heading = legs[-1].end.heading
+        if any(abs(math.remainder(heading - e, TAU)) < DISTINCT_EXIT for e in exits):
+            return False
+        exits.append(heading)
+        return True
+
+    if _clear(direct, obstacles) and distinct([direct]):
+        yield [direct]
+    scanned = _clear_cone_legs(pose, goal, following, obstacles, bounds, model, weights,
+                               previous)
+
+    def cost(legs) -> float:
+        pieces = tuple(piece for leg in legs for piece in leg.pieces)
+        return window_cost(Leg(pose, pieces), following, bounds, model, weights, previous)
+
+    if scanned and not _loops(scanned[0]):
+        yield from ([leg] for leg in scanned if distinct([leg]))
+        scanned = []
+    # Corners of the obstacles near the leg: within a quarter of its length, or of a turning
+    # circle's diameter, of the box around its ends (farther corners seldom help, and cost).
+    reach = REACH * max(math.dist((pose.x, pose.y), goal), 2.0 / bounds.arc_max)
+    routed, tried = [], 0
     for extra in EXTRA_OFFSETS:
         graph = VisibilityGraph(obstacles, (pose.x, pose.y), goal, extra, reach)
         for route in graph.routes(weights, ROUTES_PER_OFFSET):
             tried += 1
-            legs = _leg_through(pose, route[1:], following, bounds, model, weights, previous)
-            if not isinstance(legs, NoSolution) and _clear(pose, legs, obstacles):
-                return legs
-    return NoSolution(
-        f"no collision-free leg found to it ({tried} corner routes around the obstacles tried)"
+            legs = _leg_through(pose, route[1:], following, obstacles, bounds, model, weights,
+                                previous)
+            if isinstance(legs, NoSolution):
+                continue
+            if scanned:
+                routed.append(legs)  # ranked with the looping cone legs below
+            elif distinct(legs):
+                yield legs
+    # The cone's best leg loops: corner routes may get there without, so all are ranked.
+    for legs in sorted([[leg] for leg in scanned] + routed, key=cost):
+        if distinct(legs):
+            yield legs
+    reasons.append(
+        f"no collision-free leg found to it (no clear one among {SCAN_SAMPLES + 1} exit "
+        f"curvatures per family, {tried} corner routes tried)"
     )
 
 
-def _clear(pose, legs, obstacles) -> bool:
-    pieces = [piece for leg in legs for piece in leg.pieces]
-    return keeps_margin(obstacles.clearance(pose, pieces)[0], obstacles.margin)
+def _loops(leg) -> bool:
+    """The leg turns by more than half a turn in all."""
+    return sum(abs(k) * length for k, length in leg.pieces) > math.pi
+
+
+def _choose(pose, point, after, bounds, model, weights, previous):
+    """The look-ahead's leg to `point` (the end path when there is no point after)."""
+    choice = (end_path(pose, point, bounds, model, weights, previous) if after is None
+              else choose_exit(pose, point, after, bounds, model, weights, previous))
+    return choice if isinstance(choice, NoSolution) else choice.leg
+
+
+def _clear_cone_legs(pose, point, after, obstacles, bounds, model, weights, previous):
+    """The cone's legs to `point` that keep the margin, cheapest window cost first. When none
+    does, the same after a first tightest arc turning either way by each of PRE_TURNS: an
+    S-bend that steps sideways past an obstacle the single-turn legs cannot clear."""
+    legs = [leg for leg in cone_legs(pose, point, bounds, SCAN_SAMPLES) if _clear(leg, obstacles)]
+    if not legs and bounds.arc_min <= bounds.arc_max:
+        k = bounds.arc_max
+        for side in (1, -1):
+            for turn in PRE_TURNS:
+                first = (side * k, turn / k)
+                if not _clear(Leg(pose, (first,)), obstacles):
+                    break  # a longer first arc meets the same obstacle
+                bend = pose.advance(*first)
+                legs += [
+                    Leg(pose, (first, *leg.pieces))
+                    for leg in cone_legs(bend, point, bounds, SCAN_SAMPLES)
+                    if _clear(leg, obstacles)
+                ]
+    return sorted(legs, key=lambda leg: window_cost(leg, after, bounds, model, weights, previous))
+
+
+def _leg_through(pose, route, following, obstacles, bounds, model, weights, previous):
+    """Collision-free legs through the route's points (corners, then the waypoint), each the
+    look-ahead's leg where it is clear and does not loop, else the cheapest clear leg of its
+    cone, one without a loop where there is one."""
+    legs = []
+    for j, point in enumerate(route):
+        after = route[j + 1] if j + 1 < len(route) else following
+        leg = _choose(pose, point, after, bounds, model, weights, previous)
+        if isinstance(leg, NoSolution):
+            return leg
+        clear = _clear(leg, obstacles)
+        if not clear or _loops(leg):
+            # Rounding a corner with a loop defeats the route: a clear leg without one first.
+            scanned = _clear_cone_legs(pose, point, after, obstacles, bounds, model, weights,
+                                       previous)
+            plain = [other for other in scanned if not _loops(other)]
+            if plain:
+                leg = plain[0]
+            elif not clear:
+                if not scanned:
+                    return NoSolution("no clear leg to a corner")
+                leg = scanned[0]
+        legs.append(leg)
+        pose = leg.end
+        previous = leg.pieces[-1][0] if leg.pieces else previous
+    return legs
+
+
+def _clear(leg, obstacles) -> bool:
+    return obstacles.keeps_margin_along(leg.start, list(leg.pieces))

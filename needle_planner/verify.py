@@ -156,11 +156,24 @@ def _clearance_problems(segments, request: PlanRequest) -> list[str]:
         Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
         for vertices in request.obstacles
     ]
+    # Every point of a segment lies within length / 2 of its middle (arc length bounds the
+    # chord), and every point of a hull within `spread` of its vertices' mean: a hull further
+    # than both from the middle, plus the margin, cannot be too close.
+    spread = []
+    for hull in hulls:
+        n = len(hull.vertices)
+        mean = (sum(p[0] for p in hull.vertices) / n, sum(p[1] for p in hull.vertices) / n)
+        spread.append((mean, max(math.dist(mean, p) for p in hull.vertices)))
     problems = []
     for i, seg in enumerate(segments):
         x, y, z, w = seg.orientation
         start = Pose2D(seg.position[0], seg.position[1], 2.0 * math.atan2(z, w))
+        middle = start.advance(seg.curvature, seg.length / 2.0)
         for j, hull in enumerate(hulls):
+            mean, radius = spread[j]
+            gap = math.dist(mean, (middle.x, middle.y)) - radius - seg.length / 2.0
+            if gap > 2.0 * request.margin + 1e-9:
+                continue
             distance = piece_distance(hull, start, seg.curvature, seg.length)
             if distance <= 0.0 or distance < request.margin * (1.0 - 1e-9):
                 problems.append(

@@ -30,7 +30,7 @@ def square(cx, cy, half):
 
 
 def brute_force_costs(graph: VisibilityGraph) -> list[float]:
-    """Every loopless route from node 0 to node 1 over visible edges, cost sorted."""
+    """Every loopless route from node 0 to node 1 over the graph's edges, cost sorted."""
     costs, nodes = [], graph.nodes
 
     def walk(path):
@@ -38,7 +38,7 @@ def brute_force_costs(graph: VisibilityGraph) -> list[float]:
             costs.append(_route_cost([nodes[i] for i in path], WEIGHTS))
             return
         for v in range(len(nodes)):
-            if v not in path and graph.field.visible(nodes[path[-1]], nodes[v]):
+            if v not in path and graph.edge(path[-1], v):
                 walk(path + [v])
 
     walk([0])
@@ -60,6 +60,45 @@ def test_a_star_and_yen_match_brute_force_on_small_graphs(squares):
         return
     assert found == pytest.approx(expected[: len(found)], rel=1e-12)
     assert len(found) == min(4, len(expected))
+
+
+@given(st.lists(st.tuples(box, st.floats(0.001, 0.004)), min_size=1, max_size=2))
+@settings(max_examples=40, deadline=None)
+def test_tangent_edges_keep_the_shortest_route(squares):
+    # The graph keeps only lines tangent to the offset polygons at their corners: the shortest
+    # route by length is the same as over every visible pair of nodes.
+    field = ObstacleField([square(x, y, h) for (x, y), h in squares], margin=0.0005)
+    start, goal = (-0.01, 0.0), (0.05, 0.001)
+    assume(field.free(start) and field.free(goal))
+    graph = VisibilityGraph(field, start, goal)
+    length_only = CostWeights(curvature_change=0.0)
+    # Dijkstra over every visible pair, O(n^2), as plain as it gets.
+    nodes = graph.nodes
+    distance = [math.inf] * len(nodes)
+    distance[0], done = 0.0, set()
+    while len(done) < len(nodes):
+        u = min((i for i in range(len(nodes)) if i not in done), key=distance.__getitem__)
+        done.add(u)
+        for v in range(len(nodes)):
+            if v not in done and field.visible(nodes[u], nodes[v]):
+                distance[v] = min(distance[v], distance[u] + math.dist(nodes[u], nodes[v]))
+    found = [_route_cost(route, length_only) for route in graph.routes(length_only, 1)]
+    expected = [] if distance[1] == math.inf else [length_only.insertion_force * distance[1]]
+    assert found == pytest.approx(expected, rel=1e-12)
+
+
+def test_an_obstacle_beside_the_straight_start_is_passed_with_an_s_bend():
+    # Straight ahead passes 0.82 mm from the obstacle's top corner, inside the 1 mm margin, and
+    # a 30 mm radius cannot dip under it: the tip must bend left, then right to the waypoint.
+    triangle = ((0.00588, -0.00082, 0.0), (0.00673, -0.00288, 0.0), (0.00668, -0.00153, 0.0))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), ((0.0162, -0.00184, 0.0),), 0.03,
+                          margin=0.001, obstacles=(triangle,))
+    plan = plan_request(request, MODEL)
+    assert plan.ok, plan.reason
+    assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
+    assert plan.metrics.min_clearance >= request.margin
+    turns = [s.curvature for s in plan.segments if s.curvature]
+    assert turns[0] > 0.0 and turns[-1] < 0.0
 
 
 def test_the_bundled_obstacle_scenario_has_chords_across_obstacles_and_rounds_them():
