@@ -133,3 +133,79 @@ def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float
             )
         )
     return samples
+
+
+def transpose(m: Matrix) -> Matrix:
+    return [[m[j][i] for j in range(3)] for i in range(3)]
+
+
+def entry_frame(direction: tuple[float, float, float]) -> Matrix:
+    """The tip frame at the entry (columns: tangent x, bending side y, normal z in world axes).
+
+    x is the entry direction; z is world-up (+z) made perpendicular to x, so y = z × x lies in
+    the horizontal plane, and a 2D scenario's frame is a rotation about +z. When the direction
+    is vertical, z is world +x made perpendicular instead. The plan's first twist turns the
+    ribbon from this frame.
+    """
+    norm = math.sqrt(sum(c * c for c in direction))
+    x = [c / norm for c in direction]
+    up = (0.0, 0.0, 1.0) if abs(x[2]) < 1.0 - 1e-9 else (1.0, 0.0, 0.0)
+    along = sum(u * c for u, c in zip(up, x, strict=True))
+    z = [u - along * c for u, c in zip(up, x, strict=True)]
+    zn = math.sqrt(sum(c * c for c in z))
+    z = [c / zn for c in z]
+    y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]]
+    return [[x[i], y[i], z[i]] for i in range(3)]
+
+
+def matrix_to_quaternion(m: Matrix) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w, w >= 0) of a rotation matrix (rows), Shepperd's method."""
+    trace = m[0][0] + m[1][1] + m[2][2]
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = ((m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s, s / 4.0)
+    elif m[0][0] > m[1][1] and m[0][0] > m[2][2]:
+        s = 2.0 * math.sqrt(1.0 + m[0][0] - m[1][1] - m[2][2])
+        q = (s / 4.0, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s, (m[2][1] - m[1][2]) / s)
+    elif m[1][1] > m[2][2]:
+        s = 2.0 * math.sqrt(1.0 + m[1][1] - m[0][0] - m[2][2])
+        q = ((m[0][1] + m[1][0]) / s, s / 4.0, (m[1][2] + m[2][1]) / s, (m[0][2] - m[2][0]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2][2] - m[0][0] - m[1][1])
+        q = ((m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, s / 4.0, (m[1][0] - m[0][1]) / s)
+    norm = math.sqrt(sum(c * c for c in q))
+    sign = -1.0 if q[3] < 0.0 else 1.0
+    return tuple(sign * c / norm for c in q)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A 3D tip pose: position (m) and rotation (rows; columns are the tip's x, y, z axes)."""
+
+    position: tuple[float, float, float]
+    rotation: tuple[tuple[float, float, float], ...]
+
+    @staticmethod
+    def of(position, rotation: Matrix) -> Frame:
+        return Frame(tuple(position), tuple(tuple(row) for row in rotation))
+
+    def axis(self, i: int) -> tuple[float, float, float]:
+        return tuple(self.rotation[r][i] for r in range(3))
+
+    def advance(self, curvature: float, length: float) -> Frame:
+        """The frame after a segment in its x-y plane (ARCHITECTURE.md formula)."""
+        along, side = sinc_terms(curvature, length)
+        offset = rotate(self.rotation, (along, side, 0.0))
+        return Frame.of(
+            [p + o for p, o in zip(self.position, offset, strict=True)],
+            matmul(self.rotation, rot_z(curvature * length)),
+        )
+
+    def twisted(self, twist: float) -> Frame:
+        """The frame turned by `twist` (rad) about its tangent: R · Rx(twist)."""
+        return Frame.of(self.position, matmul(self.rotation, rot_x(twist)))
+
+    def to_local(self, point) -> tuple[float, float, float]:
+        """A world point (m) in this frame's coordinates."""
+        rel = [p - q for p, q in zip(point, self.position, strict=True)]
+        return tuple(sum(self.rotation[r][i] * rel[r] for r in range(3)) for i in range(3))

@@ -9,7 +9,7 @@ from dataclasses import replace
 from needle_planner.avoidance import ObstacleField, VisibilityGraph, keeps_margin
 from needle_planner.cost import CostWeights, curvature_changes, work
 from needle_planner.force_model import ForceModel
-from needle_planner.geometry import TAU, Pose2D, yaw_quaternion
+from needle_planner.geometry import TAU, Frame, Pose2D, entry_frame, yaw_quaternion
 from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
 from needle_planner.obstacles import Obstacle, convex_hull, point_distance
 from needle_planner.plan import (
@@ -24,8 +24,10 @@ from needle_planner.plan import (
     Segment,
     failed,
 )
+from needle_planner.planner3d import leg_options_3d, segments_3d
+from needle_planner.polyhedra import Polyhedron, point_distance_3d, polyhedron_hull
 from needle_planner.primitives import Leg, NoSolution
-from needle_planner.verify import verify_plan
+from needle_planner.verify import plan_clearance, verify_plan
 
 # Two waypoints closer than this (m) are taken as the same point: 1 um is far below the
 # needle's positioning accuracy and far above rounding.
@@ -65,21 +67,18 @@ def validate_request(request: PlanRequest) -> None:
             what = "the entry position" if i == 0 else f"waypoints[{i - 1}]"
             raise InputError(f"waypoints[{i}]: coincides with {what}")
         previous = point
-    if (
-        request.dimensions == 3
-        or any(p[2] != 0.0 for p in (request.entry_position, *request.waypoints))
-        or request.entry_direction[2] != 0.0
-    ):
-        raise InputError(
-            "waypoints: 3D scenarios (z != 0) are not supported by this planner version"
-        )
+    planar = request.dimensions == 2
+    if planar and any(p[2] != 0.0 for p in (request.entry_position, *request.waypoints)):
+        raise InputError("waypoints: z != 0 in a 2D scenario")
+    if planar and request.entry_direction[2] != 0.0:
+        raise InputError("entry.direction: z != 0 in a 2D scenario")
     for j, vertices in enumerate(request.obstacles):
         if not vertices:
             raise InputError(f"obstacles[{j}].vertices: empty; an obstacle needs a vertex")
         for k, vertex in enumerate(vertices):
             if not all(math.isfinite(c) for c in vertex):
                 raise InputError(f"obstacles[{j}].vertices[{k}]: not finite: {list(vertex)}")
-            if vertex[2] != 0.0:
+            if planar and vertex[2] != 0.0:
                 raise InputError(f"obstacles[{j}].vertices[{k}]: z != 0 in a 2D scenario")
 
 
@@ -129,48 +128,102 @@ def plan_request(
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error), elapsed())
     bounds = curvature_bounds(request, model)
-    obstacles, notes = obstacle_field(request)
-    try:
-        _check_clear_of_obstacles(request, obstacles)
-    except InputError as error:
-        return failed(STATUS_INVALID_INPUT, str(error), elapsed())
-    (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
-    start = Pose2D(x, y, math.atan2(dy, dx))
-    points = [(p[0], p[1]) for p in request.waypoints]
-    legs = _plan_legs(start, points, obstacles, bounds, model, weights)
-    if isinstance(legs, NoSolution):
-        return failed(STATUS_INFEASIBLE, legs.reason, elapsed())
-    pose = start
-    pieces: list[tuple[float, float]] = []
-    segments: list[Segment] = []
-    for curvature, length in (piece for leg in legs for piece in leg.pieces):
-        if pieces and pieces[-1][0] == curvature:
-            # One segment where a leg continues with the previous leg's curvature.
-            pieces[-1] = (curvature, pieces[-1][1] + length)
-            segments.append(replace(segments.pop(), length=pieces[-1][1]))
-        else:
-            segments.append(
-                Segment((pose.x, pose.y, 0.0), yaw_quaternion(pose.heading), curvature, length)
-            )
-            pieces.append((curvature, length))
-        pose = pose.advance(curvature, length)
+    if request.dimensions == 3:
+        try:
+            polyhedra = polyhedron_field(request)
+        except InputError as error:
+            return failed(STATUS_INVALID_INPUT, str(error), elapsed())
+        segments = _plan_3d(request, polyhedra, bounds, model, weights)
+        notes = []
+    else:
+        obstacles, notes = obstacle_field(request)
+        try:
+            _check_clear_of_obstacles(request, obstacles)
+        except InputError as error:
+            return failed(STATUS_INVALID_INPUT, str(error), elapsed())
+        segments = _plan_2d(request, obstacles, bounds, model, weights)
+    if isinstance(segments, NoSolution):
+        return failed(STATUS_INFEASIBLE, segments.reason, elapsed())
     problems = verify_plan(segments, request, bounds)
     if problems:
         # A planner defect, never expected: refuse rather than publish an unverified plan.
         return failed(
             STATUS_INFEASIBLE, "plan failed verification: " + "; ".join(problems), elapsed()
         )
-    clearance = obstacles.clearance(start, pieces)[0] if obstacles.obstacles else None
+    pieces = [(s.curvature, s.length) for s in segments]
     metrics = Metrics(
         length=sum(length for _, length in pieces),
         curvature_changes=curvature_changes([k for k, _ in pieces]),
-        twists=0,
+        twists=sum(1 for s in segments if s.twist != 0.0),
         work=work(pieces, model, weights.insertion_force),
         max_curvature=max(abs(k) for k, _ in pieces),
-        min_clearance=clearance,
+        min_clearance=plan_clearance(segments, request),
         planning_time_s=elapsed(),
     )
     return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
+
+
+def _plan_2d(request, obstacles, bounds, model, weights):
+    (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
+    start = Pose2D(x, y, math.atan2(dy, dx))
+    points = [(p[0], p[1]) for p in request.waypoints]
+    legs = _plan_legs(start, points, obstacles, bounds, model, weights)
+    if isinstance(legs, NoSolution):
+        return legs
+    pose = start
+    segments: list[Segment] = []
+    for curvature, length in (piece for leg in legs for piece in leg.pieces):
+        if segments and segments[-1].curvature == curvature:
+            # One segment where a leg continues with the previous leg's curvature.
+            last = segments.pop()
+            segments.append(replace(last, length=last.length + length))
+        else:
+            segments.append(
+                Segment((pose.x, pose.y, 0.0), yaw_quaternion(pose.heading), curvature, length)
+            )
+        pose = pose.advance(curvature, length)
+    return segments
+
+
+def polyhedron_field(request: PlanRequest) -> list[Polyhedron]:
+    """The 3D request's obstacles as convex polyhedra; InputError naming a degenerate one, or
+    the entry or a waypoint closer than the margin to one."""
+    polyhedra = []
+    for j, vertices in enumerate(request.obstacles):
+        try:
+            polyhedra.append(polyhedron_hull(vertices))
+        except ValueError as error:
+            raise InputError(f"obstacles[{j}].vertices: {error}") from None
+    named = [("entry.position", request.entry_position)] + [
+        (f"waypoints[{i}]", p) for i, p in enumerate(request.waypoints)
+    ]
+    for name, point in named:
+        for j, polyhedron in enumerate(polyhedra):
+            distance = point_distance_3d(polyhedron, point)
+            if not keeps_margin(distance, request.margin):
+                where = "inside" if distance == 0.0 else f"{distance * 1e3:.3f} mm from"
+                raise InputError(
+                    f"{name} lies {where} obstacles[{j}], closer than the margin "
+                    f"{request.margin * 1e3:.3f} mm"
+                )
+    return polyhedra
+
+
+def _plan_3d(request, polyhedra, bounds, model, weights):
+    entry = Frame.of(request.entry_position, entry_frame(request.entry_direction))
+    points = list(request.waypoints)
+
+    def leg_options(pose, goal, following, field, previous, reasons):
+        return _options(pose, goal, following, field, bounds, model, weights, previous, reasons)
+
+    def options(i: int, state, reasons: list[str]):
+        frame, previous = state or (entry, None)
+        following = points[i + 1] if i + 1 < len(points) else None
+        return leg_options_3d(frame, previous, points[i], following, polyhedra, request.margin,
+                              lambda *args: leg_options(*args, reasons))
+
+    legs = plan_legs(len(points), options)
+    return legs if isinstance(legs, NoSolution) else segments_3d(entry, legs)
 
 
 # Alternatives tried per leg where the look-ahead's leg meets an obstacle: legs over the whole
@@ -189,28 +242,24 @@ BACKTRACK = 4
 DISTINCT_EXIT = math.radians(5.0)
 
 
-def _plan_legs(start, points, obstacles, bounds, model, weights):
-    """Legs through every point in order, or NoSolution naming the waypoint not reached.
+def plan_legs(count: int, options):
+    """The chosen option of each of `count` waypoints in order, or NoSolution naming the
+    waypoint not reached.
 
-    Each leg takes the first of its options (`_options`); when the next waypoint has none from
-    its end, the leg's next options are tried, up to BACKTRACK of them."""
-    chosen: list[Leg] = []
-
-    def options(i: int, pose: Pose2D, previous: float | None, reasons: list[str]):
-        following = points[i + 1] if i + 1 < len(points) else None
-        return _options(pose, points[i], following, obstacles, bounds, model, weights, previous,
-                        reasons)
-
+    `options(i, state, reasons)` yields the options (result, end state) of the leg to waypoint
+    i from `state` (None: the entry), best first, and appends why to `reasons` when it has none.
+    Each leg takes its first option; when the next waypoint has none from its end, the leg's
+    next options are tried, up to BACKTRACK of them."""
+    chosen = []
     reasons: list[str] = []
-    current = options(0, start, None, reasons)
+    current = options(0, None, reasons)
     option = next(current, None)
     if option is None:
         return NoSolution(f"waypoints[0]: {reasons[-1]}")
-    for i in range(len(points) - 1):
+    for i in range(count - 1):
         for _ in range(BACKTRACK):
-            pose, previous = _end_of(option, start if not chosen else chosen[-1].end)
             next_reasons: list[str] = []
-            upcoming = options(i + 1, pose, previous, next_reasons)
+            upcoming = options(i + 1, option[1], next_reasons)
             following = next(upcoming, None)
             if following is not None:
                 break
@@ -222,15 +271,24 @@ def _plan_legs(start, points, obstacles, bounds, model, weights):
                 f"waypoints[{i + 1}]: {next_reasons[-1]}, from every exit tried at "
                 f"waypoints[{i}]"
             )
-        chosen.extend(option)
+        chosen.append(option[0])
         current, option = upcoming, following
-    chosen.extend(option)
+    chosen.append(option[0])
     return chosen
 
 
-def _end_of(legs, fallback):
-    last = legs[-1]
-    return last.end, last.pieces[-1][0] if last.pieces else None
+def _plan_legs(start, points, obstacles, bounds, model, weights):
+    """2D legs through every point in order, or NoSolution naming the waypoint not reached."""
+
+    def options(i: int, state, reasons: list[str]):
+        pose, previous = state or (start, None)
+        following = points[i + 1] if i + 1 < len(points) else None
+        for legs in _options(pose, points[i], following, obstacles, bounds, model, weights,
+                             previous, reasons):
+            yield legs, (legs[-1].end, legs[-1].pieces[-1][0])
+
+    chosen = plan_legs(len(points), options)
+    return chosen if isinstance(chosen, NoSolution) else [leg for legs in chosen for leg in legs]
 
 
 def _options(pose, goal, following, obstacles, bounds, model, weights, previous, reasons):

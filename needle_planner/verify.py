@@ -8,17 +8,22 @@ segment from the formula of ARCHITECTURE.md with 3D rotation matrices and checks
 - position and tangent continuity at every joint, orientations consistent with the twists;
 - every waypoint passed, in order, and the plan ends at the last one;
 - every |curvature| within the needle's bound and the calibrated range;
-- in 2D: every segment in the xy plane with zero twist, and at least the margin from every
-  obstacle (exact distance between each line or arc and each obstacle's convex hull).
+- in 2D: every segment in the xy plane with zero twist;
+- at least the margin from every obstacle: in 2D the exact distance between each line or arc and
+  each obstacle's convex hull; in 3D the distance to each convex polyhedron bounded from below
+  by branch and bound along the segment (exact point distances, the path's unit speed bounding
+  the rest), refined until it proves the margin kept or broken.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 
 from needle_planner.geometry import (
     Matrix,
     Pose2D,
+    entry_frame,
     matmul,
     quaternion_to_matrix,
     rot_x,
@@ -28,6 +33,7 @@ from needle_planner.geometry import (
 )
 from needle_planner.obstacles import Obstacle, convex_hull, piece_distance
 from needle_planner.plan import CurvatureBounds, PlanRequest, Segment
+from needle_planner.polyhedra import point_distance_3d, polyhedron_hull
 
 POSITION_TOLERANCE = 1e-7  # m
 ANGLE_TOLERANCE = 1e-7  # rad
@@ -103,6 +109,14 @@ def verify_plan(
     dot = sum(a * b for a, b in zip(direction, tangent, strict=True))
     if math.acos(max(-1.0, min(1.0, dot))) > ANGLE_TOLERANCE:
         problems.append("segment 0 does not point along the entry direction")
+    else:
+        expected = matmul(entry_frame(request.entry_direction), rot_x(first.twist))
+        angle = _rotation_angle(expected, quaternion_to_matrix(first.orientation))
+        if angle > ANGLE_TOLERANCE:
+            problems.append(
+                f"segment 0: orientation differs by {angle:.3g} rad from the entry frame and "
+                "its twist"
+            )
 
     needle_max = 1.0 / request.min_radius
     for i, seg in enumerate(segments):
@@ -130,7 +144,7 @@ def verify_plan(
         if angle > ANGLE_TOLERANCE:
             problems.append(f"joint {i}: orientation differs by {angle:.3g} rad from the twist")
 
-    if request.dimensions == 2 and request.obstacles and not problems:
+    if request.obstacles and not problems:
         problems += _clearance_problems(segments, request)
 
     index, s_from = 0, 0.0
@@ -151,34 +165,102 @@ def verify_plan(
     return problems
 
 
-def _clearance_problems(segments, request: PlanRequest) -> list[str]:
-    hulls = [
-        Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
-        for vertices in request.obstacles
-    ]
-    # Every point of a segment lies within length / 2 of its middle (arc length bounds the
-    # chord), and every point of a hull within `spread` of its vertices' mean: a hull further
-    # than both from the middle, plus the margin, cannot be too close.
+def _near_pairs(segments, request: PlanRequest, cutoff):
+    """(segment index, obstacle index, distance function) of every pair that may be closer than
+    `cutoff(best so far)` (m). The function gives (lower, upper) bounds of the pair's distance
+    within a tolerance (m): exact in 2D (equal bounds); in 3D certified by branch and bound.
+
+    Every point of a segment lies within length / 2 of its middle (arc length bounds the chord),
+    and every point of an obstacle within its spread of its vertices' mean: a pair further apart
+    than both cannot be closer than the gap between them."""
+    if request.dimensions == 2:
+        obstacles = [
+            Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
+            for vertices in request.obstacles
+        ]
+        points = [[(*p, 0.0) for p in o.vertices] for o in obstacles]
+    else:
+        obstacles = [polyhedron_hull(vertices) for vertices in request.obstacles]
+        points = [o.vertices for o in obstacles]
     spread = []
-    for hull in hulls:
-        n = len(hull.vertices)
-        mean = (sum(p[0] for p in hull.vertices) / n, sum(p[1] for p in hull.vertices) / n)
-        spread.append((mean, max(math.dist(mean, p) for p in hull.vertices)))
-    problems = []
+    for vertices in points:
+        mean = tuple(sum(p[i] for p in vertices) / len(vertices) for i in range(3))
+        spread.append((mean, max(math.dist(mean, p) for p in vertices)))
     for i, seg in enumerate(segments):
-        x, y, z, w = seg.orientation
-        start = Pose2D(seg.position[0], seg.position[1], 2.0 * math.atan2(z, w))
-        middle = start.advance(seg.curvature, seg.length / 2.0)
-        for j, hull in enumerate(hulls):
+        for j, obstacle in enumerate(obstacles):
             mean, radius = spread[j]
-            gap = math.dist(mean, (middle.x, middle.y)) - radius - seg.length / 2.0
-            if gap > 2.0 * request.margin + 1e-9:
-                continue
-            distance = piece_distance(hull, start, seg.curvature, seg.length)
-            if distance <= 0.0 or distance < request.margin * (1.0 - 1e-9):
-                problems.append(
-                    f"segment {i}: {distance * 1e3:.4f} mm from obstacles[{j}], inside the "
-                    f"margin of {request.margin * 1e3:.4f} mm" if distance > 0.0 else
-                    f"segment {i}: collides with obstacles[{j}]"
+            if closest_arc_length(seg, mean)[0] - radius > cutoff():
+                continue  # the segment's nearest point to the mean is further than the cutoff
+            if request.dimensions == 2:
+                x, y, z, w = seg.orientation
+                start = Pose2D(seg.position[0], seg.position[1], 2.0 * math.atan2(z, w))
+                distance = piece_distance(obstacle, start, seg.curvature, seg.length)
+                yield i, j, lambda tol, ceiling, d=distance: (d, d)
+            else:
+                yield i, j, lambda tol, ceiling, seg=seg, o=obstacle: _certified_min(
+                    lambda s: point_distance_3d(o, segment_point(seg, s)), seg.length, tol,
+                    ceiling
                 )
+
+
+def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float, float]:
+    """(lower, upper) bounds of min(least value of f on [0, length], ceiling), upper - lower
+    <= tol (m), for f 1-Lipschitz in the arc length (a distance along a unit-speed path): branch
+    and bound, an interval's value at its middle less its half-length being a lower bound on it.
+    Intervals that cannot go below `ceiling` are dropped, so a ceiling proves a bound fast."""
+    best = min(f(0.0), f(length), f(length / 2.0))
+    heap = [(best - length / 2.0, 0.0, length)] if length > 0.0 else []
+    lower, evaluations = math.inf, 0
+    while heap:
+        bound, a, b = heapq.heappop(heap)
+        if bound >= min(best, ceiling) - tol:
+            lower = min(lower, bound)
+            break
+        m = (a + b) / 2.0
+        for lo, hi in ((a, m), (m, b)):
+            value = f((lo + hi) / 2.0)
+            evaluations += 1
+            best = min(best, value)
+            child = value - (hi - lo) / 2.0
+            if child < min(best, ceiling) - tol and evaluations < MAX_EVALUATIONS:
+                heapq.heappush(heap, (child, lo, hi))
+            else:
+                lower = min(lower, child)
+    lower = min([lower, best] + [bound for bound, _, _ in heap])
+    return max(0.0, min(lower, ceiling)), best
+
+
+# Branch and bound gives up refining a segment's clearance after this many evaluations.
+MAX_EVALUATIONS = 20000
+# Tolerance (m) of the plan's 3D clearance metric: the least distance found, at most this above
+# the true least distance (proven by the bound).
+METRIC_TOLERANCE = 1e-5
+
+
+def plan_clearance(segments, request: PlanRequest) -> float | None:
+    """The plan's least distance (m) from any obstacle (within METRIC_TOLERANCE in 3D); None
+    without obstacles."""
+    if not request.obstacles:
+        return None
+    best = [math.inf]
+    for _, _, distance in _near_pairs(segments, request, lambda: best[0]):
+        best[0] = min(best[0], distance(METRIC_TOLERANCE, best[0])[1])
+    return best[0]
+
+
+def _clearance_problems(segments, request: PlanRequest) -> list[str]:
+    limit = request.margin * (1.0 - 1e-9)
+    problems = []
+    for i, j, distance in _near_pairs(segments, request, lambda: 2.0 * request.margin + 1e-9):
+        # Bounded up to the margin only: below it is what matters.
+        lower, upper = distance(0.0, limit)
+        if lower > 0.0 and lower >= limit:
+            continue
+        problems.append(
+            f"segment {i}: collides with obstacles[{j}]" if upper <= 0.0 else
+            f"segment {i}: {upper * 1e3:.4f} mm from obstacles[{j}], inside the margin of "
+            f"{request.margin * 1e3:.4f} mm" if upper < limit else
+            f"segment {i}: clearance from obstacles[{j}] not proven to keep the margin of "
+            f"{request.margin * 1e3:.4f} mm (at least {lower * 1e3:.6f} mm)"
+        )
     return problems

@@ -1,0 +1,97 @@
+"""3D legs, plane by plane (seed II.H): each leg lies in one bending plane, planned there in 2D.
+
+The plane of a leg is spanned by the tangent and the waypoint, so reaching it takes one twist
+(a rotation of the ribbon about the tangent, ARCHITECTURE.md frames) at the leg's first segment,
+by at most a quarter turn either way: the ribbon bends to both sides, so the curvature's sign
+covers the other half. A waypoint already in the current plane needs no twist; one straight
+ahead leaves the plane free, and the plane toward the waypoint after it is taken. Inside the
+plane the 2D search runs unchanged (look-ahead toward the next waypoint's projection onto the
+plane, the cone and S-bend alternatives, corner routes around obstacles, backtracking), with each
+polyhedron replaced by its conservative section (`polyhedra.plane_section`). The verifier then
+checks the assembled plan in 3D, clearance from the polyhedra included.
+"""
+
+from __future__ import annotations
+
+import math
+
+from needle_planner.avoidance import ObstacleField
+from needle_planner.geometry import Frame, Pose2D, matrix_to_quaternion
+from needle_planner.obstacles import Obstacle
+from needle_planner.plan import Segment
+from needle_planner.polyhedra import Polyhedron, plane_section
+
+# A waypoint whose bending plane is within this angle (rad) of the current one needs no twist:
+# over a 10 cm leg it is 0.1 nm out of plane, far below the plan's position tolerance.
+PLANE_TOLERANCE = 1e-9
+
+
+def bending_twist(frame: Frame, goal, following=None) -> float:
+    """The twist (rad, in (-pi/2, pi/2]) that turns the frame's bending plane onto `goal`.
+
+    A goal straight ahead (or behind) lies in every plane: the plane toward `following` is
+    taken when there is one, else the current plane is kept."""
+    for target in (goal, following):
+        if target is None:
+            return 0.0
+        _, by, bz = frame.to_local(target)
+        lateral = math.hypot(by, bz)
+        if lateral > PLANE_TOLERANCE * math.dist(target, frame.position):
+            twist = math.atan2(bz, by)
+            if twist > math.pi / 2.0:
+                twist -= math.pi
+            elif twist <= -math.pi / 2.0:
+                twist += math.pi
+            return 0.0 if abs(twist) <= PLANE_TOLERANCE else twist
+    return 0.0
+
+
+def plane_obstacles(polyhedra: list[Polyhedron], plane: Frame, margin: float) -> ObstacleField:
+    """The polyhedra near the plane as 2D obstacles in its coordinates (conservative sections)."""
+    sections = []
+    for polyhedron in polyhedra:
+        if abs(plane.to_local(polyhedron.centre)[2]) > polyhedron.radius + margin:
+            continue  # the whole polyhedron is further from the plane than the margin
+        section = plane_section(polyhedron, plane, margin)
+        if section:
+            sections.append(Obstacle(tuple(section)))
+    return ObstacleField(sections, margin)
+
+
+def leg_options_3d(frame: Frame, previous, goal, following, polyhedra, margin, leg_options):
+    """Options (twist, pieces) of the leg from `frame` to `goal`, each with its end state
+    (frame, last curvature), best first. `leg_options(pose, goal, following, field, previous,
+    reasons)` is the 2D search."""
+    twist = bending_twist(frame, goal, following)
+    plane = frame.twisted(twist) if twist else frame
+    gx, gy, _ = plane.to_local(goal)
+    ahead = None if following is None else plane.to_local(following)[:2]
+    field = plane_obstacles(polyhedra, plane, margin)
+    for legs in leg_options(Pose2D(0.0, 0.0, 0.0), (gx, gy), ahead, field,
+                            previous if twist == 0.0 else None):
+        pieces = [piece for leg in legs for piece in leg.pieces]
+        end = plane
+        for curvature, length in pieces:
+            end = end.advance(curvature, length)
+        yield (twist, pieces), (end, pieces[-1][0])
+
+
+def segments_3d(entry: Frame, legs) -> list[Segment]:
+    """Segments of (twist, pieces) legs from the entry frame; a leg's twist goes on its first
+    segment, and a piece continuing the previous curvature without a twist joins its segment."""
+    segments: list[Segment] = []
+    frame = entry
+    for twist, pieces in legs:
+        for j, (curvature, length) in enumerate(pieces):
+            turn = twist if j == 0 else 0.0
+            if turn:
+                frame = frame.twisted(turn)
+            if not turn and segments and segments[-1].curvature == curvature:
+                last = segments.pop()
+                segments.append(Segment(last.position, last.orientation, curvature,
+                                        last.length + length, last.twist))
+            else:
+                segments.append(Segment(frame.position, matrix_to_quaternion(frame.rotation),
+                                        curvature, length, turn))
+            frame = frame.advance(curvature, length)
+    return segments

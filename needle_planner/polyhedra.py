@@ -1,0 +1,122 @@
+"""Convex polyhedra in 3D: hulls, exact point distances, and sections by a bending plane.
+
+A 3D obstacle is the convex hull of its vertices (scipy's Qhull gives the triangle facets). Its
+distance to a point is exact: zero inside (every facet's half-space), else the least distance to
+a facet triangle, in closed form. A leg lies in one bending plane, where the 2D avoidance runs on
+`plane_section`: the polygon that every point of the polyhedron within the margin of the plane
+projects into. Keeping the margin from that polygon in the plane keeps it from the polyhedron in
+3D (a polyhedron point within the margin of a plane point lies in the slab and projects within
+the margin of it), so the section is conservative, never optimistic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from needle_planner.geometry import Frame
+from needle_planner.obstacles import Point, convex_hull
+
+Vector3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Polyhedron:
+    """A convex polyhedron: hull vertices (m) and facet triangles (vertex index triples)."""
+
+    vertices: tuple[Vector3, ...]
+    triangles: tuple[tuple[int, int, int], ...]
+    planes: tuple[tuple[float, float, float, float], ...]  # unit outward normal n, offset d
+    centre: Vector3
+    radius: float  # every vertex within this of the centre (m)
+
+    def contains(self, p: Vector3) -> bool:
+        return all(a * p[0] + b * p[1] + c * p[2] + d <= 0.0 for a, b, c, d in self.planes)
+
+
+def polyhedron_hull(vertices) -> Polyhedron:
+    """The convex hull of 3D points; ValueError when they span no volume (coplanar, or fewer
+    than four)."""
+    points = np.array(sorted({tuple(map(float, v)) for v in vertices}), dtype=float)
+    if len(points) < 4:
+        raise ValueError(f"{len(points)} distinct vertices span no volume; a solid needs 4")
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        raise ValueError("the vertices are coplanar (or collinear): they span no volume") from None
+    used = sorted(set(int(i) for i in hull.vertices))
+    index = {old: new for new, old in enumerate(used)}
+    kept = tuple(tuple(points[i]) for i in used)
+    centre = tuple(float(c) for c in np.mean([points[i] for i in used], axis=0))
+    return Polyhedron(
+        vertices=tuple(tuple(float(c) for c in v) for v in kept),
+        triangles=tuple(tuple(index[int(i)] for i in simplex) for simplex in hull.simplices),
+        planes=tuple(tuple(float(c) for c in equation) for equation in hull.equations),
+        centre=centre,
+        radius=max(math.dist(centre, v) for v in kept),
+    )
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _point_segment_distance(p, a, b) -> float:
+    ab, ap = _sub(b, a), _sub(p, a)
+    length2 = _dot(ab, ab)
+    t = 0.0 if length2 == 0.0 else max(0.0, min(1.0, _dot(ap, ab) / length2))
+    return math.dist(p, (a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]))
+
+
+def point_triangle_distance(p, a, b, c) -> float:
+    """Exact distance (m) from a point to a triangle: to its plane when the foot of the
+    perpendicular lies inside it, else to the nearest edge."""
+    normal = _cross(_sub(b, a), _sub(c, a))
+    n2 = _dot(normal, normal)
+    if n2 > 0.0:
+        inside = all(
+            _dot(_cross(_sub(q, o), _sub(p, o)), normal) >= 0.0
+            for o, q in ((a, b), (b, c), (c, a))
+        )
+        if inside:
+            return abs(_dot(_sub(p, a), normal)) / math.sqrt(n2)
+    return min(_point_segment_distance(p, a, b), _point_segment_distance(p, b, c),
+               _point_segment_distance(p, c, a))
+
+
+def point_distance_3d(polyhedron: Polyhedron, p: Vector3) -> float:
+    """Exact distance (m) from a point to the polyhedron, 0 inside."""
+    if polyhedron.contains(p):
+        return 0.0
+    v = polyhedron.vertices
+    return min(point_triangle_distance(p, v[i], v[j], v[k]) for i, j, k in polyhedron.triangles)
+
+
+def plane_section(polyhedron: Polyhedron, frame: Frame, margin: float) -> list[Point]:
+    """The convex polygon (in the frame's x-y coordinates, m) onto which every point of the
+    polyhedron within `margin` of the frame's x-y plane projects; empty when none is.
+
+    The part of the polyhedron in the slab |z| <= margin is the hull of its vertices inside the
+    slab and of the points where the segments between vertices cross the slab's faces (every
+    vertex of the clipped solid is one of those), so its projection is their 2D hull.
+    """
+    local = [frame.to_local(v) for v in polyhedron.vertices]
+    points = [(x, y) for x, y, z in local if -margin <= z <= margin]
+    for i, (xa, ya, za) in enumerate(local):
+        for xb, yb, zb in local[i + 1:]:
+            for level in (-margin, margin):
+                if (za - level) * (zb - level) < 0.0:
+                    t = (level - za) / (zb - za)
+                    points.append((xa + t * (xb - xa), ya + t * (yb - ya)))
+    return convex_hull(points) if points else []
