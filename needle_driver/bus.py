@@ -186,7 +186,8 @@ class ActuatorSimulator(Worker):
         step = self.max_speed * dt
         self.depth += max(-step, min(step, self.target_depth - self.depth))
         turn = self.max_twist_rate * dt
-        self.twist += max(-turn, min(turn, self.target_twist - self.twist))
+        self.twist += max(-turn, min(turn, math.remainder(self.target_twist - self.twist,
+                                                          math.tau)))
         if not self.stopped:
             moving = abs(self.target_depth - self.depth) > 1e-7
             self.state = ACTUATOR_MOVING if moving else (

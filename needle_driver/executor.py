@@ -139,9 +139,12 @@ class CommandStream:
             df = self.config.max_force_rate * dt
             self.force = drive.force if abs(drive.force - self.force) <= df else \
                 self.force + math.copysign(df, drive.force - self.force)
+            # Twists are angles in [-pi, pi]: turn the short way (a plan's twist is at most a
+            # quarter turn), never back through the long way round where the angle wraps.
             dt_twist = self.config.max_twist_rate * dt
-            self.twist = drive.twist if abs(drive.twist - self.twist) <= dt_twist else \
-                self.twist + math.copysign(dt_twist, drive.twist - self.twist)
+            turn = math.remainder(drive.twist - self.twist, math.tau)
+            self.twist = drive.twist if abs(turn) <= dt_twist else \
+                math.remainder(self.twist + math.copysign(dt_twist, turn), math.tau)
             return
         self.depth = min(self.depth + self.config.insertion_speed * dt, drive.end_depth)
         if self.depth >= drive.end_depth and self.index + 1 < len(self.profile):

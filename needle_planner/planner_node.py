@@ -27,6 +27,7 @@ from needle_planner.geometry import sample_segment
 from needle_planner.obstacles import convex_hull
 from needle_planner.plan import STATUS_INVALID_INPUT, InputError, Plan, failed
 from needle_planner.planner import plan_request
+from needle_planner.polyhedra import polyhedron_hull
 from needle_planner.ros_convert import plan_msg, point_msg, pose_msg, request_from_msg
 
 LATCHED = QoSProfile(
@@ -154,13 +155,7 @@ class PlannerNode(Node):
         waypoints.pose.orientation.w = 1.0
         markers.markers.append(waypoints)
         for j, obstacle in enumerate(self.obstacles.obstacles):
-            outline = Marker(header=header, ns="obstacles", id=j, type=Marker.LINE_STRIP)
-            outline.scale.x = 0.0003
-            outline.pose.orientation.w = 1.0
-            outline.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0)
-            hull = convex_hull(sorted({(v.x, v.y) for v in obstacle.vertices}))
-            outline.points = [point_msg((x, y, 0.0)) for x, y in hull + hull[:1]]
-            markers.markers.append(outline)
+            markers.markers.append(obstacle_marker(header, j, obstacle))
         limit = plan.metrics.max_curvature
         for i, segment in enumerate(plan.segments):
             line = Marker(header=header, ns="segments", id=i, type=Marker.LINE_STRIP)
@@ -212,3 +207,27 @@ def main(args: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def obstacle_marker(header: Header, j: int, obstacle) -> Marker:
+    """A polyhedron's hull as triangles (3D), else a polygon's hull outline in its plane."""
+    vertices = [(v.x, v.y, v.z) for v in obstacle.vertices]
+    if any(z != 0.0 for _, _, z in vertices):
+        try:
+            solid = polyhedron_hull(vertices)
+        except ValueError:
+            solid = None
+        if solid is not None:
+            marker = Marker(header=header, ns="obstacles", id=j, type=Marker.TRIANGLE_LIST)
+            marker.scale.x = marker.scale.y = marker.scale.z = 1.0
+            marker.pose.orientation.w = 1.0
+            marker.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=0.6)
+            marker.points = [point_msg(solid.vertices[i]) for tri in solid.triangles for i in tri]
+            return marker
+    outline = Marker(header=header, ns="obstacles", id=j, type=Marker.LINE_STRIP)
+    outline.scale.x = 0.0003
+    outline.pose.orientation.w = 1.0
+    outline.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0)
+    hull = convex_hull(sorted({(x, y) for x, y, _ in vertices}))
+    outline.points = [point_msg((x, y, 0.0)) for x, y in hull + hull[:1]]
+    return outline

@@ -11,10 +11,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 
 from needle_planner.geometry import sample_segment  # noqa: E402
 from needle_planner.obstacles import Obstacle, convex_hull, offset_corners  # noqa: E402
 from needle_planner.plan import Plan, PlanRequest  # noqa: E402
+from needle_planner.polyhedra import polyhedron_hull  # noqa: E402
 
 SAMPLE_STEP = 0.0002  # m between drawn points
 
@@ -30,7 +32,13 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
     )
     for axis in axes.flat[count:]:
         axis.set_visible(False)
-    for axis, (title, request, plan) in zip(axes.flat, items, strict=False):
+    for index, (title, request, plan) in enumerate(items):
+        axis = axes.flat[index]
+        if request.dimensions == 3:
+            axis.remove()
+            axis = figure.add_subplot(rows, columns, index + 1, projection="3d")
+            _draw_3d(figure, axis, title, request, plan, limit)
+            continue
         lines, colours = [], []
         for segment in plan.segments:
             points = [p for p, _ in sample_segment(segment, SAMPLE_STEP)]
@@ -67,14 +75,7 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
         axis.plot(wx, wy, "o", color="tab:green", markeredgecolor="black", label="waypoints")
         for i, (x, y) in enumerate(zip(wx, wy, strict=True)):
             axis.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
-        subtitle = (
-            f"{plan.metrics.length * 1e3:.1f} mm, {plan.metrics.curvature_changes} changes"
-            + (f", clearance {plan.metrics.min_clearance * 1e3:.2f} mm"
-               if plan.metrics.min_clearance is not None else "")
-            if plan.ok
-            else f"{plan.status}: {plan.reason}"
-        )
-        axis.set_title(f"{title}\n{subtitle}", fontsize=9)
+        axis.set_title(f"{title}\n{_subtitle(plan)}", fontsize=9)
         axis.set_xlabel("x (mm)")
         axis.set_ylabel("y (mm)")
         axis.set_aspect("equal", adjustable="datalim")
@@ -84,3 +85,54 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
+
+
+def _subtitle(plan: Plan) -> str:
+    if not plan.ok:
+        return f"{plan.status}: {plan.reason}"
+    return (f"{plan.metrics.length * 1e3:.1f} mm, {plan.metrics.curvature_changes} changes, "
+            f"{plan.metrics.twists} twists"
+            + (f", clearance {plan.metrics.min_clearance * 1e3:.2f} mm"
+               if plan.metrics.min_clearance is not None else ""))
+
+
+def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: float) -> None:
+    """A 3D plan: segments coloured by curvature, twists marked, polyhedra as hull faces."""
+    lines, colours = [], []
+    for segment in plan.segments:
+        points = [tuple(c * 1e3 for c in p) for p, _ in sample_segment(segment, SAMPLE_STEP)]
+        lines += list(zip(points, points[1:], strict=False))
+        colours += [segment.curvature] * (len(points) - 1)
+    if lines:
+        collection = Line3DCollection(lines, cmap="coolwarm", linewidths=2.5)
+        collection.set_array(colours)
+        collection.set_clim(-limit, limit)
+        axis.add_collection3d(collection)
+        figure.colorbar(collection, ax=axis, label="curvature (1/m)", shrink=0.7)
+    twisted = [s.position for s in plan.segments if s.twist != 0.0]
+    if twisted:
+        axis.scatter(*[[p[i] * 1e3 for p in twisted] for i in range(3)], marker="^",
+                     color="tab:orange", label="twist")
+    for j, vertices in enumerate(request.obstacles):
+        try:
+            solid = polyhedron_hull(vertices)
+        except ValueError:
+            continue
+        faces = [[tuple(c * 1e3 for c in solid.vertices[i]) for i in tri]
+                 for tri in solid.triangles]
+        axis.add_collection3d(Poly3DCollection(faces, facecolor="0.55", edgecolor="0.3",
+                                               alpha=0.5, label="obstacles" if j == 0 else None))
+    points = [request.entry_position, *request.waypoints]
+    axis.scatter(*[[p[i] * 1e3 for p in points[1:]] for i in range(3)], color="tab:green",
+                 edgecolor="black", label="waypoints")
+    axis.scatter(*[[points[0][i] * 1e3] for i in range(3)], color="black", marker="s",
+                 label="entry")
+    everything = [tuple(c * 1e3 for c in p) for p in points] + [p for ln in lines for p in ln]
+    for i, setter in enumerate((axis.set_xlim, axis.set_ylim, axis.set_zlim)):
+        values = [p[i] for p in everything]
+        setter(min(values) - 2.0, max(values) + 2.0)
+    axis.set_title(f"{title}\n{_subtitle(plan)}", fontsize=9)
+    axis.set_xlabel("x (mm)")
+    axis.set_ylabel("y (mm)")
+    axis.set_zlabel("z (mm)")
+    axis.legend(loc="best", fontsize=8)

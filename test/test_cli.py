@@ -112,14 +112,18 @@ def test_json_prints_one_line_per_scenario_with_the_documented_keys():
         check_plan_object(obj)
         assert obj["status"] == "ok" and obj["reason"] == ""
         assert obj["segments"]
-        assert all(s["start"]["position"][2] == 0.0 for s in obj["segments"])  # 2D: z = 0
-        assert all(s["twist"] == 0.0 for s in obj["segments"])
         metrics = obj["metrics"]
-        if "obstacles" in obj["scenario"]:
+        if obj["scenario"].endswith("_3d.yaml"):
+            assert any(s["start"]["position"][2] != 0.0 for s in obj["segments"])
+            assert metrics["twists"] == sum(1 for s in obj["segments"] if s["twist"] != 0.0) > 0
+        else:
+            assert all(s["start"]["position"][2] == 0.0 for s in obj["segments"])  # 2D: z = 0
+            assert all(s["twist"] == 0.0 for s in obj["segments"])
+            assert metrics["twists"] == 0
+        if "obstacles" in obj["scenario"] or obj["scenario"].endswith("_3d.yaml"):
             assert metrics["min_clearance"] >= 0.001  # the scenario's margin
         else:
             assert metrics["min_clearance"] is None
-        assert metrics["twists"] == 0
         assert isinstance(metrics["curvature_changes"], int)
         assert metrics["length"] == pytest.approx(sum(s["length"] for s in obj["segments"]))
         assert metrics["max_curvature"] == pytest.approx(

@@ -415,3 +415,26 @@ def tampered_plan(plan, index, value):
     segments = list(plan.segments)
     segments[index] = replace(segments[index], curvature=value)
     return replace(plan, segments=tuple(segments))
+
+
+def test_a_3d_plans_twists_are_commanded_turning_the_short_way():
+    # Twists of +80 deg each: the absolute twist passes 180 deg and wraps to -160 deg; the
+    # command must keep turning the same way, never swing back through 320 deg.
+    from needle_driver.executor import CommandStream, drive_profile
+    from needle_planner.plan import Metrics, Plan, Segment
+
+    step = math.radians(80.0)
+    segments = tuple(Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), 10.0, 0.005, step)
+                     for _ in range(3))
+    profile = drive_profile(Plan("ok", "", segments, Metrics()), MODEL)
+    assert [d.twist for d in profile] == pytest.approx(
+        [step, 2 * step, math.remainder(3 * step, math.tau)])
+    stream = CommandStream(profile, CONFIG)
+    twists = [stream.twist]
+    while not stream.done:
+        stream.step(PERIOD)
+        twists.append(stream.twist)
+    turns = [math.remainder(b - a, math.tau) for a, b in zip(twists, twists[1:], strict=False)]
+    assert min(turns) >= 0.0  # always the same way round
+    assert sum(turns) == pytest.approx(3 * step, abs=1e-9)
+    assert max(abs(t) for t in turns) <= CONFIG.max_twist_rate * PERIOD + 1e-12
