@@ -46,7 +46,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 
-from needle_planner.avoidance import ObstacleField, keeps_margin  # noqa: E402
+from needle_planner.avoidance import ObstacleField  # noqa: E402
 from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
 from needle_planner.geometry import Pose2D  # noqa: E402
 from needle_planner.obstacles import (  # noqa: E402
@@ -184,9 +184,7 @@ def measure(requests: list[PlanRequest], model, args, baseline=None) -> dict:
         free = baseline[i] if baseline is not None else None
         if free is not None and free.ok:
             pieces = [(s.curvature, s.length) for s in free.segments]
-            blocked += not keeps_margin(
-                field_of(req).clearance(Pose2D(0.0, 0.0, 0.0), pieces)[0], req.margin
-            )
+            blocked += not field_of(req).keeps_margin_along(Pose2D(0.0, 0.0, 0.0), pieces)
         if not plan.ok:
             match = re.match(r"waypoints\[(\d+)\]: (.*)", plan.reason)
             index = int(match.group(1)) if match else None

@@ -107,6 +107,7 @@ class ObstacleField:
         pose = start
         for curvature, length in pieces:
             end = pose.advance(curvature, length)
+            # A piece stays within its chord's box grown by the sagitta bound length / 2.
             grow = length / 2.0 if curvature else 0.0
             box = (min(pose.x, end.x) - grow, min(pose.y, end.y) - grow,
                    max(pose.x, end.x) + grow, max(pose.y, end.y) + grow)
@@ -120,26 +121,6 @@ class ObstacleField:
                     return False
             pose = end
         return True
-
-    def clearance(self, start: Pose2D, pieces: list[tuple[float, float]]) -> tuple[float, int]:
-        """(smallest distance m, obstacle index) of consecutive pieces from `start`."""
-        best, which = math.inf, -1
-        pose = start
-        for curvature, length in pieces:
-            end = pose.advance(curvature, length)
-            # A piece stays within its chord's box grown by the sagitta bound length / 2.
-            grow = length / 2.0 if curvature else 0.0
-            box = (min(pose.x, end.x) - grow, min(pose.y, end.y) - grow,
-                   max(pose.x, end.x) + grow, max(pose.y, end.y) + grow)
-            bound = _piece_bound(pose, end, curvature, length)
-            for i in self._near(*box):
-                if bound(*self.obstacles[i].enclosing_circle) > best:
-                    continue  # cannot be the closest
-                distance = piece_distance(self.obstacles[i], pose, curvature, length)
-                if distance < best:
-                    best, which = distance, i
-            pose = end
-        return best, which
 
 
 def _piece_bound(start: Pose2D, end: Pose2D, curvature: float, length: float):

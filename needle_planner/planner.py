@@ -389,6 +389,9 @@ def _leg_through(pose, route, following, obstacles, bounds, model, weights, prev
     legs = []
     for j, point in enumerate(route):
         after = route[j + 1] if j + 1 < len(route) else following
+        if j + 1 < len(route) and min(math.dist((pose.x, pose.y), point),
+                                      math.dist(point, route[j + 1])) < COINCIDENT:
+            continue  # a corner where the tip already is, or at the next point: no steering
         leg = _choose(pose, point, after, bounds, model, weights, previous)
         if isinstance(leg, NoSolution):
             return leg
