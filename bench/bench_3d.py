@@ -13,6 +13,9 @@ Every scenario is planned in-process with needle_planner.planner.plan_request (w
 the plan in 3D, clearance included, before it returns), once as a warm-up, then timed `repeats`
 times; its time is the median. Baseline measured in the same run: the same scenarios without
 obstacles; ratios are medians over that baseline's median.
+
+A second table compares twists and work on coplanar runs (waypoints on one planar chain tilted
+from the entry's plane) against the seed's aim, each exit at the next waypoint's projection.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 
+from needle_planner import planner3d  # noqa: E402
 from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
 from needle_planner.geometry import Frame, entry_frame  # noqa: E402
 from needle_planner.plan import PlanRequest  # noqa: E402
@@ -46,6 +50,7 @@ HULL_POINTS = (4, 8)
 KEEP_OFF = 0.003  # m
 GROW = 0.010  # m
 SEED = 20261213
+COPLANAR_WAYPOINTS, COPLANAR_BEND, COPLANAR_STEPS = 8, 0.6, (0.010, 0.020)
 
 
 def waypoints(rng: random.Random) -> list[tuple[float, float, float]]:
@@ -75,6 +80,46 @@ def polyhedra(rng: random.Random, points, count: int) -> list[tuple]:
         if all(point_distance_3d(hull, p) >= KEEP_OFF for p in path):
             found.append(tuple(vertices))
     return found
+
+
+def coplanar_request(rng: random.Random) -> PlanRequest:
+    """8 waypoints on a planar arc chain (|k| <= 0.6 / min_radius, 10-20 mm steps) whose plane
+    is tilted from the entry's by up to about 40 degrees, starting 30-50 mm ahead."""
+    frame = Frame.of(
+        (rng.uniform(0.03, 0.05), rng.uniform(-0.005, 0.005), rng.uniform(-0.005, 0.005)),
+        entry_frame((1.0, rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2))),
+    ).twisted(rng.uniform(-0.7, 0.7))
+    points = [frame.position]
+    for _ in range(COPLANAR_WAYPOINTS - 1):
+        frame = frame.advance(rng.uniform(-COPLANAR_BEND, COPLANAR_BEND) / MIN_RADIUS,
+                              rng.uniform(*COPLANAR_STEPS))
+        points.append(frame.position)
+    return PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), MIN_RADIUS,
+                       dimensions=3)
+
+
+def print_coplanar(rng: random.Random, model, count: int) -> None:
+    """Twists and work on coplanar runs: the planner against the seed's aim (each exit at the
+    next waypoint's projection), which is the planner with plane_keeping_aim switched off."""
+    requests = [coplanar_request(rng) for _ in range(count)]
+    keeping = planner3d.plane_keeping_aim
+    results = {}
+    for name, aim in (("planner", keeping), ("seed's aim", lambda *args: None)):
+        planner3d.plane_keeping_aim = aim
+        results[name] = [plan_request(r, model) for r in requests]
+    planner3d.plane_keeping_aim = keeping
+    print(f"\nCoplanar runs: {count} scenarios, {COPLANAR_WAYPOINTS} waypoints on one planar arc "
+          f"chain (|k| <= {COPLANAR_BEND:g}/min_radius, steps {COPLANAR_STEPS[0] * 1e3:g}-"
+          f"{COPLANAR_STEPS[1] * 1e3:g} mm) tilted from the entry's plane, no obstacles.\n")
+    print("| aim | plans ok | twists median / mean | work median (J) | length median (mm) |")
+    print("|---|---|---|---|---|")
+    for name, plans in results.items():
+        ok = [p for p in plans if p.ok]
+        twists = [p.metrics.twists for p in ok]
+        print(f"| {name} | {len(ok)}/{count} | {statistics.median(twists):g} / "
+              f"{statistics.fmean(twists):.2f} | "
+              f"{statistics.median(p.metrics.work for p in ok):.4f} | "
+              f"{statistics.median(p.metrics.length for p in ok) * 1e3:.1f} |")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -142,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     median = statistics.median(table[n][0])
     print(f"\nTarget: median <= {target * 1e3:g} ms at N = {n}: "
           f"{'met' if median <= target else 'not met'} ({median * 1e3:.2f} ms)")
+    print_coplanar(rng, model, args.scenarios)
     print(f"Python {sys.version.split()[0]}; measured in {time.perf_counter() - started:.0f} s")
     for n in COUNTS:
         for reason in table[n][7]:

@@ -7,7 +7,7 @@ import time
 from dataclasses import replace
 
 from needle_planner.avoidance import ObstacleField, VisibilityGraph, keeps_margin
-from needle_planner.cost import CostWeights, curvature_changes, work
+from needle_planner.cost import CostWeights, curvature_changes, pieces_cost, work
 from needle_planner.force_model import ForceModel
 from needle_planner.geometry import TAU, Frame, Pose2D, entry_frame, yaw_quaternion
 from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
@@ -24,7 +24,7 @@ from needle_planner.plan import (
     Segment,
     failed,
 )
-from needle_planner.planner3d import leg_options_3d, segments_3d
+from needle_planner.planner3d import bending_twist, leg_options_3d, segments_3d
 from needle_planner.polyhedra import Polyhedron, point_distance_3d, polyhedron_hull
 from needle_planner.primitives import Leg, NoSolution
 from needle_planner.verify import plan_clearance, verify_plan
@@ -216,11 +216,37 @@ def _plan_3d(request, polyhedra, bounds, model, weights):
     def leg_options(pose, goal, following, field, previous, reasons):
         return _options(pose, goal, following, field, bounds, model, weights, previous, reasons)
 
+    def window_cost_3d(i: int):
+        """Cost of a leg to waypoint i over the window: its pieces and twist, the closed-form
+        estimate of the next leg in that leg's own plane, and the twists both need."""
+        following = points[i + 1] if i + 1 < len(points) else None
+        after = points[i + 2] if i + 2 < len(points) else None
+
+        def cost(twist, pieces, end, previous):
+            total = pieces_cost(pieces, model, weights, previous if twist == 0.0 else None)
+            total += weights.twist * (twist != 0.0)
+            if following is None:
+                return total
+            turn = bending_twist(end, following, after)
+            plane = end.twisted(turn) if turn else end
+            fx, fy, _ = plane.to_local(following)
+            last = pieces[-1][0] if turn == 0.0 else None
+            total += window_cost(Leg(Pose2D(0.0, 0.0, 0.0), ()), (fx, fy), bounds, model,
+                                 weights, last)
+            total += weights.twist * (turn != 0.0)
+            if after is not None and bending_twist(plane, after) != 0.0:
+                total += weights.twist  # the leg after it must twist as well
+            return total
+
+        return cost
+
     def options(i: int, state, reasons: list[str]):
         frame, previous = state or (entry, None)
         following = points[i + 1] if i + 1 < len(points) else None
-        return leg_options_3d(frame, previous, points[i], following, polyhedra, request.margin,
-                              lambda *args: leg_options(*args, reasons))
+        after = points[i + 2] if i + 2 < len(points) else None
+        return leg_options_3d(frame, previous, points[i], following, after, polyhedra,
+                              request.margin, lambda *args: leg_options(*args, reasons),
+                              window_cost_3d(i))
 
     legs = plan_legs(len(points), options)
     return legs if isinstance(legs, NoSolution) else segments_3d(entry, legs)

@@ -58,22 +58,85 @@ def plane_obstacles(polyhedra: list[Polyhedron], plane: Frame, margin: float) ->
     return ObstacleField(sections, margin)
 
 
-def leg_options_3d(frame: Frame, previous, goal, following, polyhedra, margin, leg_options):
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def plane_keeping_aim(plane: Frame, goal, following, after):
+    """Where in `plane`'s x-y coordinates to aim the exit at `goal` so that the next leg's
+    bending plane also holds `after`: along the line where this plane meets the plane through
+    goal, following and after. None when there is no such line (the three points collinear,
+    or their plane is this one) or it points away from `following`.
+
+    The next leg then reaches `following` in the plane of the three, and the leg after it
+    needs no twist: a run of coplanar waypoints is flown in its own plane after one twist,
+    where aiming at each projection twists at every one."""
+    if following is None or after is None:
+        return None
+    ahead = _sub(following, goal)
+    normal = _cross(ahead, _sub(after, goal))
+    scale = _dot(ahead, ahead)
+    if _dot(normal, normal) <= (PLANE_TOLERANCE * scale) ** 2:
+        return None
+    line = _cross(plane.axis(2), normal)
+    norm = math.sqrt(_dot(line, line))
+    if norm <= PLANE_TOLERANCE * math.sqrt(_dot(normal, normal)):
+        return None  # the three points' plane is this plane already
+    if _dot(line, ahead) < 0.0:
+        line = tuple(-c for c in line)
+    if _dot(line, ahead) <= PLANE_TOLERANCE * norm * math.sqrt(scale):
+        return None
+    reach = math.sqrt(scale) / norm
+    gx, gy, _ = plane.to_local(goal)
+    return (gx + reach * _dot(line, plane.axis(0)), gy + reach * _dot(line, plane.axis(1)))
+
+
+def leg_options_3d(frame: Frame, previous, goal, following, after, polyhedra, margin,
+                   leg_options, window_cost):
     """Options (twist, pieces) of the leg from `frame` to `goal`, each with its end state
-    (frame, last curvature), best first. `leg_options(pose, goal, following, field, previous,
-    reasons)` is the 2D search."""
+    (frame, last curvature), best first.
+
+    `leg_options(pose, goal, aim, field, previous)` is the 2D search in the leg's plane, its exit
+    aimed at `aim`. Two aims compete: the seed's, the projection of `following` onto the plane,
+    and `plane_keeping_aim`. `window_cost(twist, pieces, end frame, previous)` judges their
+    first options over the window (this leg, the next, the twists of both), and the cheaper
+    aim's options come first."""
     twist = bending_twist(frame, goal, following)
     plane = frame.twisted(twist) if twist else frame
     gx, gy, _ = plane.to_local(goal)
-    ahead = None if following is None else plane.to_local(following)[:2]
     field = plane_obstacles(polyhedra, plane, margin)
-    for legs in leg_options(Pose2D(0.0, 0.0, 0.0), (gx, gy), ahead, field,
-                            previous if twist == 0.0 else None):
-        pieces = [piece for leg in legs for piece in leg.pieces]
-        end = plane
-        for curvature, length in pieces:
-            end = end.advance(curvature, length)
-        yield (twist, pieces), (end, pieces[-1][0])
+    aims = [None if following is None else plane.to_local(following)[:2]]
+    keeping = plane_keeping_aim(plane, goal, following, after)
+    if keeping is not None:
+        aims.append(keeping)
+
+    def options(aim):
+        for legs in leg_options(Pose2D(0.0, 0.0, 0.0), (gx, gy), aim, field,
+                                previous if twist == 0.0 else None):
+            pieces = [piece for leg in legs for piece in leg.pieces]
+            end = plane
+            for curvature, length in pieces:
+                end = end.advance(curvature, length)
+            yield (twist, pieces), (end, pieces[-1][0])
+
+    streams = []
+    for aim in aims:
+        stream = options(aim)
+        first = next(stream, None)
+        if first is not None:
+            (_, pieces), (end, _) = first
+            streams.append((window_cost(twist, pieces, end, previous), first, stream))
+    for _, first, stream in sorted(streams, key=lambda item: item[0]):
+        yield first
+        yield from stream
 
 
 def segments_3d(entry: Frame, legs) -> list[Segment]:

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from needle_planner import planner3d
 from needle_planner.force_model import default_calibration_path, load_calibration
 from needle_planner.geometry import (
     Frame,
@@ -204,3 +205,24 @@ def test_a_vertical_entry_has_a_frame():
                       waypoints=((0.0, 0.002, 0.02), (0.004, 0.0, 0.04)))
     plan = plan_request(request, MODEL)
     assert plan.ok, plan.reason
+
+
+def test_coplanar_waypoints_off_the_entry_plane_are_flown_in_their_plane(monkeypatch):
+    # Waypoints on a planar chain tilted from the entry's plane. Aiming each exit at the next
+    # waypoint's projection (the seed) twists at every waypoint; aiming along the line where
+    # the plane meets the next three waypoints' plane enters their plane and stays in it.
+    frame = Frame.of((0.0479, -0.002, -0.0014), entry_frame((1.0, -0.134, -0.142))).twisted(-0.609)
+    points = [frame.position]
+    for bend, length in ((-0.24, 0.016), (-0.6, 0.0168), (-0.19, 0.0131), (0.38, 0.0148),
+                         (-0.22, 0.0148), (0.25, 0.0106), (0.57, 0.0102)):
+        frame = frame.advance(bend / 0.03, length)
+        points.append(frame.position)
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), 0.03, dimensions=3)
+    plan = plan_request(request, MODEL)
+    assert plan.ok, plan.reason
+    assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
+    monkeypatch.setattr(planner3d, "plane_keeping_aim", lambda *args: None)
+    seed = plan_request(request, MODEL)
+    assert seed.ok
+    assert plan.metrics.twists <= 2 < seed.metrics.twists
+    assert plan.metrics.work < seed.metrics.work
