@@ -31,6 +31,8 @@ setup(
             "needle-console = needle_planner.console:main",
             "needle-demo = needle_planner.demo:main",
             "needle-calibrate = needle_planner.calibrate:main",
+            "needle-record = needle_planner.record:main",
+            "needle-replay = needle_planner.replay:main",
             "driver = needle_driver.driver_node:main",
         ],
     },

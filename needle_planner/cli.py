@@ -1,7 +1,12 @@
 """needle-plan: plan scenario files offline, print a table or JSON lines, optionally plot.
 
-Exit status: 0 when every scenario planned, 1 when any was invalid or infeasible, 2 on usage
-errors.
+    needle-plan SCENARIO.yaml ... [--json] [--plot FILE.png] [--mode M] [--calibration FILE]
+    needle-plan --from-mcap IN.mcap --to-mcap OUT.mcap
+
+The second form replans every WaypointList of a recording (with the obstacles recorded before
+it) with no ROS graph running, and writes the requests and the new plans to a recording, for
+regression runs. Exit status: 0 when every scenario or request planned, 1 when any was invalid
+or infeasible, 2 on usage errors or an unreadable recording.
 """
 
 from __future__ import annotations
@@ -46,7 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="needle-plan", description="Plan ribbon needle paths through scenario files."
     )
-    parser.add_argument("scenarios", nargs="+", help="scenario YAML files")
+    parser.add_argument("scenarios", nargs="*", help="scenario YAML files")
+    parser.add_argument("--from-mcap", metavar="IN.mcap", help="replan a recording's requests")
+    parser.add_argument("--to-mcap", metavar="OUT.mcap", help="where --from-mcap writes")
     parser.add_argument("--json", action="store_true", help="one JSON object per scenario per line")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the plans to a PNG file")
     parser.add_argument("--mode", choices=MODES, help="override the scenarios' planning mode")
@@ -55,7 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if bool(args.from_mcap) != bool(args.to_mcap) or bool(args.from_mcap) == bool(args.scenarios):
+        parser.print_usage(sys.stderr)
+        print("needle-plan: give scenario files, or both --from-mcap and --to-mcap",
+              file=sys.stderr)
+        return 2
+    if args.from_mcap:
+        return replan_recording(args.from_mcap, args.to_mcap, args.calibration)
     if args.plot and not args.plot.lower().endswith(".png"):
         print("needle-plan: --plot needs a .png file name", file=sys.stderr)
         return 2
@@ -76,6 +91,67 @@ def main(argv: list[str] | None = None) -> int:
             if not args.json:
                 print(f"plot written to {args.plot}")
     return 0 if all(plan.ok for _, _, plan in results) else 1
+
+
+def replan_recording(source: str, target: str, calibration: Path | None) -> int:
+    """Replan a recording's requests as the planner node would (each WaypointList, and the
+    latest one again when the obstacles change); write the requests, the obstacles and the
+    plans (topic `plan`, latched) to `target`."""
+    from needle_msgs.msg import ObstacleArray, WaypointList
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from needle_planner.cost import CostWeights
+    from needle_planner.record import KNOWN_TOPICS, topic_qos
+    from needle_planner.recording import RecordingError, RecordingWriter, read_recording
+    from needle_planner.ros_convert import plan_msg, plan_waypoint_list
+
+    try:
+        model = load_calibration(calibration or default_calibration_path())
+    except CalibrationError as error:
+        print(f"needle-plan: calibration: {error}", file=sys.stderr)
+        return 2
+    problems: list[str] = []
+    kinds = {"needle_msgs/msg/WaypointList": WaypointList,
+             "needle_msgs/msg/ObstacleArray": ObstacleArray}
+    writer = RecordingWriter(target)
+    obstacles, waypoints, plans, ok = [], None, 0, 0
+    try:
+        for message in read_recording(source, None, problems):
+            kind = kinds.get(message.type_name)
+            if kind is None:
+                continue
+            writer.add_topic(message.topic, message.type_name,
+                             topic_qos(message.topic, message.qos))
+            writer.write(message.topic, message.data, message.log_time_ns)
+            try:
+                decoded = deserialize_message(message.data, kind)
+            except Exception as error:  # a payload the installed message cannot decode
+                problems.append(f"{source}: topic {message.topic}: cannot decode a message "
+                                f"as {message.type_name} ({error}); skipped")
+                continue
+            if kind is ObstacleArray:
+                changed = list(decoded.obstacles) != obstacles
+                obstacles = list(decoded.obstacles)
+                if not changed or waypoints is None:
+                    continue  # as the node: new obstacles replan the latest request
+            else:
+                waypoints = decoded
+            plan = plan_waypoint_list(waypoints, obstacles, model, CostWeights())
+            plans += 1
+            ok += plan.ok
+            writer.add_topic("plan", *KNOWN_TOPICS["plan"])
+            writer.write("plan", serialize_message(plan_msg(plan, plans, waypoints, obstacles)),
+                         message.log_time_ns)
+    except RecordingError as error:
+        writer.close()
+        Path(target).unlink(missing_ok=True)  # no half-written output
+        print(f"needle-plan: {error}", file=sys.stderr)
+        return 2
+    writer.close()
+    for problem in problems:
+        print(f"needle-plan: {problem}", file=sys.stderr)
+    print(f"needle-plan: {plans} requests replanned ({ok} ok) from {source} into {target}")
+    return 0 if ok == plans else 1
 
 
 if __name__ == "__main__":

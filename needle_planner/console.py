@@ -1,8 +1,10 @@
 """needle-console: publish a scenario's waypoints and obstacles as the surgical console would,
 wait for the planner's answer and print it.
 
-Exit status: 0 plan ok, 1 plan invalid or infeasible, 2 usage or scenario file error, 3 no plan
-within the timeout.
+With --watch it republishes whenever the file changes (a file that does not load is reported,
+and the last request stays published) until Ctrl-C. Exit status: 0 plan ok, 1 plan invalid or
+infeasible, 2 usage or scenario file error, 3 no plan within the timeout; with --watch that of
+the first plan (0 on Ctrl-C).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from needle_msgs.msg import ObstacleArray, WaypointList
@@ -21,6 +24,8 @@ from needle_planner.planner_node import LATCHED
 from needle_planner.report import plan_table
 from needle_planner.ros_convert import obstacle_msgs, plan_from_msg, waypoint_list_msg
 from needle_planner.scenario import load_scenario
+
+WATCH_PERIOD = 0.25  # s between looks at the scenario file's modification time
 
 
 class ConsoleNode(Node):
@@ -53,6 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("scenario", help="scenario YAML file")
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds to wait for a plan")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the received plan")
+    parser.add_argument("--watch", action="store_true",
+                        help="republish whenever the scenario file changes, until Ctrl-C")
+    parser.add_argument("--hold", type=float, default=1.0, metavar="S",
+                        help="seconds to keep the request published after the plan (default 1)")
     args, ros_args = parser.parse_known_args(argv)
     try:
         scenario = load_scenario(args.scenario)
@@ -62,28 +71,70 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=ros_args)
     node = ConsoleNode()
     try:
-        obstacles = ObstacleArray(obstacles=obstacle_msgs(scenario.request))
-        node.send(waypoint_list_msg(scenario.request), obstacles)
-        print(f"published {len(scenario.request.waypoints)} waypoints from {args.scenario}")
-        deadline = time.monotonic() + args.timeout
-        while node.answer is None and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.1)
-        if node.answer is None:
-            print(f"needle-console: no plan within {args.timeout} s", file=sys.stderr)
-            return 3
-        plan = plan_from_msg(node.answer)
-        print(plan_table(plan, f"plan {node.answer.plan_id} from the planner: {plan.status}"))
-        if args.plot:
-            from needle_planner.plot import plot_plans
-
-            plot_plans([(args.scenario, scenario.request, plan)], args.plot)
-            print(f"plot written to {args.plot}")
-        return 0 if plan.ok else 1
+        status = _request_plan(node, scenario, args)
+        if args.watch:
+            _watch(node, args)
+        else:
+            _spin_for(node, args.hold)  # late subscribers (a recorder) get the request too
+        return status
     except KeyboardInterrupt:
-        return 130
+        return 0 if args.watch else 130
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _spin_for(node: Node, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
+
+
+def _request_plan(node: ConsoleNode, scenario, args) -> int:
+    """Publish the scenario, wait for the plan and print it; the exit status it gives."""
+    obstacles = ObstacleArray(obstacles=obstacle_msgs(scenario.request))
+    node.send(waypoint_list_msg(scenario.request), obstacles)
+    print(f"published {len(scenario.request.waypoints)} waypoints from {args.scenario}",
+          flush=True)
+    deadline = time.monotonic() + args.timeout
+    while node.answer is None and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    if node.answer is None:
+        print(f"needle-console: no plan within {args.timeout} s", file=sys.stderr)
+        return 3
+    plan = plan_from_msg(node.answer)
+    print(plan_table(plan, f"plan {node.answer.plan_id} from the planner: {plan.status}"),
+          flush=True)
+    if args.plot:
+        from needle_planner.plot import plot_plans
+
+        plot_plans([(args.scenario, scenario.request, plan)], args.plot)
+        print(f"plot written to {args.plot}", flush=True)
+    return 0 if plan.ok else 1
+
+
+def _watch(node: ConsoleNode, args) -> None:
+    """Republish the scenario whenever its file changes, until Ctrl-C; a file that does not
+    load is reported and the last request stays published."""
+    path = Path(args.scenario)
+    seen = path.stat().st_mtime_ns
+    print(f"watching {path} for changes (Ctrl-C to stop)", flush=True)
+    while True:
+        rclpy.spin_once(node, timeout_sec=WATCH_PERIOD)
+        try:
+            changed = path.stat().st_mtime_ns
+        except OSError:
+            continue  # an editor replacing the file: it comes back
+        if changed == seen:
+            continue
+        seen = changed
+        try:
+            scenario = load_scenario(path)
+        except InputError as error:
+            print(f"needle-console: {error} (keeping the last request)", file=sys.stderr,
+                  flush=True)
+            continue
+        _request_plan(node, scenario, args)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 
 from needle_planner.force_model import default_calibration_path
+from needle_planner.progress import ProgressBar
+from needle_planner.recording import RecordingError, summary_line
 
 CONFIG = default_calibration_path().parent
 # needle_msgs/DriverStatus states and needle_msgs/TendonCommand modes (as in the .msg files).
@@ -105,46 +107,6 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
         os.killpg(proc.pid, sig)
     except ProcessLookupError:
         pass
-
-
-class ProgressBar:
-    """One line updated in place (carriage return) on a terminal; elsewhere a line at each
-    quarter of the way and at every change of state."""
-
-    WIDTH = 30
-
-    def __init__(self, stream=sys.stdout) -> None:
-        self.stream = stream
-        self.tty = stream.isatty()
-        self.last_quarter = -1
-        self.last_state: int | None = None
-        self.shown = False
-
-    def show(self, state: int, progress: float, depth: float, total: float | None,
-             segment: int, segments: int | None) -> None:
-        progress = min(max(progress, 0.0), 1.0)
-        filled = int(progress * self.WIDTH)
-        line = (f"insertion [{'#' * filled}{'-' * (self.WIDTH - filled)}] {progress:4.0%}"
-                f"  {depth * 1e3:6.1f}" + (f" / {total * 1e3:.1f}" if total else "") + " mm"
-                + (f"  segment {segment + 1}/{segments}" if segments else "")
-                + f"  {STATE_NAMES[state] if state < len(STATE_NAMES) else state}")
-        if self.tty:
-            self.stream.write("\r" + line.ljust(90))
-        else:
-            quarter = int(progress * 4)
-            if quarter == self.last_quarter and state == self.last_state:
-                return
-            self.last_quarter = quarter
-            self.stream.write(line + "\n")
-        self.last_state = state
-        self.shown = True
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self.shown:
-            self.stream.write("\n")
-            self.stream.flush()
-        self.shown = False
 
 
 class Operator:
@@ -239,8 +201,12 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
         status = op.status
         if status is not last:
             last = status
-            bar.show(status.state, status.progress, status.commanded_depth, total,
-                     status.segment_index, segments)
+            state = status.state
+            bar.show(status.progress,
+                     f"{status.commanded_depth * 1e3:6.1f}"
+                     + (f" / {total * 1e3:.1f}" if total else "") + " mm"
+                     + (f"  segment {status.segment_index + 1}/{segments}" if segments else "")
+                     + f"  {STATE_NAMES[state] if state < len(STATE_NAMES) else state}", state)
             if status.state in (DONE, FAULT, IDLE):
                 break
     bar.close()
@@ -283,11 +249,18 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, interrupted)
     children = Children()
     op: Operator | None = None
-    bar = ProgressBar()
+    bar = ProgressBar("insertion")
     error, code = "", 1
     print(f"starting the planner and driver nodes (DDS profile "
           f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
+    recording = can_log.parent / "demo_session.mcap"
+    recording.unlink(missing_ok=True)
     try:
+        children.start(
+            "recorder",
+            _tool("needle-record", "needle_planner.record") + ["--output", str(recording)],
+            env, can_log.parent / "demo_recorder.log",
+        )
         children.start(
             "planner",
             _tool("planner", "needle_planner.planner_node")
@@ -350,6 +323,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  CAN log:           {can_log} ({_count_lines(can_log)} frames)")
     else:
         print(f"  CAN log:           {can_log} (not written)")
+    if recording.is_file():
+        try:
+            print(f"  recording:         {summary_line(recording.resolve())}")
+        except RecordingError as why:
+            print(f"  recording:         {why}")
+    else:
+        print(f"  recording:         {recording} (not written)")
     print(f"  node logs:         {', '.join(str(p) for p in children.logs.values())}")
     print(f"  time:              {time.monotonic() - began:.1f} s")
     if unclean:

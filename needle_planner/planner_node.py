@@ -25,10 +25,9 @@ from needle_planner.cost import CostWeights
 from needle_planner.force_model import CalibrationError, default_calibration_path, load_calibration
 from needle_planner.geometry import sample_segment
 from needle_planner.obstacles import convex_hull
-from needle_planner.plan import STATUS_INVALID_INPUT, InputError, Plan, failed
-from needle_planner.planner import plan_request
+from needle_planner.plan import STATUS_INVALID_INPUT, Plan, failed
 from needle_planner.polyhedra import polyhedron_hull
-from needle_planner.ros_convert import plan_msg, point_msg, pose_msg, request_from_msg
+from needle_planner.ros_convert import plan_msg, plan_waypoint_list, point_msg, pose_msg
 
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -132,11 +131,8 @@ class PlannerNode(Node):
     def plan(self, msg: WaypointList) -> Plan:
         if self.model is None:
             return failed(STATUS_INVALID_INPUT, self.calibration_error)
-        try:
-            request = request_from_msg(msg, list(self.obstacles.obstacles))
-        except InputError as error:
-            return failed(STATUS_INVALID_INPUT, str(error))
-        return plan_request(request, self.model, self.weights())
+        return plan_waypoint_list(msg, list(self.obstacles.obstacles), self.model,
+                                  self.weights())
 
     def publish_views(self, plan: Plan, msg: WaypointList) -> None:
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())

@@ -19,7 +19,9 @@ from needle_planner.plan import (
     Plan,
     PlanRequest,
     Segment,
+    failed,
 )
+from needle_planner.planner import plan_request
 
 STATUS_TO_MSG = {
     STATUS_OK: PlanMsg.STATUS_OK,
@@ -189,3 +191,13 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
             planning_time_s=m.planning_time,
         ),
     )
+
+
+def plan_waypoint_list(msg: WaypointList, obstacles: list[Obstacle], model, weights) -> Plan:
+    """Plan a WaypointList among obstacle messages as the planner node does; bad input becomes
+    an invalid_input plan naming the field."""
+    try:
+        request = request_from_msg(msg, obstacles)
+    except InputError as error:
+        return failed(STATUS_INVALID_INPUT, str(error))
+    return plan_request(request, model, weights)

@@ -1,0 +1,153 @@
+"""needle-record: record topics to an MCAP file that ros2 bag, Foxglove, mcap and rosbags open.
+
+    needle-record [--output FILE.mcap] [--topics T ...] [--duration S]
+
+Subscribes to each topic with the QoS its publishers offer (latched topics stay latched on
+replay: the offered QoS goes into the file), writes every message as it arrives (serialized,
+never decoded), flushes at least every second, and on SIGINT or SIGTERM finishes the file and
+prints its path with a summary. Exit status: 0 recorded, 2 usage error or an unknown topic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from needle_planner.recording import Qos, RecordingWriter, summary_line
+
+# The suite's topics and their types and QoS (ARCHITECTURE.md), recorded by default.
+KNOWN_TOPICS = {
+    "waypoints": ("needle_msgs/msg/WaypointList", Qos(1, True, True)),
+    "obstacles": ("needle_msgs/msg/ObstacleArray", Qos(1, True, True)),
+    "plan": ("needle_msgs/msg/Plan", Qos(1, True, True)),
+    "tendon_command": ("needle_msgs/msg/TendonCommand", Qos(100, True, False)),
+    "driver_status": ("needle_msgs/msg/DriverStatus", Qos(10, True, False)),
+    "diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", Qos(10, True, False)),
+}
+DISCOVERY_WAIT = 2.0  # s to find the type of a topic the suite does not define
+
+
+def topic_qos(topic: str, recorded: Qos | None) -> Qos:
+    """The QoS a topic was recorded with; where the file has none, the suite's for its own
+    topics (latched ones stay latched), else reliable and volatile."""
+    return recorded or KNOWN_TOPICS.get(topic, (None, Qos()))[1]
+
+
+def message_class(type_name: str):
+    """The Python class of `pkg/msg/Type`; ValueError naming it when not installed."""
+    package, _, name = type_name.partition("/msg/")
+    try:
+        module = __import__(f"{package}.msg", fromlist=[name])
+        return getattr(module, name)
+    except (ImportError, AttributeError):
+        raise ValueError(f"message type {type_name} is not installed") from None
+
+
+def ros_qos(qos: Qos) -> QoSProfile:
+    return QoSProfile(
+        depth=qos.depth,
+        reliability=ReliabilityPolicy.RELIABLE if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
+        else DurabilityPolicy.VOLATILE,
+    )
+
+
+class RecorderNode(Node):
+    def __init__(self, writer: RecordingWriter) -> None:
+        super().__init__("needle_record")
+        self.writer = writer
+        self.create_timer(0.25, writer.flush_if_due)
+
+    def offered(self, topic: str, fallback: Qos) -> Qos:
+        """The QoS the topic's publishers offer (latched if any of them is), else `fallback`."""
+        infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        if not infos:
+            return fallback
+        return Qos(
+            max(1, max(i.qos_profile.depth for i in infos)),
+            all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos),
+            any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos),
+        )
+
+    def discover(self, topic: str) -> str | None:
+        name = self.resolve_topic_name(topic)
+        deadline = time.monotonic() + DISCOVERY_WAIT
+        while time.monotonic() < deadline:
+            for found, types in self.get_topic_names_and_types():
+                if found == name and types:
+                    return types[0]
+            rclpy.spin_once(self, timeout_sec=0.1)
+        return None
+
+    def record(self, topic: str, type_name: str, qos: Qos) -> None:
+        self.writer.add_topic(topic, type_name, qos)
+
+        def on_message(data: bytes, topic: str = topic) -> None:
+            self.writer.write(topic, data, self.get_clock().now().nanoseconds)
+
+        self.create_subscription(message_class(type_name), topic, on_message, ros_qos(qos),
+                                 raw=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="needle-record", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--output", "-o", metavar="FILE.mcap",
+                        help="default: out/session_<date>_<time>.mcap")
+    parser.add_argument("--topics", nargs="+", default=list(KNOWN_TOPICS), metavar="TOPIC")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    args, ros_args = parser.parse_known_args(argv)
+    output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}.mcap")
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    writer = RecordingWriter(output)
+    node = RecorderNode(writer)
+    stopping = []
+
+    def stop(signum, frame) -> None:
+        stopping.append(signum)
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    status = 0
+    try:
+        for topic in args.topics:
+            type_name, fallback = KNOWN_TOPICS.get(topic, (None, Qos()))
+            type_name = type_name or node.discover(topic)
+            if type_name is None:
+                print(f"needle-record: topic {topic}: no publisher says its type within "
+                      f"{DISCOVERY_WAIT:g} s; give a topic that is being published",
+                      file=sys.stderr)
+                status = 2
+                break
+            try:
+                node.record(topic, type_name, node.offered(topic, fallback))
+            except ValueError as error:
+                print(f"needle-record: topic {topic}: {error}", file=sys.stderr)
+                status = 2
+                break
+        if status == 0:
+            print(f"needle-record: recording {', '.join(args.topics)} to {output}", flush=True)
+            started = time.monotonic()
+            while not stopping and rclpy.ok():
+                rclpy.spin_once(node, timeout_sec=0.1)
+                if args.duration is not None and time.monotonic() - started >= args.duration:
+                    break
+    finally:
+        writer.close()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    if status == 0:
+        print(summary_line(output), flush=True)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""needle-replay: publish a recording's messages with their recorded timing and QoS.
+
+    needle-replay FILE.mcap [--rate R] [--topics T ...] [--loop] [--start-offset S]
+
+Plays MCAP files in the ROS 2 profile written by needle-record, ros2 bag or any rosbag2-style
+writer (serialized CDR, never decoded). Each topic is published with the QoS it was recorded
+with, so latched topics stay latched. A file cut short is played up to its last readable record,
+and the problem is printed naming the file. Exit status: 0 played, 2 the file or a topic cannot
+be played at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+
+from needle_planner.progress import ProgressBar
+from needle_planner.record import message_class, ros_qos, topic_qos
+from needle_planner.recording import RecordingError, read_recording
+
+HOLD = 1.0  # s the publishers stay up after the last message, for late latched subscribers
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="needle-replay", description=__doc__.split("\n\n")[0])
+    parser.add_argument("file", help="recording (.mcap)")
+    parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    parser.add_argument("--loop", action="store_true", help="play again from the start")
+    parser.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                        help="skip the first S seconds of the recording")
+    parser.add_argument("--wait", type=float, default=2.0, metavar="S",
+                        help="longest wait for every topic's first subscriber (default 2 s)")
+    args, ros_args = parser.parse_known_args(argv)
+    if not (args.rate > 0.0) or args.start_offset < 0.0:
+        print("needle-replay: --rate must be > 0 and --start-offset >= 0", file=sys.stderr)
+        return 2
+    problems: list[str] = []
+    try:
+        messages = list(read_recording(args.file, set(args.topics) if args.topics else None,
+                                       problems))
+    except RecordingError as error:
+        print(f"needle-replay: {error}", file=sys.stderr)
+        return 2
+    for problem in problems:
+        print(f"needle-replay: {problem}", file=sys.stderr)
+    if not messages:
+        print(f"needle-replay: {args.file}: no message to play", file=sys.stderr)
+        return 2
+    start = messages[0].log_time_ns + int(args.start_offset * 1e9)
+    messages = [m for m in messages if m.log_time_ns >= start]
+    if not messages:
+        print(f"needle-replay: {args.file}: nothing after --start-offset {args.start_offset:g} s",
+              file=sys.stderr)
+        return 2
+
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    node = Node("needle_replay")
+    stopping = []
+    signal.signal(signal.SIGINT, lambda signum, frame: stopping.append(signum))
+    signal.signal(signal.SIGTERM, lambda signum, frame: stopping.append(signum))
+    publishers = {}
+    for message in messages:
+        if message.topic in publishers:
+            continue
+        try:
+            kind = message_class(message.type_name)
+        except ValueError as error:
+            print(f"needle-replay: {args.file}: topic {message.topic}: {error}; skipped",
+                  file=sys.stderr)
+            publishers[message.topic] = None
+            continue
+        publishers[message.topic] = node.create_publisher(
+            kind, message.topic, ros_qos(topic_qos(message.topic, message.qos)))
+    # Volatile messages sent before a subscriber is matched are lost: wait a little for one.
+    waited = time.monotonic() + args.wait
+    while time.monotonic() < waited and not stopping and not all(
+            p is None or p.get_subscription_count() > 0 for p in publishers.values()):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    span = max(messages[-1].log_time_ns - start, 1)
+    bar = ProgressBar("replay", sys.stderr)
+    played = 0
+    try:
+        while not stopping:
+            began = time.monotonic()
+            for message in messages:
+                due = began + (message.log_time_ns - start) / 1e9 / args.rate
+                while not stopping and time.monotonic() < due:
+                    rclpy.spin_once(node, timeout_sec=min(0.05, max(0.0, due - time.monotonic())))
+                if stopping:
+                    break
+                publisher = publishers[message.topic]
+                if publisher is not None:
+                    publisher.publish(message.data)
+                    played += 1
+                elapsed = (message.log_time_ns - start) / 1e9
+                bar.show((message.log_time_ns - start) / span,
+                         f"{elapsed:7.2f} / {span / 1e9:.2f} s  {played} messages")
+            if not args.loop:
+                break
+        bar.close()
+        held = time.monotonic() + HOLD
+        while not stopping and time.monotonic() < held:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    print(f"needle-replay: {played} messages from {args.file}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""Recordings: MCAP in the ROS 2 profile, read back by mcap-ros2 and rosbags; replay, replanning
+and a killed recorder, with the installed tools as processes over DDS."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+import pytest
+import yaml
+from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from needle_msgs.msg import ObstacleArray
+from needle_msgs.msg import Plan as PlanMsg
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from needle_planner import recording
+from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.planner import plan_request
+from needle_planner.record import KNOWN_TOPICS
+from needle_planner.recording import (
+    Qos,
+    RecordingError,
+    RecordingWriter,
+    message_definition,
+    read_recording,
+)
+from needle_planner.ros_convert import obstacle_msgs, waypoint_list_msg
+from needle_planner.scenario import load_scenario
+
+MODEL = load_calibration(default_calibration_path())
+SCENARIO = REPO_ROOT / "config" / "scenarios" / "obstacles.yaml"
+
+
+def scenario_messages():
+    request = load_scenario(SCENARIO).request
+    waypoints = waypoint_list_msg(request)
+    waypoints.header.frame_id = "world"
+    return request, waypoints, ObstacleArray(obstacles=obstacle_msgs(request))
+
+
+def write_session(path, count=3):
+    _, waypoints, obstacles = scenario_messages()
+    writer = RecordingWriter(path)
+    for topic in ("waypoints", "obstacles"):
+        writer.add_topic(topic, *KNOWN_TOPICS[topic])
+    for i in range(count):
+        waypoints.header.stamp.sec = i
+        writer.write("obstacles", serialize_message(obstacles), 1_000_000_000 * i)
+        writer.write("waypoints", serialize_message(waypoints), 1_000_000_000 * i + 1)
+    return writer, waypoints, obstacles
+
+
+def test_a_recording_reads_back_with_mcap_ros2_and_rosbags(tmp_path):
+    path = tmp_path / "session.mcap"
+    writer, waypoints, _ = write_session(path)
+    writer.close()
+    with path.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        decoded = [m for _, _, _, m in reader.iter_decoded_messages(topics=["waypoints"])]
+    assert [m.header.stamp.sec for m in decoded] == [0, 1, 2]
+    assert [(p.x, p.y, p.z) for p in decoded[0].points] == [(p.x, p.y, p.z)
+                                                            for p in waypoints.points]
+    assert decoded[0].margin == waypoints.margin
+    with AnyReader([path]) as reader:
+        connections = [c for c in reader.connections if c.topic == "waypoints"]
+        messages = [reader.deserialize(raw, c.msgtype)
+                    for c, _, raw in reader.messages(connections=connections)]
+    assert [m.header.stamp.sec for m in messages] == [0, 1, 2]
+    assert messages[0].min_radius == waypoints.min_radius
+
+
+def test_channels_carry_their_qos_and_the_file_its_rosbag2_metadata(tmp_path):
+    path = tmp_path / "session.mcap"
+    writer, _, _ = write_session(path)
+    writer.add_topic("tendon_command", *KNOWN_TOPICS["tendon_command"])
+    writer.close()
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        header = reader.get_header()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == "ros2"
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert schemas["needle_msgs/msg/WaypointList"].encoding == "ros2msg"
+    assert "MSG: geometry_msgs/Pose" in schemas["needle_msgs/msg/WaypointList"].data.decode()
+    profiles = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0]
+                for c in summary.channels.values()}
+    assert profiles["waypoints"]["durability"] == 1  # transient local: latched on replay
+    assert profiles["tendon_command"]["durability"] == 2  # volatile
+    assert all(c.message_encoding == "cdr" for c in summary.channels.values())
+    info = yaml.safe_load(metadata["rosbag2"]["serialized_metadata"])
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    assert counts == {"waypoints": 3, "obstacles": 3, "tendon_command": 0}
+
+
+def test_a_file_cut_short_is_read_up_to_its_last_whole_chunk(tmp_path, monkeypatch):
+    monkeypatch.setattr(recording, "FLUSH_PERIOD", 0.0)  # a chunk per message
+    path = tmp_path / "session.mcap"
+    write_session(path, count=6)  # never closed: as a killed recorder leaves it
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 6 // 10])  # and cut inside a chunk
+    problems = []
+    messages = list(read_recording(cut, None, problems))
+    assert 0 < len(messages) < 12
+    assert problems and all(str(cut) in p for p in problems)
+    decoded = deserialize_message(messages[0].data, ObstacleArray)
+    assert len(decoded.obstacles) == 3
+
+
+def test_bad_files_and_topics_are_named(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(RecordingError, match="junk.mcap: not an MCAP file"):
+        list(read_recording(junk))
+    with pytest.raises(RecordingError, match="missing.mcap: cannot read"):
+        list(read_recording(tmp_path / "missing.mcap"))
+    path = tmp_path / "session.mcap"
+    write_session(path)[0].close()
+    problems = []
+    assert list(read_recording(path, {"nonexistent"}, problems)) == []
+    assert problems == [f"{path}: topic nonexistent is not in the recording"]
+
+
+def test_the_qos_yaml_round_trips_and_bad_yaml_is_named():
+    for qos in (Qos(1, True, True), Qos(10, False, False)):
+        assert Qos.from_yaml(qos.to_yaml()) == qos
+    with pytest.raises(RecordingError, match="offered_qos_profiles"):
+        Qos.from_yaml("- {depth: 1}")
+
+
+def test_schema_text_lists_every_used_type_once():
+    text = message_definition("needle_msgs/msg/Plan")
+    sections = [line for line in text.splitlines() if line.startswith("MSG: ")]
+    assert len(sections) == len(set(sections))
+    assert {"MSG: needle_msgs/Segment", "MSG: std_msgs/Header",
+            "MSG: builtin_interfaces/Time"} <= set(sections)
+    with pytest.raises(RecordingError, match="no_such_pkg/msg/Thing"):
+        message_definition("no_such_pkg/msg/Thing")
+
+
+# Process tests: the installed tools over DDS.
+
+
+def _wait(process, text, stream="stdout", timeout=20.0):
+    assert process.wait_for_output(text, timeout=timeout, stream=stream), process.describe()
+
+
+def _plans(path):
+    return [deserialize_message(m.data, PlanMsg) for m in read_recording(path, {"plan"})]
+
+
+def _shape(plan: PlanMsg):
+    return [(s.curvature, s.length, s.twist) for s in plan.segments]
+
+
+def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_agrees(
+        tmp_path, processes, ros_env):
+    planner = processes.start([str(BIN_DIR / "planner")], env=ros_env)
+    recorder = processes.start([str(BIN_DIR / "needle-record"), "--output",
+                                str(tmp_path / "live.mcap")], env=ros_env)
+    _wait(planner, "planner ready", "stderr")
+    _wait(recorder, "recording")
+    console = subprocess.run([str(BIN_DIR / "needle-console"), str(SCENARIO)], env=ros_env,
+                             capture_output=True, text=True, timeout=60)
+    assert console.returncode == 0, console.stdout + console.stderr
+    time.sleep(2.0)  # past the recorder's one-second flush
+    recorder.popen.send_signal(signal.SIGKILL)
+    recorder.wait(10)
+    problems = []
+    topics = {m.topic for m in read_recording(tmp_path / "live.mcap", None, problems)}
+    assert {"waypoints", "obstacles", "plan"} <= topics
+    assert any("no summary" in p for p in problems)
+    recorded = _plans(tmp_path / "live.mcap")
+    assert recorded and recorded[-1].status == PlanMsg.STATUS_OK
+    replanned = subprocess.run(
+        [str(BIN_DIR / "needle-plan"), "--from-mcap", str(tmp_path / "live.mcap"),
+         "--to-mcap", str(tmp_path / "replanned.mcap")],
+        env=ros_env, capture_output=True, text=True, timeout=60)
+    assert replanned.returncode == 0, replanned.stdout + replanned.stderr
+    assert "requests replanned" in replanned.stdout
+    again = _plans(tmp_path / "replanned.mcap")
+    assert _shape(again[-1]) == _shape(recorded[-1])
+
+
+def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, processes, ros_env):
+    # Written by another rosbag2-style writer: the rosbags library, MCAP storage.
+    request, waypoints, obstacles = scenario_messages()
+    bag = tmp_path / "from_rosbags"
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    share = INSTALL_PREFIX / "needle_msgs" / "share" / "needle_msgs" / "msg"
+    for name in ("Obstacle", "ObstacleArray", "WaypointList"):
+        typestore.register(get_types_from_msg((share / f"{name}.msg").read_text(),
+                                              f"needle_msgs/msg/{name}"))
+    with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        for topic, kind, message, at_ms in (
+            ("obstacles", "needle_msgs/msg/ObstacleArray", obstacles, 1),
+            ("waypoints", "needle_msgs/msg/WaypointList", waypoints, 2),
+        ):
+            connection = writer.add_connection(topic, kind, typestore=typestore)
+            writer.write(connection, at_ms * 1_000_000, serialize_message(message))
+    files = sorted(bag.glob("*.mcap"))
+    assert len(files) == 1
+    planner = processes.start([str(BIN_DIR / "planner")], env=ros_env)
+    recorder = processes.start([str(BIN_DIR / "needle-record"), "--output",
+                                str(tmp_path / "replay.mcap"), "--topics", "plan"], env=ros_env)
+    _wait(planner, "planner ready", "stderr")
+    _wait(recorder, "recording")
+    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(files[0])], env=ros_env,
+                            capture_output=True, text=True, timeout=60)
+    assert replay.returncode == 0, replay.stdout + replay.stderr
+    assert "2 messages" in replay.stderr
+    time.sleep(2.0)  # the plan's way to the recorder
+    recorder.popen.send_signal(signal.SIGINT)
+    assert recorder.wait(10) == 0, recorder.describe()
+    assert "plan x1" in recorder.stdout(), recorder.describe()
+    recorded = _plans(tmp_path / "replay.mcap")
+    offline = plan_request(request, MODEL)
+    assert offline.ok and recorded[-1].status == PlanMsg.STATUS_OK
+    assert [(c, length) for c, length, _ in _shape(recorded[-1])] == [
+        (s.curvature, s.length) for s in offline.segments]
+
+
+def test_the_tools_name_a_bad_file_or_topic(tmp_path, ros_env):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 64)
+    good = tmp_path / "good.mcap"
+    write_session(good)[0].close()
+    runs = {
+        "not an MCAP file": [str(BIN_DIR / "needle-replay"), str(junk)],
+        "topic nope is not in the recording": [str(BIN_DIR / "needle-replay"), str(good),
+                                               "--topics", "nope"],
+        "topic nope: no publisher says its type": [str(BIN_DIR / "needle-record"), "--output",
+                                                   str(tmp_path / "x.mcap"), "--topics", "nope"],
+        "not an MCAP file  ": [str(BIN_DIR / "needle-plan"), "--from-mcap", str(junk),
+                              "--to-mcap", str(tmp_path / "y.mcap")],
+    }
+    for text, args in runs.items():
+        result = subprocess.run(args, env=ros_env, capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2, (args, result.stdout, result.stderr)
+        assert text.strip() in result.stderr, (args, result.stderr)
+    assert not (tmp_path / "y.mcap").exists()  # no half-written output
+
+
+def test_replay_options_select_what_is_played(tmp_path, processes, ros_env):
+    good = tmp_path / "good.mcap"
+    write_session(good)[0].close()  # 3 x (obstacles, waypoints) at 0, 1 and 2 s
+    replay = str(BIN_DIR / "needle-replay")
+    common = dict(env=ros_env, capture_output=True, text=True, timeout=60)
+    offset = subprocess.run([replay, str(good), "--start-offset", "1.5", "--rate", "4",
+                             "--wait", "0"], **common)
+    assert offset.returncode == 0, offset.stderr
+    assert "needle-replay: 2 messages" in offset.stderr
+    only = subprocess.run([replay, str(good), "--topics", "waypoints", "--rate", "10",
+                           "--wait", "0"], **common)
+    assert "needle-replay: 3 messages" in only.stderr, only.stderr
+    looping = processes.start([replay, str(good), "--loop", "--rate", "20", "--wait", "0"],
+                              env=ros_env)
+    time.sleep(3.0)
+    looping.popen.send_signal(signal.SIGINT)
+    assert looping.wait(10) == 0, looping.describe()
+    played = int(looping.stderr().rsplit("needle-replay: ", 1)[1].split()[0])
+    assert played > 6  # round again at least once
