@@ -194,6 +194,40 @@ class RecordingWriter:
         }}, sort_keys=False)
 
 
+def _sections(definition: str) -> dict[str, tuple[str, ...]]:
+    """A ros2msg schema's sections (main one under ""), each as its field and constant lines
+    without comments, blank lines or spacing differences: what decoding depends on."""
+    sections, name = {"": []}, ""
+    for raw in definition.splitlines():
+        if raw.startswith("====="):
+            continue
+        if raw.startswith("MSG: "):
+            name = raw[5:].strip().replace("/msg/", "/")
+            sections[name] = []
+            continue
+        line = " ".join(raw.split("#", 1)[0].split()).replace(" = ", "=").replace(" =", "=")
+        if line:
+            sections[name].append(line.replace("= ", "="))
+    return {key: tuple(lines) for key, lines in sections.items()}
+
+
+def definition_problem(type_name: str, recorded: str) -> str | None:
+    """Why messages recorded with schema text `recorded` cannot be played as the installed
+    `type_name` (not installed, or defined differently), or None when they can."""
+    try:
+        installed = _sections(message_definition(type_name))
+    except RecordingError as error:
+        return str(error)
+    found = _sections(recorded)
+    names = [key for key in installed if key in found]
+    short = type_name.replace("/msg/", "/")
+    differing = [key or short for key in names if installed[key] != found[key]]
+    if differing:
+        return (f"recorded with a definition of {', '.join(differing)} that differs from the "
+                "installed one")
+    return None
+
+
 @dataclass(frozen=True)
 class Recorded:
     """One recorded message: topic, type (`pkg/msg/Type`), CDR bytes, log time (ns), and the
@@ -212,8 +246,9 @@ def read_recording(path: str | Path, topics: set[str] | None = None,
 
     A file without a summary (a killed recorder) or cut short is read up to its last whole
     record, and the problem goes to `problems` (naming the file); a file that is not MCAP at all
-    raises RecordingError naming it. A channel that is not `cdr` or whose QoS metadata cannot be
-    read is skipped, named in `problems`."""
+    raises RecordingError naming it. A channel that is not `cdr`, or whose type is not installed
+    or is installed with a different definition (its bytes would decode wrongly), is skipped and
+    named in `problems`."""
     path = Path(path)
     problems = problems if problems is not None else []
     try:
@@ -234,6 +269,7 @@ def read_recording(path: str | Path, topics: set[str] | None = None,
             stream.seek(0)
             reader = NonSeekingReader(stream, validate_crcs=True)
         skipped: set[int] = set()
+        checked: set[int] = set()
         try:
             for schema, channel, message in reader.iter_messages(log_time_order=summary
                                                                  is not None):
@@ -246,6 +282,13 @@ def read_recording(path: str | Path, topics: set[str] | None = None,
                     problems.append(f"{path}: topic {channel.topic}: encoding "
                                     f"{channel.message_encoding!r} is not cdr; skipped")
                     continue
+                if channel.id not in checked:
+                    checked.add(channel.id)
+                    why = definition_problem(schema.name, schema.data.decode(errors="replace"))
+                    if why is not None:
+                        skipped.add(channel.id)
+                        problems.append(f"{path}: topic {channel.topic}: {why}; skipped")
+                        continue
                 qos = None
                 if channel.metadata.get("offered_qos_profiles"):
                     try:

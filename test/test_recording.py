@@ -11,6 +11,7 @@ import pytest
 import yaml
 from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
 from mcap.reader import make_reader
+from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 from needle_msgs.msg import ObstacleArray
 from needle_msgs.msg import Plan as PlanMsg
@@ -268,3 +269,35 @@ def test_replay_options_select_what_is_played(tmp_path, processes, ros_env):
     assert looping.wait(10) == 0, looping.describe()
     played = int(looping.stderr().rsplit("needle-replay: ", 1)[1].split()[0])
     assert played > 6  # round again at least once
+
+
+def test_a_topic_recorded_with_another_definition_is_skipped_naming_it(tmp_path):
+    path = tmp_path / "old.mcap"
+    writer, _, _ = write_session(path)
+    writer.close()
+    # The same file as if an older needle_msgs had recorded it: one field less in WaypointList.
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        messages = list(reader.iter_messages())
+    other = tmp_path / "other.mcap"
+    with other.open("wb") as stream:
+        out = McapWriter(stream)
+        out.start(profile="ros2")
+        ids = {}
+        for schema in summary.schemas.values():
+            text = schema.data.decode()
+            if schema.name == "needle_msgs/msg/WaypointList":
+                text = text.replace("float64 margin", "", 1)
+            ids[schema.id] = out.register_schema(schema.name, schema.encoding, text.encode())
+        channels = {c.id: out.register_channel(c.topic, c.message_encoding, ids[c.schema_id],
+                                               c.metadata) for c in summary.channels.values()}
+        for _, channel, message in messages:
+            out.add_message(channels[channel.id], message.log_time, message.data,
+                            message.publish_time)
+        out.finish()
+    problems = []
+    topics = {m.topic for m in read_recording(other, None, problems)}
+    assert topics == {"obstacles"}
+    assert problems == [f"{other}: topic waypoints: recorded with a definition of "
+                        "needle_msgs/WaypointList that differs from the installed one; skipped"]
