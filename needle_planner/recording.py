@@ -194,20 +194,32 @@ class RecordingWriter:
         }}, sort_keys=False)
 
 
-def _sections(definition: str) -> dict[str, tuple[str, ...]]:
-    """A ros2msg schema's sections (main one under ""), each as its field and constant lines
-    without comments, blank lines or spacing differences: what decoding depends on."""
-    sections, name = {"": []}, ""
+def _sections(definition: str, package: str) -> dict[str, tuple[str, ...]]:
+    """A ros2msg schema's sections (main one under ""), each as its field and constant lines in
+    one form: no comments, blank lines or spacing differences, field types qualified with their
+    package, field defaults dropped (they do not reach the wire): what decoding depends on."""
+    sections, name, here = {"": []}, "", package
     for raw in definition.splitlines():
         if raw.startswith("====="):
             continue
         if raw.startswith("MSG: "):
             name = raw[5:].strip().replace("/msg/", "/")
+            here = name.split("/")[0]
             sections[name] = []
             continue
-        line = " ".join(raw.split("#", 1)[0].split()).replace(" = ", "=").replace(" =", "=")
-        if line:
-            sections[name].append(line.replace("= ", "="))
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if "=" in line:  # a constant: type NAME=value
+            field_type, rest = line.split(None, 1)
+            sections[name].append(f"{field_type} {''.join(rest.split())}")
+            continue
+        field_type, field = line.split()[:2]
+        base = re.sub(r"<=\d+$", "", re.sub(r"\[[^\]]*\]$", "", field_type))
+        if base not in PRIMITIVES and "/" not in base:
+            qualified = "std_msgs/Header" if base == "Header" else f"{here}/{base}"
+            field_type = qualified + field_type[len(base):]
+        sections[name].append(f"{field_type.replace('/msg/', '/')} {field}")
     return {key: tuple(lines) for key, lines in sections.items()}
 
 
@@ -215,10 +227,10 @@ def definition_problem(type_name: str, recorded: str) -> str | None:
     """Why messages recorded with schema text `recorded` cannot be played as the installed
     `type_name` (not installed, or defined differently), or None when they can."""
     try:
-        installed = _sections(message_definition(type_name))
+        installed = _sections(message_definition(type_name), type_name.split("/")[0])
     except RecordingError as error:
         return str(error)
-    found = _sections(recorded)
+    found = _sections(recorded, type_name.split("/")[0])
     names = [key for key in installed if key in found]
     short = type_name.replace("/msg/", "/")
     differing = [key or short for key in names if installed[key] != found[key]]
