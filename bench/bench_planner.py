@@ -1,4 +1,4 @@
-"""Planning-time benchmark of the 2D look-ahead planner (run on demand, not by pytest):
+"""Planning-time benchmark of the 2D planner, look-ahead and optimal (on demand, not pytest):
 
     source scripts/env.sh && python bench/bench_planner.py [--scenarios 50] [--repeats 20]
 
@@ -12,6 +12,9 @@ Two families:
   zigzag   the direction between waypoints turns by an independent uniform +-40 degrees per
            step. At 8-20 mm spacing this is often tighter than a 30 mm radius can follow, and
            the planner then needs loops (see the "plans with a loop" row).
+
+A last table compares mode: optimal with the look-ahead on the same scenarios (one timed run of
+each): success, time, length, loops, cost, and how often optimal came out worse (it must not).
 
 Every scenario is planned in-process with needle_planner.planner.plan_request `repeats` times;
 a scenario's time is the median of its runs (time.perf_counter around the call), and the table
@@ -33,10 +36,12 @@ import random
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 
+from needle_planner.cost import CostWeights, pieces_cost  # noqa: E402
 from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
 from needle_planner.geometry import Pose2D, sample_segment  # noqa: E402
 from needle_planner.plan import PlanRequest  # noqa: E402
@@ -179,6 +184,39 @@ def rows(result: dict) -> list[tuple[str, str]]:
     ]
 
 
+def print_modes(families: dict[str, list[PlanRequest]], model) -> None:
+    """mode: optimal against the look-ahead on the same scenarios: one timed run of each."""
+    weights = CostWeights()
+
+    def cost(plan) -> float:
+        return pieces_cost([(s.curvature, s.length) for s in plan.segments], model, weights)
+
+    print("\nmode: optimal against mode: lookahead on the same scenarios (one run each):\n")
+    print("| family, mode | plans ok | median time (ms) | median length (mm) | plans with a loop "
+          "| median cost (J) | optimal worse than look-ahead |")
+    print("|---|---|---|---|---|---|---|")
+    for name, requests in families.items():
+        plans = {}
+        for mode in ("lookahead", "optimal"):
+            found = []
+            for request in requests:
+                started = time.perf_counter()
+                plan = plan_request(replace(request, mode=mode), model)
+                found.append((plan, time.perf_counter() - started))
+            plans[mode] = found
+        worse = sum(cost(o) > cost(g) * (1 + 1e-12)
+                    for (g, _), (o, _) in zip(plans["lookahead"], plans["optimal"], strict=True)
+                    if g.ok and o.ok)
+        for mode, found in plans.items():
+            ok = [p for p, _ in found if p.ok]
+            loops = sum(any(abs(s.curvature * s.length) > math.pi for s in p.segments) for p in ok)
+            print(f"| {name}, {mode} | {len(ok)}/{len(found)} | "
+                  f"{statistics.median(t for _, t in found) * 1e3:.2f} | "
+                  f"{statistics.median(p.metrics.length for p in ok) * 1e3:.1f} | {loops} | "
+                  f"{statistics.median(cost(p) for p in ok):.4f} | "
+                  + (f"{worse}" if mode == "optimal" else "-") + " |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenarios", type=int, default=50, help="scenarios per family")
@@ -211,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---" * (len(names) + 1) + "|")
     for i, (label, _) in enumerate(tables[names[0]]):
         print(f"| {label} | " + " | ".join(tables[name][i][1] for name in names) + " |")
+    print_modes(families, model)
     print(f"\nPython {sys.version.split()[0]} on {sys.platform}")
     for name, result in results.items():
         for failure in result["failures"]:

@@ -6,3 +6,4 @@ planner:
     curvature_change_cost: 0.02   # J per curvature change when choosing between paths
     twist_cost: 0.02              # J per twist when choosing between paths
     path_step: 0.0005             # m between poses of plan_path
+    mode: lookahead               # or optimal (2D): every exit heading chosen together

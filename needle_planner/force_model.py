@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from needle_planner.yaml_loader import load_yaml
@@ -101,17 +102,22 @@ class ForceModel:
                 f"|curvature| {k:.6g} 1/m is outside the calibrated range "
                 f"[{low:.6g}, {high:.6g}] 1/m"
             )
+        return float(self.forces(k))
+
+    def forces(self, curvatures):
+        """Tendon forces (N) of |curvatures| already known to lie in the calibrated range: a
+        float or a numpy array of them (the same formula as tendon_force, elementwise)."""
+        k = np.abs(curvatures)
         if self.a == 0.0:
             force = (k - self.c) / self.b
         else:
             # Numerically stable root of a F^2 + b F + (c - k) = 0 (seed eq. 4).
-            discriminant = max(self.b * self.b - 4.0 * self.a * (self.c - k), 0.0)
-            root = math.sqrt(discriminant)
+            root = np.sqrt(np.maximum(self.b * self.b - 4.0 * self.a * (self.c - k), 0.0))
             if self.b >= 0.0:
                 force = 2.0 * (k - self.c) / (self.b + root)
             else:
                 force = (root - self.b) / (2.0 * self.a)
-        return min(max(force, self.force_min), self.max_force)
+        return np.minimum(np.maximum(force, self.force_min), self.max_force)
 
 
 def load_calibration(path: str | Path) -> ForceModel:

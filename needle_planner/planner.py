@@ -12,6 +12,7 @@ from needle_planner.force_model import ForceModel
 from needle_planner.geometry import TAU, Frame, Pose2D, entry_frame, yaw_quaternion
 from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
 from needle_planner.obstacles import Obstacle, convex_hull, point_distance
+from needle_planner.optimal import optimise
 from needle_planner.plan import (
     STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
@@ -47,8 +48,10 @@ def validate_request(request: PlanRequest) -> None:
         )
     if not (math.isfinite(request.margin) and request.margin >= 0.0):
         raise InputError(f"margin: must be a non-negative length in m, got {request.margin}")
-    if request.mode != "lookahead":
-        raise InputError(f"mode: {request.mode!r} is not available in this planner version")
+    if request.mode not in ("lookahead", "optimal"):
+        raise InputError(f"mode: expected lookahead or optimal, got {request.mode!r}")
+    if request.mode == "optimal" and request.dimensions == 3:
+        raise InputError("mode: 'optimal' is available for 2D scenarios only in this version")
     for key, vector in (
         ("entry.position", request.entry_position),
         ("entry.direction", request.entry_direction),
@@ -167,9 +170,13 @@ def _plan_2d(request, obstacles, bounds, model, weights):
     (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
     start = Pose2D(x, y, math.atan2(dy, dx))
     points = [(p[0], p[1]) for p in request.waypoints]
-    legs = _plan_legs(start, points, obstacles, bounds, model, weights)
-    if isinstance(legs, NoSolution):
-        return legs
+    groups = _plan_legs(start, points, obstacles, bounds, model, weights)
+    if isinstance(groups, NoSolution):
+        return groups
+    if request.mode == "optimal":
+        groups = optimise(start, points, groups, lambda leg: _clear(leg, obstacles), bounds,
+                          model, weights)
+    legs = [leg for group in groups for leg in group]
     pose = start
     segments: list[Segment] = []
     for curvature, length in (piece for leg in legs for piece in leg.pieces):
@@ -304,7 +311,8 @@ def plan_legs(count: int, options):
 
 
 def _plan_legs(start, points, obstacles, bounds, model, weights):
-    """2D legs through every point in order, or NoSolution naming the waypoint not reached."""
+    """2D legs through every point in order (a list of legs per point), or NoSolution naming
+    the waypoint not reached."""
 
     def options(i: int, state, reasons: list[str]):
         pose, previous = state or (start, None)
@@ -313,8 +321,7 @@ def _plan_legs(start, points, obstacles, bounds, model, weights):
                              previous, reasons):
             yield legs, (legs[-1].end, legs[-1].pieces[-1][0])
 
-    chosen = plan_legs(len(points), options)
-    return chosen if isinstance(chosen, NoSolution) else [leg for legs in chosen for leg in legs]
+    return plan_legs(len(points), options)
 
 
 def _options(pose, goal, following, obstacles, bounds, model, weights, previous, reasons):

@@ -72,6 +72,10 @@ class PlannerNode(Node):
         for name, (default, low, high, text) in FLOAT_PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, floating_point_range=_range(low, high)))
+        self.declare_parameter("mode", "lookahead", ParameterDescriptor(
+            description="Planning mode: lookahead (greedy, fast) or optimal (2D: all exit "
+                        "headings together); another value answers every request with "
+                        "invalid_input"))
         calibration = self.get_parameter("calibration_file").value or str(
             default_calibration_path()
         )
@@ -132,7 +136,7 @@ class PlannerNode(Node):
         if self.model is None:
             return failed(STATUS_INVALID_INPUT, self.calibration_error)
         return plan_waypoint_list(msg, list(self.obstacles.obstacles), self.model,
-                                  self.weights())
+                                  self.weights(), self.get_parameter("mode").value)
 
     def publish_views(self, plan: Plan, msg: WaypointList) -> None:
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())

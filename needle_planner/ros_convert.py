@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from geometry_msgs.msg import Point, Pose
 from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
@@ -193,11 +194,12 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
     )
 
 
-def plan_waypoint_list(msg: WaypointList, obstacles: list[Obstacle], model, weights) -> Plan:
-    """Plan a WaypointList among obstacle messages as the planner node does; bad input becomes
-    an invalid_input plan naming the field."""
+def plan_waypoint_list(msg: WaypointList, obstacles: list[Obstacle], model, weights,
+                       mode: str = "lookahead") -> Plan:
+    """Plan a WaypointList among obstacle messages as the planner node does, in `mode`; bad
+    input becomes an invalid_input plan naming the field."""
     try:
-        request = request_from_msg(msg, obstacles)
+        request = replace(request_from_msg(msg, obstacles), mode=mode)
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error))
     return plan_request(request, model, weights)

@@ -169,8 +169,10 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
                                 str(tmp_path / "live.mcap")], env=ros_env)
     _wait(planner, "planner ready", "stderr")
     _wait(recorder, "recording")
-    console = subprocess.run([str(BIN_DIR / "needle-console"), str(SCENARIO)], env=ros_env,
-                             capture_output=True, text=True, timeout=60)
+    # --hold: the request stays published a while after the plan, for a recorder whose DDS
+    # discovery of the console comes later than the planner's.
+    console = subprocess.run([str(BIN_DIR / "needle-console"), str(SCENARIO), "--hold", "3"],
+                             env=ros_env, capture_output=True, text=True, timeout=60)
     assert console.returncode == 0, console.stdout + console.stderr
     time.sleep(2.0)  # past the recorder's one-second flush
     recorder.popen.send_signal(signal.SIGKILL)
