@@ -116,13 +116,22 @@ def scenario(rng: random.Random, count: int) -> tuple[list[tuple[float, float]],
                 obstacles.append(obstacle)
                 break
     chords = len(obstacles)
+    obstacles += scattered(rng, points, max(0, count - len(obstacles)))
+    return points, obstacles[:count], chords
+
+
+def scattered(rng: random.Random, points, count: int) -> list[Obstacle]:
+    """`count` obstacles scattered in the bounding box of the entry and the waypoints grown by
+    GROW, each >= KEEP_OFF from all of them."""
+    path = [(0.0, 0.0), *points]
     xs, ys = [p[0] for p in path], [p[1] for p in path]
     box = (min(xs) - GROW, min(ys) - GROW, max(xs) + GROW, max(ys) + GROW)
-    while len(obstacles) < count:
+    found: list[Obstacle] = []
+    while len(found) < count:
         obstacle = random_obstacle(rng, rng.uniform(box[0], box[2]), rng.uniform(box[1], box[3]))
-        if clear(obstacle):
-            obstacles.append(obstacle)
-    return points, obstacles[:count], chords
+        if all(point_distance(obstacle, p) >= KEEP_OFF for p in path):
+            found.append(obstacle)
+    return found
 
 
 def request(points, obstacles) -> PlanRequest:

@@ -1,0 +1,242 @@
+"""Benchmark against the sampling planners: look-ahead, optimal and OMPL's RRT* and BIT* on the
+same 2D scenarios in one run (on demand, not by pytest; OMPL is a benchmark dependency only):
+
+    source scripts/env.sh && pip install -r bench/requirements-ompl.txt
+    python bench/bench_ompl.py [--scenarios 10] [--seconds 1.0]
+
+Families (fixed seed, 10 waypoints, min_radius 0.03 m, the bundled calibration):
+
+  free       bench_planner's smooth family: waypoints on a random arc chain, 8-20 mm apart;
+  obstacles  the same waypoints among 20 scattered convex obstacles (bench_obstacles' scatter
+             family), margin 1 mm;
+  tight      waypoints 3-6 mm apart on a gentle arc chain (|k| <= 0.3 / min_radius).
+
+OMPL plans leg by leg in its Dubins state space with the same minimum radius: from the pose the
+previous leg ended in to the next waypoint, any of 360 headings, 1 degree apart (GoalStates), obstacles inflated
+by the margin (a state is valid when its position keeps the margin from every hull; motions are
+checked at 0.1 mm), path length as the objective, `--seconds` of planning per leg. A scenario
+succeeds when every leg has an exact solution. Its metrics come from the Dubins words between
+the path's states (the shortest at the minimum radius, what OMPL's Dubins space connects with):
+length, curvature changes and the work of ARCHITECTURE.md (tendon force of the tightest arc).
+
+Reference for the free family: a Dubins touring of the waypoints, the shortest path through them
+at the minimum radius over 72 headings per waypoint (dynamic programming). It is a lower bound
+on length up to the heading grid, for paths of the tightest arcs only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_obstacles  # noqa: E402
+import bench_planner  # noqa: E402
+import numpy as np  # noqa: E402
+
+from needle_planner.cost import CostWeights, curvature_changes, work  # noqa: E402
+from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
+from needle_planner.geometry import TAU, Pose2D  # noqa: E402
+from needle_planner.obstacles import Obstacle, point_distance  # noqa: E402
+from needle_planner.optimal import WORDS, _dubins  # noqa: E402
+from needle_planner.plan import PlanRequest  # noqa: E402
+from needle_planner.planner import plan_request  # noqa: E402
+
+SEED = 20261214
+MIN_RADIUS = bench_planner.MIN_RADIUS
+GOAL_HEADINGS = 360
+RESOLUTION = 0.0001  # m between checked states of a motion
+TOUR_HEADINGS = 72
+
+
+def tight_request(rng: random.Random) -> PlanRequest:
+    pose, points = Pose2D(0.0, 0.0, 0.0), []
+    for _ in range(bench_planner.WAYPOINTS):
+        pose = pose.advance(rng.uniform(-0.3, 0.3) / MIN_RADIUS, rng.uniform(0.003, 0.006))
+        points.append((pose.x, pose.y, 0.0))
+    return PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), MIN_RADIUS)
+
+
+def families(rng: random.Random, count: int) -> dict[str, list[PlanRequest]]:
+    free = [bench_planner.smooth_request(rng) for _ in range(count)]
+    with_obstacles = []
+    for request in free:
+        points = [(p[0], p[1]) for p in request.waypoints]
+        obstacles = bench_obstacles.scattered(rng, points, 20)
+        with_obstacles.append(replace(
+            request, margin=bench_obstacles.MARGIN,
+            obstacles=tuple(tuple((x, y, 0.0) for x, y in o.vertices) for o in obstacles)))
+    return {"free": free, "obstacles": with_obstacles,
+            "tight": [tight_request(rng) for _ in range(count)]}
+
+
+def shortest_word(a: Pose2D, b: Pose2D, k: float):
+    """The pieces (curvature, length) of the shortest Dubins word from a to b at curvature k."""
+    dx, dy = b.x - a.x, b.y - a.y
+    theta = math.atan2(dy, dx)
+    words = _dubins((a.heading - theta) % TAU, (b.heading - theta) % TAU,
+                    math.hypot(dx, dy) * k)
+    best = None
+    for word in WORDS:
+        t, p, q = words[word]
+        if all(math.isfinite(x) for x in (t, p, q)) and (best is None or t + p + q < best[0]):
+            best = (t + p + q, word, (t, p, q))
+    _, word, lengths = best
+    turn = {"L": k, "R": -k, "S": 0.0}
+    return [(turn[c], x / k) for c, x in zip(word, lengths, strict=True) if x > 1e-12]
+
+
+def ompl_plan(request: PlanRequest, planner_name: str, seconds: float, model):
+    """(ok, planning time s, pieces) of OMPL planning the request leg by leg."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    space = ob.DubinsStateSpace(request.min_radius)
+    xs = [p[0] for p in (request.entry_position, *request.waypoints)]
+    ys = [p[1] for p in (request.entry_position, *request.waypoints)]
+    grow = 0.06
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0, min(xs) - grow)
+    bounds.setHigh(0, max(xs) + grow)
+    bounds.setLow(1, min(ys) - grow)
+    bounds.setHigh(1, max(ys) + grow)
+    space.setBounds(bounds)
+    hulls = [Obstacle(tuple((v[0], v[1]) for v in o)) for o in request.obstacles]
+
+    def valid(state) -> bool:
+        p = (state.getX(), state.getY())
+        return all(point_distance(h, p) >= request.margin for h in hulls)
+
+    (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
+    pose = Pose2D(x, y, math.atan2(dy, dx))
+    pieces, total = [], 0.0
+    for waypoint in request.waypoints:
+        setup = og.SimpleSetup(space)
+        setup.setStateValidityChecker(valid)
+        info = setup.getSpaceInformation()
+        extent = space.getMaximumExtent()
+        info.setStateValidityCheckingResolution(RESOLUTION / extent)
+        start = space.allocState()
+        start.setXY(pose.x, pose.y)
+        start.setYaw(pose.heading)
+        setup.setStartState(start)
+        goals = ob.GoalStates(info)
+        for i in range(GOAL_HEADINGS):
+            goal = space.allocState()
+            goal.setXY(waypoint[0], waypoint[1])
+            goal.setYaw(-math.pi + i * TAU / GOAL_HEADINGS)
+            goals.addState(goal)
+        goals.setThreshold(1e-9)
+        setup.setGoal(goals)
+        setup.setPlanner(getattr(og, planner_name)(info))
+        setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(info))
+        started = time.perf_counter()
+        setup.solve(seconds)
+        total += time.perf_counter() - started
+        if not setup.haveExactSolutionPath():
+            return False, total, pieces
+        path = setup.getSolutionPath()
+        states = [path.getState(i) for i in range(path.getStateCount())]
+        poses = [Pose2D(s.getX(), s.getY(), s.getYaw()) for s in states]
+        for a, b in zip(poses, poses[1:], strict=False):
+            pieces += shortest_word(a, b, 1.0 / request.min_radius)
+        pose = poses[-1]
+    return True, total, pieces
+
+
+def dubins_tour_length(request: PlanRequest) -> float:
+    """Shortest Dubins tour through the waypoints (dynamic programming over headings)."""
+    k = 1.0 / request.min_radius
+    grid = np.arange(TOUR_HEADINGS) * (TAU / TOUR_HEADINGS)
+    (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
+    points = [(x, y)] + [(p[0], p[1]) for p in request.waypoints]
+    value = None
+    for i in range(1, len(points)):
+        a_headings = np.array([math.atan2(dy, dx)]) if i == 1 else grid
+        ax, ay = points[i - 1]
+        bx, by = points[i]
+        theta = math.atan2(by - ay, bx - ax)
+        words = _dubins((a_headings[:, None] - theta) % TAU, (grid[None, :] - theta) % TAU,
+                        math.hypot(bx - ax, by - ay) * k)
+        lengths = np.nanmin(np.stack([t + p + q for t, p, q in words.values()]), axis=0) / k
+        value = lengths[0] if value is None else np.min(value[:, None] + lengths, axis=0)
+    return float(np.min(value))
+
+
+def metrics(pieces, model) -> tuple[float, int, float]:
+    return (sum(length for _, length in pieces), curvature_changes([k for k, _ in pieces]),
+            work(pieces, model, CostWeights().insertion_force))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenarios", type=int, default=10, help="scenarios per family")
+    parser.add_argument("--seconds", type=float, default=1.0, help="OMPL planning time per leg")
+    parser.add_argument("--seed", type=int, default=SEED)
+    args = parser.parse_args(argv)
+    try:
+        from ompl import util as ou
+    except ImportError:
+        print("bench_ompl: needs OMPL: pip install -r bench/requirements-ompl.txt",
+              file=sys.stderr)
+        return 2
+    ou.setLogLevel(ou.LOG_NONE)
+    model = load_calibration(default_calibration_path())
+    started = time.perf_counter()
+    table = []
+    for family, requests in families(random.Random(args.seed), args.scenarios).items():
+        tours = [dubins_tour_length(r) for r in requests] if family == "free" else None
+        for method in ("lookahead", "optimal", "RRTstar", "BITstar"):
+            runs = []
+            for request in requests:
+                if method in ("lookahead", "optimal"):
+                    t0 = time.perf_counter()
+                    plan = plan_request(replace(request, mode=method), model)
+                    elapsed = time.perf_counter() - t0
+                    pieces = [(s.curvature, s.length) for s in plan.segments]
+                    runs.append((plan.ok, elapsed, pieces))
+                else:
+                    runs.append(ompl_plan(request, method, args.seconds, model))
+            ok = [(t, metrics(p, model), i) for i, (good, t, p) in enumerate(runs) if good]
+            row = {
+                "family": family, "method": method,
+                "success": f"{len(ok)}/{len(requests)}",
+                "time": statistics.median(t for _, t, _ in runs),
+                "length": statistics.median(m[0] for _, m, _ in ok) if ok else math.nan,
+                "changes": statistics.median(m[1] for _, m, _ in ok) if ok else math.nan,
+                "work": statistics.median(m[2] for _, m, _ in ok) if ok else math.nan,
+                "tour": (statistics.median(m[0] / tours[i] for _, m, i in ok)
+                         if tours and ok else None),
+            }
+            table.append(row)
+            print(f"  {family:9s} {method:9s} done", file=sys.stderr, flush=True)
+    print(f"Look-ahead and optimal (needle_planner.planner.plan_request) against OMPL's RRT* and "
+          f"BIT* (Dubins state space, min_radius {MIN_RADIUS} m, {args.seconds:g} s per leg, "
+          f"leg by leg, {GOAL_HEADINGS} goal headings), {args.scenarios} scenarios per family, "
+          f"seed {args.seed}. Medians over the scenarios (length, changes, work over successful "
+          "ones); 'length / tour' is against the Dubins touring reference (free family).\n")
+    print("| family | method | success | median time (s) | length (mm) | curvature changes "
+          "| work (J) | length / tour |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in table:
+        tour = f"{row['tour']:.2f}" if row["tour"] is not None else "-"
+        print(f"| {row['family']} | {row['method']} | {row['success']} | {row['time']:.4f} | "
+              f"{row['length'] * 1e3:.1f} | {row['changes']:g} | {row['work']:.4f} | {tour} |")
+    for family in ("free", "obstacles", "tight"):
+        rows = {r["method"]: r for r in table if r["family"] == family}
+        ratio = rows["BITstar"]["time"] / rows["optimal"]["time"]
+        print(f"\n{family}: BIT* median time / optimal median time = {ratio:.0f}")
+    print(f"\nPython {sys.version.split()[0]}; measured in {time.perf_counter() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
