@@ -12,9 +12,10 @@ Families (fixed seed, 10 waypoints, min_radius 0.03 m, the bundled calibration):
   tight      waypoints 3-6 mm apart on a gentle arc chain (|k| <= 0.3 / min_radius).
 
 OMPL plans leg by leg in its Dubins state space with the same minimum radius: from the pose the
-previous leg ended in to the next waypoint, any of 360 headings, 1 degree apart (GoalStates), obstacles inflated
-by the margin (a state is valid when its position keeps the margin from every hull; motions are
-checked at 0.1 mm), path length as the objective, `--seconds` of planning per leg. A scenario
+previous leg ended in to the next waypoint at any of 360 headings, 1 degree apart (GoalStates;
+a position-only goal region written in Python hangs BIT*), obstacles inflated by the margin (a
+state is valid when its position keeps the margin from every hull; motions are checked at
+0.1 mm), path length as the objective, `--seconds` of planning per leg. A scenario
 succeeds when every leg has an exact solution. Its metrics come from the Dubins words between
 the path's states (the shortest at the minimum radius, what OMPL's Dubins space connects with):
 length, curvature changes and the work of ARCHITECTURE.md (tendon force of the tightest arc).

@@ -3,7 +3,7 @@ total cost, then refined continuously; never worse than the look-ahead plan.
 
 Between two poses (waypoint and heading) the leg is the cheapest of a closed-form family: the
 tangent joins (MP V, an arc and a line, either order, either side) and Dubins' six words with
-arcs of the tightest allowed curvature and of half of it. With H headings per waypoint, dynamic
+arcs of the tightest allowed curvature. With H headings per waypoint, dynamic
 programming over the chain finds the cheapest sequence of headings exactly for that grid, in
 O(n H^2) leg costs (evaluated with numpy over the whole grid at once). Legs that break the
 margin are struck out and the program is solved again until every chosen leg keeps it. Then
@@ -26,7 +26,9 @@ from needle_planner.primitives import EPS, Leg, _leg
 
 HEADINGS = 72  # grid headings per waypoint (5 degrees apart)
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
-FRACTIONS = (1.0, 0.5)  # Dubins arcs: this fraction of the tightest allowed curvature
+# Dubins arcs: these fractions of the tightest allowed curvature (half as tight was tried too:
+# no plan of bench_planner's came out cheaper with it, and it cost a third more time).
+FRACTIONS = (1.0,)
 ROUNDS = 50  # most re-solves after striking out colliding legs
 
 
