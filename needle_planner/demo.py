@@ -278,7 +278,9 @@ def main(argv: list[str] | None = None) -> int:
         console = children.start(
             "console",
             _tool("needle-console", "needle_planner.console")
-            + [args.scenario, "--plot", args.plot],
+            # --hold: the request stays published long enough for the recorder, whose DDS
+            # discovery of the console can come seconds after the planner's.
+            + [args.scenario, "--plot", args.plot, "--hold", "3"],
             env,
         )
         _execute(op, children, args.insertion_speed, console, bar)
