@@ -161,7 +161,9 @@ class LegFamily:
                 r1, l1, r2, l2 = _tangent(px, py, phi)
                 r, line = (r1, l1) if kind == "arc_line" else (r2, l2)
                 arc = phi * r
-                cost = (w.insertion_force * (arc + line) + self._arc_cost(1.0 / r, arc)
+                with np.errstate(over="ignore", divide="ignore"):
+                    curvature = 1.0 / r  # inf for a radius of nothing: out of bounds below
+                cost = (w.insertion_force * (arc + line) + self._arc_cost(curvature, arc)
                         + w.curvature_change)
             out.append(np.where(np.isfinite(cost), cost, np.inf))
         return np.stack([np.broadcast_to(c, (a.shape[0], b.shape[1])) for c in out])
