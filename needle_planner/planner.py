@@ -101,15 +101,17 @@ def obstacle_field(request: PlanRequest) -> tuple[ObstacleField, list[str]]:
     return ObstacleField(obstacles, request.margin), notes
 
 
-def _check_clear_of_obstacles(request: PlanRequest, obstacles: ObstacleField) -> None:
+def _check_clear_of_obstacles(request: PlanRequest, obstacles, distance) -> None:
+    """InputError naming the entry or the first waypoint closer than the margin to one of
+    `obstacles` (2D polygons or 3D polyhedra), `distance(obstacle, point)` measuring it."""
     named = [("entry.position", request.entry_position)] + [
         (f"waypoints[{i}]", p) for i, p in enumerate(request.waypoints)
     ]
     for name, point in named:
-        for j, obstacle in enumerate(obstacles.obstacles):
-            distance = point_distance(obstacle, (point[0], point[1]))
-            if not keeps_margin(distance, request.margin):
-                where = "inside" if distance == 0.0 else f"{distance * 1e3:.3f} mm from"
+        for j, obstacle in enumerate(obstacles):
+            gap = distance(obstacle, point)
+            if not keeps_margin(gap, request.margin):
+                where = "inside" if gap == 0.0 else f"{gap * 1e3:.3f} mm from"
                 raise InputError(
                     f"{name} lies {where} obstacles[{j}], closer than the margin "
                     f"{request.margin * 1e3:.3f} mm"
@@ -141,7 +143,8 @@ def plan_request(
     else:
         obstacles, notes = obstacle_field(request)
         try:
-            _check_clear_of_obstacles(request, obstacles)
+            _check_clear_of_obstacles(request, obstacles.obstacles,
+                                      lambda o, p: point_distance(o, (p[0], p[1])))
         except InputError as error:
             return failed(STATUS_INVALID_INPUT, str(error), elapsed())
         segments = _plan_2d(request, obstacles, bounds, model, weights)
@@ -201,18 +204,7 @@ def polyhedron_field(request: PlanRequest) -> list[Polyhedron]:
             polyhedra.append(polyhedron_hull(vertices))
         except ValueError as error:
             raise InputError(f"obstacles[{j}].vertices: {error}") from None
-    named = [("entry.position", request.entry_position)] + [
-        (f"waypoints[{i}]", p) for i, p in enumerate(request.waypoints)
-    ]
-    for name, point in named:
-        for j, polyhedron in enumerate(polyhedra):
-            distance = point_distance_3d(polyhedron, point)
-            if not keeps_margin(distance, request.margin):
-                where = "inside" if distance == 0.0 else f"{distance * 1e3:.3f} mm from"
-                raise InputError(
-                    f"{name} lies {where} obstacles[{j}], closer than the margin "
-                    f"{request.margin * 1e3:.3f} mm"
-                )
+    _check_clear_of_obstacles(request, polyhedra, point_distance_3d)
     return polyhedra
 
 
@@ -223,11 +215,9 @@ def _plan_3d(request, polyhedra, bounds, model, weights):
     def leg_options(pose, goal, following, field, previous, reasons):
         return _options(pose, goal, following, field, bounds, model, weights, previous, reasons)
 
-    def window_cost_3d(i: int):
-        """Cost of a leg to waypoint i over the window: its pieces and twist, the closed-form
-        estimate of the next leg in that leg's own plane, and the twists both need."""
-        following = points[i + 1] if i + 1 < len(points) else None
-        after = points[i + 2] if i + 2 < len(points) else None
+    def window_cost_3d(following, after):
+        """Cost of a leg over the window: its pieces and twist, the closed-form estimate of the
+        next leg (to `following`) in that leg's own plane, and the twists both need."""
 
         def cost(twist, pieces, end, previous):
             total = pieces_cost(pieces, model, weights, previous if twist == 0.0 else None)
@@ -253,7 +243,7 @@ def _plan_3d(request, polyhedra, bounds, model, weights):
         after = points[i + 2] if i + 2 < len(points) else None
         return leg_options_3d(frame, previous, points[i], following, after, polyhedra,
                               request.margin, lambda *args: leg_options(*args, reasons),
-                              window_cost_3d(i))
+                              window_cost_3d(following, after))
 
     legs = plan_legs(len(points), options)
     return legs if isinstance(legs, NoSolution) else segments_3d(entry, legs)
