@@ -135,8 +135,17 @@ def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float
     return samples
 
 
-def transpose(m: Matrix) -> Matrix:
-    return [[m[j][i] for j in range(3)] for i in range(3)]
+def sub(a, b) -> tuple[float, float, float]:
+    """a - b for 3-vectors."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a, b) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def entry_frame(direction: tuple[float, float, float]) -> Matrix:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 from needle_planner.avoidance import ObstacleField
-from needle_planner.geometry import Frame, Pose2D, matrix_to_quaternion
+from needle_planner.geometry import Frame, Pose2D, cross, dot, matrix_to_quaternion, sub
 from needle_planner.obstacles import Obstacle
 from needle_planner.plan import Segment
 from needle_planner.polyhedra import Polyhedron, plane_section
@@ -58,18 +58,6 @@ def plane_obstacles(polyhedra: list[Polyhedron], plane: Frame, margin: float) ->
     return ObstacleField(sections, margin)
 
 
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot(a, b) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
 def plane_keeping_aim(plane: Frame, goal, following, after):
     """Where in `plane`'s x-y coordinates to aim the exit at `goal` so that the next leg's
     bending plane also holds `after`: along the line where this plane meets the plane through
@@ -81,22 +69,22 @@ def plane_keeping_aim(plane: Frame, goal, following, after):
     where aiming at each projection twists at every one."""
     if following is None or after is None:
         return None
-    ahead = _sub(following, goal)
-    normal = _cross(ahead, _sub(after, goal))
-    scale = _dot(ahead, ahead)
-    if _dot(normal, normal) <= (PLANE_TOLERANCE * scale) ** 2:
+    ahead = sub(following, goal)
+    normal = cross(ahead, sub(after, goal))
+    scale = dot(ahead, ahead)
+    if dot(normal, normal) <= (PLANE_TOLERANCE * scale) ** 2:
         return None
-    line = _cross(plane.axis(2), normal)
-    norm = math.sqrt(_dot(line, line))
-    if norm <= PLANE_TOLERANCE * math.sqrt(_dot(normal, normal)):
+    line = cross(plane.axis(2), normal)
+    norm = math.sqrt(dot(line, line))
+    if norm <= PLANE_TOLERANCE * math.sqrt(dot(normal, normal)):
         return None  # the three points' plane is this plane already
-    if _dot(line, ahead) < 0.0:
+    if dot(line, ahead) < 0.0:
         line = tuple(-c for c in line)
-    if _dot(line, ahead) <= PLANE_TOLERANCE * norm * math.sqrt(scale):
+    if dot(line, ahead) <= PLANE_TOLERANCE * norm * math.sqrt(scale):
         return None
     reach = math.sqrt(scale) / norm
     gx, gy, _ = plane.to_local(goal)
-    return (gx + reach * _dot(line, plane.axis(0)), gy + reach * _dot(line, plane.axis(1)))
+    return (gx + reach * dot(line, plane.axis(0)), gy + reach * dot(line, plane.axis(1)))
 
 
 def leg_options_3d(frame: Frame, previous, goal, following, after, polyhedra, margin,

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from needle_planner.geometry import Frame
+from needle_planner.geometry import Frame, cross, dot, sub
 from needle_planner.obstacles import Point, convex_hull
 
 Vector3 = tuple[float, float, float]
@@ -60,37 +60,25 @@ def polyhedron_hull(vertices) -> Polyhedron:
     )
 
 
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _dot(a, b) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 def _point_segment_distance(p, a, b) -> float:
-    ab, ap = _sub(b, a), _sub(p, a)
-    length2 = _dot(ab, ab)
-    t = 0.0 if length2 == 0.0 else max(0.0, min(1.0, _dot(ap, ab) / length2))
+    ab, ap = sub(b, a), sub(p, a)
+    length2 = dot(ab, ab)
+    t = 0.0 if length2 == 0.0 else max(0.0, min(1.0, dot(ap, ab) / length2))
     return math.dist(p, (a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]))
 
 
 def point_triangle_distance(p, a, b, c) -> float:
     """Exact distance (m) from a point to a triangle: to its plane when the foot of the
     perpendicular lies inside it, else to the nearest edge."""
-    normal = _cross(_sub(b, a), _sub(c, a))
-    n2 = _dot(normal, normal)
+    normal = cross(sub(b, a), sub(c, a))
+    n2 = dot(normal, normal)
     if n2 > 0.0:
         inside = all(
-            _dot(_cross(_sub(q, o), _sub(p, o)), normal) >= 0.0
+            dot(cross(sub(q, o), sub(p, o)), normal) >= 0.0
             for o, q in ((a, b), (b, c), (c, a))
         )
         if inside:
-            return abs(_dot(_sub(p, a), normal)) / math.sqrt(n2)
+            return abs(dot(sub(p, a), normal)) / math.sqrt(n2)
     return min(_point_segment_distance(p, a, b), _point_segment_distance(p, b, c),
                _point_segment_distance(p, c, a))
 
