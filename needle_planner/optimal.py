@@ -231,7 +231,7 @@ def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weigh
         for i in range(n - 1, 0, -1):
             picks.append(int(back[i][picks[-1]]))
         picks = [0] + picks[::-1]  # grid index per pose: entry, then each waypoint
-        legs, struck = [], False
+        legs, kinds = [], []
         for i in range(n):
             ia, ib = picks[i], picks[i + 1]
             kind = int(np.argmin(costs[i][:, ia, ib]))
@@ -239,49 +239,40 @@ def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weigh
             leg = family.leg(kind, pose, points[i], float(grids[i + 1][ib]))
             if leg is None or not keeps_margin(leg):
                 costs[i][kind, ia, ib] = np.inf  # struck out: solve again without it
-                struck = True
                 break
             legs.append(leg)
-        if not struck:
+            kinds.append(kind)
+        else:
             chosen = legs
             break
     if chosen is None:
         return fallback
-    refined = _refine(start, points, chosen, family, keeps_margin)
-
-    def total(groups) -> float:
-        return pieces_cost([p for g in groups for leg in g for p in leg.pieces], model, weights)
-
-    candidate = [[leg] for leg in refined]
-    return candidate if total(candidate) < total(fallback) else fallback
+    refined = _refine(start, points, chosen, kinds, family, keeps_margin)
+    flat = [leg for group in fallback for leg in group]
+    if _cost(refined, model, weights) < _cost(flat, model, weights):
+        return [[leg] for leg in refined]
+    return fallback
 
 
-def _refine(start, points, legs, family, keeps_margin, sweeps: int = 3):
-    """Each heading moved to its best within one grid step, keeping both legs' kinds."""
-    kinds = [None] * len(legs)
-    for i, leg in enumerate(legs):
-        pose = start if i == 0 else legs[i - 1].end
-        for index in range(len(family.kinds)):
-            built = family.leg(index, pose, points[i], leg.end.heading)
-            if built is not None and pieces_cost(list(built.pieces), family.model,
-                                                 family.weights) <= pieces_cost(
-                    list(leg.pieces), family.model, family.weights) * (1 + 1e-12):
-                kinds[i] = index
-                break
+def _cost(legs, model, weights) -> float:
+    """Work plus the curvature-change penalty of consecutive legs."""
+    return pieces_cost([p for leg in legs for p in leg.pieces], model, weights)
+
+
+def _refine(start, points, legs, kinds, family, keeps_margin, sweeps: int = 3):
+    """Each heading moved to its best within one grid step, each leg keeping its kind (the
+    index into family.kinds the program chose it as)."""
 
     def total(candidate, j=None) -> float:
         """The plan's cost, or only that of legs j - 1 .. j + 2 (what a move of heading j
         changes, its joints' curvature changes included)."""
         window = candidate if j is None else candidate[max(0, j - 1):j + 3]
-        return pieces_cost([p for leg in window for p in leg.pieces], family.model,
-                           family.weights)
+        return _cost(window, family.model, family.weights)
 
     step = TAU / HEADINGS
     for _ in range(sweeps):
         before = total(legs)
         for j in range(len(legs)):
-            if kinds[j] is None or (j + 1 < len(legs) and kinds[j + 1] is None):
-                continue
 
             def trial(theta, j=j, current=legs):
                 pose = start if j == 0 else current[j - 1].end
