@@ -17,6 +17,7 @@ segment from the formula of ARCHITECTURE.md with 3D rotation matrices and checks
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 
@@ -170,22 +171,10 @@ def _near_pairs(segments, request: PlanRequest, cutoff):
     `cutoff(best so far)` (m). The function gives (lower, upper) bounds of the pair's distance
     within a tolerance (m): exact in 2D (equal bounds); in 3D certified by branch and bound.
 
-    Every point of a segment lies within length / 2 of its middle (arc length bounds the chord),
-    and every point of an obstacle within its spread of its vertices' mean: a pair further apart
-    than both cannot be closer than the gap between them."""
-    if request.dimensions == 2:
-        obstacles = [
-            Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
-            for vertices in request.obstacles
-        ]
-        points = [[(*p, 0.0) for p in o.vertices] for o in obstacles]
-    else:
-        obstacles = [polyhedron_hull(vertices) for vertices in request.obstacles]
-        points = [o.vertices for o in obstacles]
-    spread = []
-    for vertices in points:
-        mean = tuple(sum(p[i] for p in vertices) / len(vertices) for i in range(3))
-        spread.append((mean, max(math.dist(mean, p) for p in vertices)))
+    Every point of an obstacle lies within its spread of its vertices' mean, so a segment whose
+    nearest point to the mean is further than the spread plus the cutoff is skipped."""
+    key = tuple(tuple(tuple(v) for v in vertices) for vertices in request.obstacles)
+    obstacles, spread = _shapes(key, request.dimensions)
     for i, seg in enumerate(segments):
         for j, obstacle in enumerate(obstacles):
             mean, radius = spread[j]
@@ -201,6 +190,25 @@ def _near_pairs(segments, request: PlanRequest, cutoff):
                     lambda s: point_distance_3d(o, segment_point(seg, s)), seg.length, tol,
                     ceiling
                 )
+
+
+@functools.lru_cache(maxsize=8)
+def _shapes(obstacles, dimensions: int):
+    """(hulls, (vertex mean, spread) per hull) of a request's obstacles: polygons in 2D,
+    polyhedra in 3D; kept for the few latest requests, since verifying a plan and measuring its
+    clearance both need them."""
+    if dimensions == 2:
+        hulls = [Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
+                 for vertices in obstacles]
+        points = [[(*p, 0.0) for p in o.vertices] for o in hulls]
+    else:
+        hulls = [polyhedron_hull(vertices) for vertices in obstacles]
+        points = [o.vertices for o in hulls]
+    spread = []
+    for vertices in points:
+        mean = tuple(sum(p[i] for p in vertices) / len(vertices) for i in range(3))
+        spread.append((mean, max(math.dist(mean, p) for p in vertices)))
+    return hulls, spread
 
 
 def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float, float]:
