@@ -51,17 +51,29 @@ def _definition_text(type_name: str) -> str:
     raise RecordingError(f"{type_name}: no .msg definition in any AMENT_PREFIX_PATH share/")
 
 
+def _base_type(field_type: str) -> str:
+    """A field's type without array brackets or a string bound (`Point[<=3]` -> `Point`)."""
+    return re.sub(r"<=\d+$", "", re.sub(r"\[[^\]]*\]$", "", field_type))
+
+
+def _qualified(base: str, package: str) -> str:
+    """A non-primitive base type with its package: bare names are of the same package, except
+    `Header`, which is std_msgs'."""
+    if "/" in base:
+        return base
+    return "std_msgs/Header" if base == "Header" else f"{package}/{base}"
+
+
 def _used_types(text: str, package: str) -> list[str]:
     used = []
     for line in text.splitlines():
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
-        field_type = re.sub(r"<=\d+$", "", re.sub(r"\[[^\]]*\]$", "", line.split()[0]))
+        field_type = _base_type(line.split()[0])
         if field_type in PRIMITIVES:
             continue  # constants are primitive too
-        if "/" not in field_type:
-            field_type = "std_msgs/Header" if field_type == "Header" else f"{package}/{field_type}"
+        field_type = _qualified(field_type, package)
         pkg, name = field_type.split("/")[0], field_type.split("/")[-1]
         used.append(f"{pkg}/msg/{name}")
     return used
@@ -215,10 +227,9 @@ def _sections(definition: str, package: str) -> dict[str, tuple[str, ...]]:
             sections[name].append(f"{field_type} {''.join(rest.split())}")
             continue
         field_type, field = line.split()[:2]
-        base = re.sub(r"<=\d+$", "", re.sub(r"\[[^\]]*\]$", "", field_type))
-        if base not in PRIMITIVES and "/" not in base:
-            qualified = "std_msgs/Header" if base == "Header" else f"{here}/{base}"
-            field_type = qualified + field_type[len(base):]
+        base = _base_type(field_type)
+        if base not in PRIMITIVES:
+            field_type = _qualified(base, here) + field_type[len(base):]
         sections[name].append(f"{field_type.replace('/msg/', '/')} {field}")
     return {key: tuple(lines) for key, lines in sections.items()}
 
