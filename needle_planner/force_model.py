@@ -102,22 +102,26 @@ class ForceModel:
                 f"|curvature| {k:.6g} 1/m is outside the calibrated range "
                 f"[{low:.6g}, {high:.6g}] 1/m"
             )
-        return float(self.forces(k))
+        return self.forces(k)
 
     def forces(self, curvatures):
         """Tendon forces (N) of |curvatures| already known to lie in the calibrated range: a
         float or a numpy array of them (the same formula as tendon_force, elementwise)."""
-        k = np.abs(curvatures)
+        # numpy's functions for arrays, the math module's for a float (the planner's hot path).
+        arrays = isinstance(curvatures, np.ndarray)
+        sqrt, larger, smaller = (np.sqrt, np.maximum, np.minimum) if arrays else (math.sqrt, max,
+                                                                                   min)
+        k = abs(curvatures)
         if self.a == 0.0:
             force = (k - self.c) / self.b
         else:
             # Numerically stable root of a F^2 + b F + (c - k) = 0 (seed eq. 4).
-            root = np.sqrt(np.maximum(self.b * self.b - 4.0 * self.a * (self.c - k), 0.0))
+            root = sqrt(larger(self.b * self.b - 4.0 * self.a * (self.c - k), 0.0))
             if self.b >= 0.0:
                 force = 2.0 * (k - self.c) / (self.b + root)
             else:
                 force = (root - self.b) / (2.0 * self.a)
-        return np.minimum(np.maximum(force, self.force_min), self.max_force)
+        return smaller(larger(force, self.force_min), self.max_force)
 
 
 def load_calibration(path: str | Path) -> ForceModel:
