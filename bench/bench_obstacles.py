@@ -46,6 +46,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 
+from bench_planner import percentile  # noqa: E402
+
 from needle_planner.avoidance import ObstacleField  # noqa: E402
 from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
 from needle_planner.geometry import Pose2D  # noqa: E402
@@ -159,12 +161,6 @@ def time_scenario(req: PlanRequest, model, repeats: int, budget: float):
         plan_request(req, model)
         times.append(time.perf_counter() - started)
     return plan, statistics.median(times), runs
-
-
-def percentile(values: list[float], fraction: float) -> float:
-    """Nearest-rank percentile (fraction in (0, 1]) of a non-empty list."""
-    ordered = sorted(values)
-    return ordered[max(0, math.ceil(fraction * len(ordered)) - 1)]
 
 
 def field_of(req: PlanRequest) -> ObstacleField:
