@@ -160,9 +160,13 @@ def line_arc_to_point(
     """
     px, py, side = _mirrored_local(pose, point)
     k = abs(curvature)
-    if py <= 0.0 or k == 0.0 or k * py > 2.0:
+    # A point on the tangent line (to within EPS of its distance, as for the other primitives)
+    # is reached by the line alone: no arc after it.
+    if py <= EPS * math.hypot(px, py) or k == 0.0 or k * py > 2.0:
         return NoSolution("no line then arc of that curvature ends at the point")
     phi = 2.0 * math.asin(math.sqrt(k * py / 2.0))
+    if phi == 0.0:
+        return NoSolution("the arc's turn underflows: the point is on the tangent line")
     line = px - py / math.tan(phi / 2.0)
     if line < -EPS * math.hypot(px, py):
         return NoSolution("the arc would have to start behind the pose")

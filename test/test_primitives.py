@@ -3,7 +3,7 @@
 import math
 
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from needle_planner.geometry import Pose2D, wrap_angle
@@ -136,6 +136,7 @@ def test_arc_line_passes_with_the_given_radius(pose, point, k):
 
 
 @given(poses, points, curvatures)
+@example(Pose2D(0.0, 0.0, 0.0), (0.004681766212356761, 5e-324), 1.0)  # k y / 2 underflows
 def test_line_arc_passes(pose, point, k):
     assume(math.dist((pose.x, pose.y), point) > 1e-4)
     leg = line_arc_to_point(pose, point, k)
