@@ -1,15 +1,22 @@
 """`mode: optimal` in 2D: the exit headings at all waypoints chosen together for the plan's
-total cost, then refined continuously; never worse than the look-ahead plan.
+total cost, continuously; never worse than the look-ahead plan.
 
 Between two poses (waypoint and heading) the leg is the cheapest of a closed-form family: the
 tangent joins (MP V, an arc and a line, either order, either side) and Dubins' six words with
-arcs of the tightest allowed curvature. With H headings per waypoint, dynamic
-programming over the chain finds the cheapest sequence of headings exactly for that grid, in
-O(n H^2) leg costs (evaluated with numpy over the whole grid at once). Legs that break the
-margin are struck out and the program is solved again until every chosen leg keeps it. Then
-each heading in turn is refined by scipy's bounded Brent search within one grid step, with the
-same kind of leg on both sides, so the result is not tied to the grid. The look-ahead plan is
-the fallback: the cheaper of the two is returned.
+arcs of the tightest allowed curvature. Over H candidate headings per waypoint, dynamic
+programming over the chain finds the cheapest sequence of headings exactly, in O(n H^2) leg
+costs, evaluated with numpy for all legs and heading pairs at once. The candidates are a
+uniform grid plus the headings that matter where waypoints are close: the look-ahead's exits
+and the chord directions (a few millimetres apart under a 30 mm radius, only a narrow range of
+headings passes without a loop, and a uniform grid misses it). Legs that break the margin are
+struck out and the program is solved again until every chosen leg keeps it.
+
+The result is then made continuous by zooming: the program is solved again over a finer
+lattice around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice
+step either side, for all waypoints together (a joint move, not one heading at a time), until
+the step is below ZOOM_RESOLUTION. The chosen headings stay on every lattice, so no round is
+worse than the one before. The look-ahead plan is the fallback: the cheaper of the two is
+returned.
 """
 
 from __future__ import annotations
@@ -18,17 +25,18 @@ import contextlib
 import math
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from needle_planner.cost import pieces_cost
 from needle_planner.geometry import TAU, Pose2D
-from needle_planner.primitives import EPS, Leg, _leg
+from needle_planner.primitives import EPS, Leg, _leg, tangent_join, tangent_join_solutions
 
-HEADINGS = 72  # grid headings per waypoint (5 degrees apart)
+HEADINGS = 36  # uniform grid headings per waypoint (10 degrees apart), before zooming
+ZOOM_POINTS = 17  # lattice headings per waypoint in a zoom round (odd: the chosen one is kept)
+ZOOM_RESOLUTION = 1e-6  # rad: zooming stops when the lattice step is below this
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
-# Dubins arcs: these fractions of the tightest allowed curvature (half as tight was tried too:
-# no plan of bench_planner's came out cheaper with it, and it cost a third more time).
-FRACTIONS = (1.0,)
+# Dubins words use the tightest allowed curvature only: arcs half as tight were tried too, and
+# no plan of bench_planner's came out cheaper with them.
+SIDES = (1, -1)  # tangent joins turning left, right
 ROUNDS = 50  # most re-solves after striking out colliding legs
 
 
@@ -46,156 +54,150 @@ class _Scalar:
         return math.acos(x) if -1.0 <= x <= 1.0 else math.nan
 
     @staticmethod
-    def where(condition, x, y):
-        return x if condition else y
-
-    @staticmethod
-    def abs(x):
-        return abs(x)
-
-    nan = math.nan
+    def wrap(x):
+        return x % TAU
 
     @staticmethod
     def errstate(**_):
         return contextlib.nullcontext()
 
 
+class _Array:
+    """The same for numpy arrays (NaN outside sqrt's and arccos' domains)."""
+
+    sin, cos, arctan2, sqrt, arccos = np.sin, np.cos, np.arctan2, np.sqrt, np.arccos
+    errstate = np.errstate
+
+    @staticmethod
+    def wrap(x):
+        """x wrapped to [0, 2 pi]: numpy's floor-mod % is ten times slower than this."""
+        return x - TAU * np.floor(x * (1.0 / TAU))
+
+
 def _dubins(alpha, beta, d, only=WORDS):
     """Normalised Dubins words (t, p, q: arrays, or floats for float input; NaN where a word
     does not exist) for a start heading alpha and goal heading beta relative to the chord,
     chord length d in radii; the words in `only` (all six by default)."""
-    xp = _Scalar if isinstance(alpha, float) else np
+    xp = _Scalar if isinstance(alpha, float) else _Array
     sa, sb, ca, cb = xp.sin(alpha), xp.sin(beta), xp.cos(alpha), xp.cos(beta)
-    cab = xp.cos(alpha - beta)
+    cab = ca * cb + sa * sb  # cos(alpha - beta), from the factors (cheaper on a grid)
+    wrap = xp.wrap
     out = {}
     with xp.errstate(invalid="ignore"):
         if "LSL" in only:
             p_sq = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb)
             t1 = xp.arctan2(cb - ca, d + sa - sb)
-            out["LSL"] = ((-alpha + t1) % TAU, xp.sqrt(p_sq), (beta - t1) % TAU)
+            out["LSL"] = (wrap(t1 - alpha), xp.sqrt(p_sq), wrap(beta - t1))
         if "RSR" in only:
             p_sq = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
             t1 = xp.arctan2(ca - cb, d - sa + sb)
-            out["RSR"] = ((alpha - t1) % TAU, xp.sqrt(p_sq), (-beta + t1) % TAU)
+            out["RSR"] = (wrap(alpha - t1), xp.sqrt(p_sq), wrap(t1 - beta))
         if "LSR" in only:
             p = xp.sqrt(-2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb))
             t2 = xp.arctan2(-ca - cb, d + sa + sb) - xp.arctan2(-2.0, p)
-            out["LSR"] = ((-alpha + t2) % TAU, p, (-beta + t2) % TAU)
+            out["LSR"] = (wrap(t2 - alpha), p, wrap(t2 - beta))
         if "RSL" in only:
             p = xp.sqrt(d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb))
             t2 = xp.arctan2(ca + cb, d - sa - sb) - xp.arctan2(2.0, p)
-            out["RSL"] = ((alpha - t2) % TAU, p, (beta - t2) % TAU)
+            out["RSL"] = (wrap(alpha - t2), p, wrap(beta - t2))
         if "RLR" in only:
-            tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
-            p = (TAU - xp.arccos(xp.where(xp.abs(tmp) <= 1.0, tmp, xp.nan))) % TAU
-            t = (alpha - xp.arctan2(ca - cb, d - sa + sb) + p / 2.0) % TAU
-            out["RLR"] = (t, p, (alpha - beta - t + p) % TAU)
+            p = wrap(TAU - xp.arccos((6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0))
+            t = wrap(alpha - xp.arctan2(ca - cb, d - sa + sb) + p / 2.0)
+            out["RLR"] = (t, p, wrap(alpha - beta - t + p))
         if "LRL" in only:
-            tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0
-            p = (TAU - xp.arccos(xp.where(xp.abs(tmp) <= 1.0, tmp, xp.nan))) % TAU
-            t = (-alpha - xp.arctan2(ca - cb, d + sa - sb) + p / 2.0) % TAU
-            out["LRL"] = (t, p, (beta - alpha - t + p) % TAU)
+            p = wrap(TAU - xp.arccos((6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0))
+            t = wrap(-alpha - xp.arctan2(ca - cb, d + sa - sb) + p / 2.0)
+            out["LRL"] = (t, p, wrap(beta - alpha - t + p))
     return out
 
 
-def _tangent(px, py, phi):
-    """Tangent joins in the mirrored frame (target side +y, turn phi in (0, 2 pi)): arrays of
-    (radius, line) for arc then line, and for line then arc (NaN where invalid)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        omc = 2.0 * np.sin(phi / 2.0) ** 2
-        scale = np.hypot(px, py)
-        r1 = (px * np.sin(phi) - py * np.cos(phi)) / omc
-        l1 = (py * np.sin(phi) - px * omc) / omc
-        ok1 = (r1 > 0.0) & (l1 >= -EPS * scale) & (omc > 0.0)
-        r2 = py / omc
-        l2 = px - r2 * np.sin(phi)
-        ok2 = (r2 > 0.0) & (l2 >= -EPS * scale) & (omc > 0.0)
-    return (np.where(ok1, r1, np.nan), np.where(ok1, np.maximum(l1, 0.0), np.nan),
-            np.where(ok2, r2, np.nan), np.where(ok2, np.maximum(l2, 0.0), np.nan))
-
-
 class LegFamily:
-    """The closed-form legs between two poses, their costs on grids and their pieces."""
+    """The closed-form legs between two poses, their costs on heading grids and their pieces.
+    A kind is a Dubins word or a turning side of the tangent joins (of whose two orders at
+    most one exists between two poses)."""
 
     def __init__(self, bounds, model, weights) -> None:
         self.bounds, self.model, self.weights = bounds, model, weights
-        self.kinds = [(word, f) for f in FRACTIONS for word in WORDS
-                      if bounds.allows(bounds.arc_max * f)] + [
-            (order, side) for order in ("arc_line", "line_arc") for side in (1, -1)]
+        words = list(WORDS) if bounds.allows(bounds.arc_max) else []
+        self.kinds = words + list(SIDES)
 
     def _arc_cost(self, k, length):
-        """Work of an arc of |k| and length (arrays), inf where k is outside the bounds."""
+        """Work of arcs of |k| and length (arrays), inf where k is outside the bounds."""
         k = np.nan_to_num(np.abs(k), nan=np.inf)
-        inside = (k >= self.bounds.arc_min * (1 - 1e-12)) & (k <= self.bounds.arc_max * (1 + 1e-12))
+        slack = 1e-12 * self.bounds.arc_max
+        inside = (k >= self.bounds.arc_min - slack) & (k <= self.bounds.arc_max + slack)
         force = self.model.forces(np.where(inside, k, self.bounds.arc_max))
         return np.where(inside, length * force, np.inf)
 
-    def costs(self, start: Pose2D, point, a, b):
-        """Cost (len(kinds), A, B) of each kind from (start position, headings a) to (point,
-        headings b), a and b 1D arrays; inf where the kind does not exist."""
-        a = np.asarray(a)[:, None]
-        b = np.asarray(b)[None, :]
-        dx, dy = point[0] - start.x, point[1] - start.y
-        theta = math.atan2(dy, dx)
+    def costs(self, starts, points, a, b):
+        """Cost (len(kinds), n, A, B) of each kind of leg i from (starts[i], heading a[i, :])
+        to (points[i], heading b[i, :]): starts and points (n, 2) arrays of positions, a and
+        b (n, A) and (n, B) headings; inf where the kind does not exist."""
+        dx = (points[:, 0] - starts[:, 0])[:, None, None]
+        dy = (points[:, 1] - starts[:, 1])[:, None, None]
+        a, b = a[:, :, None], b[:, None, :]
         w = self.weights
+        shape = (dx.shape[0], a.shape[1], b.shape[2])
         out = []
-        words = {}  # fraction -> all six words at once
-        for kind, arg in self.kinds:
+        k = self.bounds.arc_max
+        words = {}
+        if WORDS[0] in self.kinds:
+            tightest = self.model.tendon_force(k)  # the force of every Dubins arc
+            theta = np.arctan2(dy, dx)
+            chord = np.hypot(dx, dy) * k
+            # The three-arc words need the chord within two diameters.
+            only = WORDS if chord.min() < 4.0 else WORDS[:4]
+            words = _dubins(a - theta, b - theta, chord, only)
+        sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+        sin_turn, cos_turn = sb * ca - cb * sa, cb * ca + sb * sa  # of b - a
+        half = np.sin(b / 2.0) * np.cos(a / 2.0) - np.cos(b / 2.0) * np.sin(a / 2.0)
+        one_minus_cos = 2.0 * half * half
+        for kind in self.kinds:
             if kind in WORDS:
-                k = self.bounds.arc_max * arg
-                r = 1.0 / k
-                if arg not in words:
-                    words[arg] = _dubins((a - theta) % TAU, (b - theta) % TAU,
-                                         math.hypot(dx, dy) / r)
-                t, p, q = words[arg][kind]
-                straight = kind[1] == "S"
-                arcs = (t + q) * r + (0.0 if straight else p * r)
-                line = p * r if straight else 0.0
-                cost = (w.insertion_force * (arcs + line) + self._arc_cost(k, arcs)
+                if kind not in words:
+                    out.append(np.full(shape, np.inf))
+                    continue
+                t, p, q = words[kind]
+                arcs = (t + q + (0.0 if kind[1] == "S" else p)) / k
+                line = p / k if kind[1] == "S" else 0.0
+                cost = (w.insertion_force * (arcs + line) + tightest * arcs
                         + 2.0 * w.curvature_change)
             else:
-                side = arg
-                c, s = np.cos(a), np.sin(a)
-                px, py = c * dx + s * dy, side * (-s * dx + c * dy)
-                phi = (side * (b - a)) % TAU
-                r1, l1, r2, l2 = _tangent(px, py, phi)
-                r, line = (r1, l1) if kind == "arc_line" else (r2, l2)
-                arc = phi * r
-                with np.errstate(over="ignore", divide="ignore"):
-                    curvature = 1.0 / r  # inf for a radius of nothing: out of bounds below
-                cost = (w.insertion_force * (arc + line) + self._arc_cost(curvature, arc)
-                        + w.curvature_change)
+                px, py = ca * dx + sa * dy, kind * (ca * dy - sa * dx)
+                # The turn toward this side, with its sine and 1 - cos from the factors.
+                phi = _Array.wrap(kind * (b - a))
+                with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                    r1, l1, r2, l2 = tangent_join_solutions(px, py, kind * sin_turn, cos_turn,
+                                                            one_minus_cos)
+                    scale = np.hypot(px, py)
+                    first = (r1 > 0.0) & (l1 >= -EPS * scale)
+                    valid = (first | ((r2 > 0.0) & (l2 >= -EPS * scale))) & (phi > 0.0)
+                    r = np.where(valid, np.where(first, r1, r2), np.nan)
+                    line = np.maximum(np.where(first, l1, l2), 0.0)
+                    arc = phi * r
+                    cost = (w.insertion_force * (arc + line) + self._arc_cost(1.0 / r, arc)
+                            + w.curvature_change)
             out.append(np.where(np.isfinite(cost), cost, np.inf))
-        return np.stack([np.broadcast_to(c, (a.shape[0], b.shape[1])) for c in out])
+        return np.stack([np.broadcast_to(c, shape) for c in out])
 
     def leg(self, index: int, start: Pose2D, point, heading: float) -> Leg | None:
         """The leg of kind `index` to (point, heading), built and checked to end there."""
-        kind, arg = self.kinds[index]
+        kind = self.kinds[index]
         dx, dy = point[0] - start.x, point[1] - start.y
-        theta = math.atan2(dy, dx)
         if kind in WORDS:
-            k = self.bounds.arc_max * arg
-            r = 1.0 / k
+            k = self.bounds.arc_max
+            theta = math.atan2(dy, dx)
             t, p, q = _dubins((start.heading - theta) % TAU, (heading - theta) % TAU,
-                              math.hypot(dx, dy) / r, (kind,))[kind]
+                              math.hypot(dx, dy) * k, (kind,))[kind]
             if not all(math.isfinite(x) for x in (t, p, q)):
                 return None
             turn = {"L": k, "R": -k, "S": 0.0}
-            leg = _leg(start, 1, [(turn[c], x * r) for c, x in zip(kind, (t, p, q),
+            leg = _leg(start, 1, [(turn[c], x / k) for c, x in zip(kind, (t, p, q),
                                                                      strict=True)])
         else:
-            side = arg
-            c, s = math.cos(start.heading), math.sin(start.heading)
-            px, py = c * dx + s * dy, side * (-s * dx + c * dy)
-            phi = (side * (heading - start.heading)) % TAU
-            r1, l1, r2, l2 = (float(x) for x in _tangent(np.float64(px), np.float64(py),
-                                                        np.float64(phi)))
-            r, line = (r1, l1) if kind == "arc_line" else (r2, l2)
-            if not (math.isfinite(r) and self.bounds.allows(1.0 / r)):
+            leg = tangent_join(start, point, heading, self.bounds, side=kind)
+            if not isinstance(leg, Leg):
                 return None
-            arc = (1.0 / r, phi * r)
-            leg = _leg(start, side, [arc, (0.0, line)] if kind == "arc_line"
-                       else [(0.0, line), arc])
         end = leg.end
         scale = max(math.hypot(dx, dy), 1e-9)
         if (math.hypot(end.x - point[0], end.y - point[1]) > 1e-9 * scale
@@ -206,96 +208,104 @@ class LegFamily:
 
 def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weights):
     """The legs (one list per waypoint) of the cheapest plan found: the dynamic program over
-    headings, refined, or `fallback` (the look-ahead's legs per waypoint) when that is cheaper
-    or the program finds nothing."""
+    candidate headings, zoomed, or `fallback` (the look-ahead's legs per waypoint, or None when
+    it found none) when that is cheaper or the program finds nothing; None when neither has
+    a plan."""
     family = LegFamily(bounds, model, weights)
+    step = TAU / HEADINGS
+    grids = np.full((len(points) + 1, HEADINGS + 4), float(start.heading))
+    grids[1:, :HEADINGS] = np.arange(HEADINGS) * step
+    grids[1:, HEADINGS:] = _informed_headings(start, points, fallback)
+    legs = _solve(family, start, points, grids, keeps_margin, np.float32)
+    if legs is None:
+        return fallback
+    cost = _cost(legs, model, weights)
+    width = step
+    while width > ZOOM_RESOLUTION:
+        offsets = np.linspace(-width, width, ZOOM_POINTS)
+        headings = np.array([start.heading] + [leg.end.heading for leg in legs])
+        grids = headings[:, None] + offsets[None, :]
+        grids[0] = start.heading
+        zoomed = _solve(family, start, points, grids, keeps_margin)
+        if zoomed is None or _cost(zoomed, model, weights) >= cost:
+            break  # the best of its lattice: a local minimum to within a lattice step
+        legs, cost = zoomed, _cost(zoomed, model, weights)
+        width *= 2.0 / (ZOOM_POINTS - 1)
+    if fallback is None or cost < _cost([leg for group in fallback for leg in group], model,
+                                        weights):
+        return [[leg] for leg in legs]
+    return fallback
+
+
+def _informed_headings(start, points, fallback):
+    """(n, 4) headings at each waypoint: the look-ahead's exit (if it has a plan), the chord
+    in, the chord out and the chord from the waypoint before to the one after (the chord in
+    where one is missing)."""
+    positions = [(start.x, start.y), *points]
+    out = []
+    for i in range(1, len(positions)):
+        before, here = positions[i - 1], positions[i]
+        after = positions[i + 1] if i + 1 < len(positions) else here
+        chord_in = math.atan2(here[1] - before[1], here[0] - before[0])
+        chord_out = (math.atan2(after[1] - here[1], after[0] - here[0]) if after != here
+                     else chord_in)
+        across = (math.atan2(after[1] - before[1], after[0] - before[0]) if after != here
+                  else chord_in)
+        exit_heading = chord_in if fallback is None else fallback[i - 1][-1].end.heading
+        out.append([exit_heading, chord_in, chord_out, across])
+    return np.array(out) % TAU
+
+
+def _solve(family, start, points, grids, keeps_margin, precision=np.float64):
+    """The cheapest legs through the points over the (n + 1, H) candidate headings (row 0 the
+    entry heading, repeated), every leg built and keeping the margin; None when there is none
+    within ROUNDS strike-outs. The grid costs are computed in `precision` (float32 only ranks
+    the coarse grid, 2.6 times faster: each leg is still built and checked in float64)."""
     n = len(points)
-    grid = np.arange(HEADINGS) * (TAU / HEADINGS)
-    fallback_headings = [group[-1].end.heading for group in fallback]
-    grids = [np.array([start.heading])] + [
-        np.concatenate([grid, [h % TAU]]) for h in fallback_headings]
-    starts_xy = [start] + [Pose2D(p[0], p[1], 0.0) for p in points[:-1]]
-    costs = [family.costs(starts_xy[i], points[i], grids[i], grids[i + 1]) for i in range(n)]
-    chosen = None
+    targets = np.asarray(points, dtype=float)
+    sources = np.concatenate([[[start.x, start.y]], targets[:-1]])
+    costs = family.costs(sources.astype(precision), targets.astype(precision),
+                         grids[:-1].astype(precision), grids[1:].astype(precision))
+    kind = costs.argmin(axis=0)  # (n, H, H): the cheapest kind per heading pair
+    best = np.take_along_axis(costs, kind[None], axis=0)[0]
     for _ in range(ROUNDS):
-        best = [c.min(axis=0) for c in costs]  # (A, B) cheapest kind per heading pair
-        value = np.zeros(1)
-        back = []
-        for i in range(n):
-            total = value[:, None] + best[i]
-            back.append(np.argmin(total, axis=0))
-            value = total[back[-1], np.arange(total.shape[1])]
-        if not np.isfinite(value.min()):
-            break
-        picks = [int(np.argmin(value))]
-        for i in range(n - 1, 0, -1):
-            picks.append(int(back[i][picks[-1]]))
-        picks = [0] + picks[::-1]  # grid index per pose: entry, then each waypoint
-        legs, kinds = [], []
+        picks = _cheapest_chain(best)
+        if picks is None:
+            return None
+        legs = []
         for i in range(n):
             ia, ib = picks[i], picks[i + 1]
-            kind = int(np.argmin(costs[i][:, ia, ib]))
             pose = start if i == 0 else legs[-1].end
-            leg = family.leg(kind, pose, points[i], float(grids[i + 1][ib]))
+            leg = family.leg(int(kind[i, ia, ib]), pose, points[i], float(grids[i + 1, ib]))
             if leg is None or not keeps_margin(leg):
-                costs[i][kind, ia, ib] = np.inf  # struck out: solve again without it
+                costs[kind[i, ia, ib], i, ia, ib] = np.inf  # struck out: solve again
+                kind[i, ia, ib] = costs[:, i, ia, ib].argmin()
+                best[i, ia, ib] = costs[kind[i, ia, ib], i, ia, ib]
                 break
             legs.append(leg)
-            kinds.append(kind)
         else:
-            chosen = legs
-            break
-    if chosen is None:
-        return fallback
-    refined = _refine(start, points, chosen, kinds, family, keeps_margin)
-    flat = [leg for group in fallback for leg in group]
-    if _cost(refined, model, weights) < _cost(flat, model, weights):
-        return [[leg] for leg in refined]
-    return fallback
+            return legs
+    return None
+
+
+def _cheapest_chain(best):
+    """Dynamic program over leg costs best (n, H, H), starting from heading 0 of the first
+    row: the heading index per pose (entry first), or None when every chain costs inf."""
+    value = np.full(best.shape[1], np.inf)
+    value[0] = 0.0
+    back = []
+    for cost in best:
+        total = value[:, None] + cost
+        back.append(np.argmin(total, axis=0))
+        value = total[back[-1], np.arange(total.shape[1])]
+    if not np.isfinite(value.min()):
+        return None
+    picks = [int(np.argmin(value))]
+    for pointers in back[:0:-1]:
+        picks.append(int(pointers[picks[-1]]))
+    return [0, *picks[::-1]]
 
 
 def _cost(legs, model, weights) -> float:
     """Work plus the curvature-change penalty of consecutive legs."""
     return pieces_cost([p for leg in legs for p in leg.pieces], model, weights)
-
-
-def _refine(start, points, legs, kinds, family, keeps_margin, sweeps: int = 3):
-    """Each heading moved to its best within one grid step, each leg keeping its kind (the
-    index into family.kinds the program chose it as)."""
-
-    def total(candidate, j=None) -> float:
-        """The plan's cost, or only that of legs j - 1 .. j + 2 (what a move of heading j
-        changes, its joints' curvature changes included)."""
-        window = candidate if j is None else candidate[max(0, j - 1):j + 3]
-        return _cost(window, family.model, family.weights)
-
-    step = TAU / HEADINGS
-    for _ in range(sweeps):
-        before = total(legs)
-        for j in range(len(legs)):
-
-            def trial(theta, j=j, current=legs):
-                pose = start if j == 0 else current[j - 1].end
-                first = family.leg(kinds[j], pose, points[j], theta)
-                if first is None or not keeps_margin(first):
-                    return math.inf, None
-                candidate = list(current)
-                candidate[j] = first
-                if j + 1 < len(current):
-                    second = family.leg(kinds[j + 1], first.end, points[j + 1],
-                                        current[j + 1].end.heading)
-                    if second is None or not keeps_margin(second):
-                        return math.inf, None
-                    candidate[j + 1] = second
-                return total(candidate, j), candidate
-
-            here = legs[j].end.heading
-            now = total(legs, j)
-            found = minimize_scalar(lambda t: min(trial(t)[0], 1e300), method="bounded",
-                                    bounds=(here - step, here + step), options={"xatol": 1e-8})
-            cost, candidate = trial(float(found.x))
-            if cost < now:
-                legs = candidate
-        if before - total(legs) <= 1e-12 * abs(before):
-            break
-    return legs

@@ -174,11 +174,13 @@ def _plan_2d(request, obstacles, bounds, model, weights):
     start = Pose2D(x, y, math.atan2(dy, dx))
     points = [(p[0], p[1]) for p in request.waypoints]
     groups = _plan_legs(start, points, obstacles, bounds, model, weights)
+    if request.mode == "optimal":
+        # The global search also runs where the look-ahead found nothing: it may find a plan.
+        found = optimise(start, points, None if isinstance(groups, NoSolution) else groups,
+                         lambda leg: _clear(leg, obstacles), bounds, model, weights)
+        groups = groups if found is None else found
     if isinstance(groups, NoSolution):
         return groups
-    if request.mode == "optimal":
-        groups = optimise(start, points, groups, lambda leg: _clear(leg, obstacles), bounds,
-                          model, weights)
     legs = [leg for group in groups for leg in group]
     pose = start
     segments: list[Segment] = []

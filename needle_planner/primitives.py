@@ -197,22 +197,28 @@ def tangent_join(
         if abs(py) <= EPS * scale and px > 0.0:
             return _leg(pose, side, [(0.0, px)])
         return NoSolution("a heading parallel to the pose needs the point straight ahead")
-    one_minus_cos = 2.0 * math.sin(phi / 2.0) ** 2
-    sin_phi = math.sin(phi)
     # Radii beyond MAX_RADIUS_RATIO times the distance are loops of no use whose rounding
     # (1e-16 of the radius) would show at the point.
     largest = MAX_RADIUS_RATIO * scale
-    # Arc then line.
-    r = (px * sin_phi - py * math.cos(phi)) / one_minus_cos
-    line = (py * sin_phi - px * one_minus_cos) / one_minus_cos
-    if 0.0 < r < largest and line >= -EPS * scale and bounds.allows(1.0 / r):
-        return _leg(pose, side, [(1.0 / r, phi * r), (0.0, max(line, 0.0))])
-    # Line then arc.
-    r = py / one_minus_cos
-    line = px - r * sin_phi
-    if 0.0 < r < largest and line >= -EPS * scale and bounds.allows(1.0 / r):
-        return _leg(pose, side, [(0.0, max(line, 0.0)), (1.0 / r, phi * r)])
+    r1, line1, r2, line2 = tangent_join_solutions(
+        px, py, math.sin(phi), math.cos(phi), 2.0 * math.sin(phi / 2.0) ** 2)
+    if 0.0 < r1 < largest and line1 >= -EPS * scale and bounds.allows(1.0 / r1):
+        return _leg(pose, side, [(1.0 / r1, phi * r1), (0.0, max(line1, 0.0))])
+    if 0.0 < r2 < largest and line2 >= -EPS * scale and bounds.allows(1.0 / r2):
+        return _leg(pose, side, [(0.0, max(line2, 0.0)), (1.0 / r2, phi * r2)])
     return NoSolution("no arc within the curvature bounds joins the two tangents")
+
+
+def tangent_join_solutions(px, py, sin_phi, cos_phi, one_minus_cos):
+    """MP V's two linear systems solved (tangent_join's docstring), unchecked: (radius, line)
+    of arc then line and of line then arc, for the mirrored point (px, py) and a turn phi in
+    (0, 2 pi) given by its sine, cosine and 1 - cos (computed as 2 sin^2(phi / 2), without
+    cancellation). Floats, or numpy arrays for the optimal mode's grid (where a zero turn
+    gives inf or NaN, which its checks reject)."""
+    r1 = (px * sin_phi - py * cos_phi) / one_minus_cos
+    line1 = (py * sin_phi - px * one_minus_cos) / one_minus_cos
+    r2 = py / one_minus_cos
+    return r1, line1, r2, px - r2 * sin_phi
 
 
 def turn_away_and_back(

@@ -9,6 +9,8 @@ from hypothesis import strategies as st
 
 from needle_planner.cost import CostWeights, pieces_cost
 from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.geometry import Pose2D
+from needle_planner.optimal import optimise
 from needle_planner.plan import STATUS_INVALID_INPUT, PlanRequest
 from needle_planner.planner import curvature_bounds, plan_request
 from needle_planner.verify import verify_plan
@@ -48,11 +50,11 @@ def test_optimal_is_verified_and_never_worse_than_the_look_ahead(steps, placemen
                           obstacles=tuple(obstacles))
     greedy = plan_request(request, MODEL)
     optimal = plan_request(replace(request, mode="optimal"), MODEL)
-    assert optimal.status == greedy.status
-    if not greedy.ok:
-        return
-    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
-    assert cost(optimal) <= cost(greedy) * (1 + 1e-12)
+    if optimal.ok:  # the global search may find a plan where the look-ahead finds none
+        assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
+    if greedy.ok:
+        assert optimal.ok
+        assert cost(optimal) <= cost(greedy) * (1 + 1e-12)
 
 
 def test_optimal_removes_the_look_aheads_loop_on_a_smooth_chain():
@@ -72,6 +74,31 @@ def test_optimal_removes_the_look_aheads_loop_on_a_smooth_chain():
     assert cost(optimal) < cost(greedy)
     assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
     assert not any(abs(s.curvature * s.length) > math.pi for s in optimal.segments)
+
+
+@given(st.lists(st.tuples(st.floats(0.003, 0.006), st.floats(-0.3, 0.3)), min_size=2,
+                max_size=10))
+@settings(max_examples=25, deadline=None)
+def test_the_global_search_alone_threads_waypoints_a_few_millimetres_apart(steps):
+    # Waypoints 3-6 mm apart on a gentle arc chain under a 30 mm radius: only headings within
+    # a few degrees of the chain's tangent pass without a loop, which a uniform heading grid
+    # misses. Without the look-ahead's plan to fall back on, the search still follows the
+    # chain: no arc turns more than a quarter turn and the length is the chain's.
+    pose, points = Pose2D(0.0, 0.0, 0.0), []
+    for length, bend in steps:
+        pose = pose.advance(bend / 0.03, length)
+        points.append((pose.x, pose.y))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0),
+                          tuple((x, y, 0.0) for x, y in points), 0.03)
+    bounds = curvature_bounds(request, MODEL)
+    groups = optimise(Pose2D(0.0, 0.0, 0.0), points, None, lambda leg: True, bounds, MODEL,
+                      CostWeights())
+    assert groups is not None
+    legs = [leg for group in groups for leg in group]
+    for leg, point in zip(legs, points, strict=True):
+        assert math.dist((leg.end.x, leg.end.y), point) < 1e-9
+    assert max(abs(k) * s for leg in legs for k, s in leg.pieces) < math.pi / 2
+    assert sum(leg.length for leg in legs) < 1.01 * sum(length for length, _ in steps)
 
 
 def test_optimal_in_3d_is_refused_naming_the_mode():
