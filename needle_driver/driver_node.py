@@ -125,11 +125,22 @@ class DriverNode(Node):
         plan = plan_from_msg(msg)
         if not plan.ok:
             self.get_logger().info(f"plan {msg.plan_id} not executable: {plan.reason}")
+            if self.driver.snapshot().state == EXECUTING:
+                # The request changed and cannot be met: the executing plan is no longer what
+                # the console asks for. Hold here (force kept) until the operator decides.
+                self.driver.pause()
+                self.get_logger().warn(f"paused: plan {msg.plan_id} for the changed request is "
+                                       f"not executable ({plan.reason})")
             return
         try:
             request = request_from_plan_msg(msg)
-            self.driver.load_plan(plan, request, msg.plan_id)
-            self.get_logger().info(f"plan {msg.plan_id} armed: {len(plan.segments)} segments")
+            self.driver.load_plan(plan, request, msg.plan_id, msg.continues_plan_id)
+            if msg.continues_plan_id:
+                self.get_logger().info(
+                    f"plan {msg.plan_id} takes over from plan {msg.continues_plan_id} at "
+                    f"{plan.splice_depth * 1e3:.3f} mm: {len(plan.segments)} segments")
+            else:
+                self.get_logger().info(f"plan {msg.plan_id} armed: {len(plan.segments)} segments")
         except (PlanRefused, InputError) as error:
             self.get_logger().error(f"plan {msg.plan_id} refused: {error}")
             if isinstance(error, InputError):

@@ -39,7 +39,7 @@ from needle_driver.worker import Worker
 from needle_planner.force_model import CurvatureOutOfRange, ForceModel
 from needle_planner.plan import Plan, PlanRequest
 from needle_planner.planner import curvature_bounds
-from needle_planner.verify import verify_plan
+from needle_planner.verify import POSITION_TOLERANCE, verify_plan
 
 IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = range(6)
 STATE_NAMES = ("IDLE", "ARMED", "EXECUTING", "PAUSED", "DONE", "FAULT")
@@ -111,6 +111,26 @@ def drive_profile(plan: Plan, model: ForceModel) -> list[SegmentDrive]:
                                    0.0, math.remainder(twist, math.tau)))
         depth += segment.length
     return drives
+
+
+def _check_same_prefix(old: list[SegmentDrive], new: list[SegmentDrive], splice: float) -> None:
+    """PlanRefused unless the profiles drive the same force and twist at every depth up to
+    `splice` (m), with the same segments (so a stream's segment index means the same in both);
+    the segment the splice falls in may end there in the new one."""
+    for i, drive in enumerate(old):
+        if drive.start_depth >= splice - POSITION_TOLERANCE:
+            return  # past the splice (at once for a splice at the entry: nothing to repeat)
+        other = new[i] if i < len(new) else None
+        end = min(drive.end_depth, splice)
+        if other is None or abs(other.start_depth - drive.start_depth) > POSITION_TOLERANCE \
+                or other.end_depth < end - POSITION_TOLERANCE \
+                or not math.isclose(other.force, drive.force, rel_tol=1e-9, abs_tol=1e-9) \
+                or abs(math.remainder(other.twist - drive.twist, math.tau)) > 1e-9:
+            raise PlanRefused(
+                f"it does not repeat the executing plan up to its splice depth "
+                f"{splice * 1e3:.3f} mm (segment {i} differs)")
+        if drive.end_depth >= splice - POSITION_TOLERANCE:
+            return
 
 
 @dataclass
@@ -204,8 +224,14 @@ class Driver:
         self._last_heartbeat = -math.inf
 
     # --- commands from the operator -------------------------------------------------------
-    def load_plan(self, plan: Plan, request: PlanRequest, plan_id: int = 0) -> None:
-        """Arm a plan after its own checks; a refused plan is a FAULT (PlanRefused raised)."""
+    def load_plan(self, plan: Plan, request: PlanRequest, plan_id: int = 0,
+                  continues: int = 0) -> None:
+        """Arm a plan after its own checks; a refused plan is a FAULT (PlanRefused raised).
+        A plan that `continues` another (its plan id) replaces it during the insertion instead
+        (`_continue`)."""
+        if continues:
+            self._continue(plan, request, plan_id, continues)
+            return
         with self.lock:
             if self.status.state in (EXECUTING, PAUSED):
                 self._fault(FAULT_PLAN, "a new plan arrived during execution")
@@ -229,6 +255,37 @@ class Driver:
             self.stream = CommandStream(profile, self.config)
             self.total_length = profile[-1].end_depth
             self.status = self._fresh_status(ARMED, plan_id)
+
+    def _continue(self, plan: Plan, request: PlanRequest, plan_id: int, continues: int) -> None:
+        """Take over a plan made during the insertion of plan `continues`: it must repeat the
+        executing plan (force and twist at every depth) up to its splice depth, which the
+        command must not have passed. EXECUTING goes straight on along the new plan, PAUSED
+        stays paused, DONE becomes PAUSED (resume inserts further). Anything else is a FAULT."""
+        with self.lock:
+            state, stream = self.status.state, self.stream
+            if state not in (EXECUTING, PAUSED, DONE) or stream is None \
+                    or continues != self.status.plan_id:
+                reason = (f"plan {plan_id} refused: it continues plan {continues}, but the driver "
+                          f"is {STATE_NAMES[state]} with plan {self.status.plan_id}")
+                self._fault(FAULT_PLAN, reason)
+                raise PlanRefused(reason)
+            try:
+                profile = self._check(plan, request)
+                _check_same_prefix(stream.profile, profile, plan.splice_depth)
+                if stream.depth > plan.splice_depth + POSITION_TOLERANCE:
+                    raise PlanRefused(
+                        f"it takes over at {plan.splice_depth * 1e3:.3f} mm, and the command is "
+                        f"already at {stream.depth * 1e3:.3f} mm")
+            except PlanRefused as error:
+                self._fault(FAULT_PLAN, f"plan {plan_id} refused: {error}")
+                raise
+            # Same segments up to the splice: the stream goes on from where it is.
+            self.stream = CommandStream(profile, self.config, stream.depth, stream.force,
+                                        stream.twist, stream.index, stream.driven)
+            self.total_length = profile[-1].end_depth
+            self.status.plan_id = plan_id
+            if state == DONE:
+                self.status.state = PAUSED
 
     def refuse(self, reason: str) -> None:
         """A plan that could not even be read: a FAULT like any refused plan."""

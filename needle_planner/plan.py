@@ -75,6 +75,9 @@ class Plan:
     reason: str = ""
     segments: tuple[Segment, ...] = ()
     metrics: Metrics = field(default_factory=Metrics)
+    # A plan made during an insertion repeats the executing plan up to this depth (m of
+    # insertion) and continues from there; 0 for a plan from the entry.
+    splice_depth: float = 0.0
 
     @property
     def ok(self) -> bool:

@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import replace
 
 from needle_planner.avoidance import ObstacleField, VisibilityGraph, keeps_margin
 from needle_planner.cost import CostWeights, curvature_changes, pieces_cost, work
 from needle_planner.force_model import ForceModel
-from needle_planner.geometry import TAU, Frame, Pose2D, entry_frame, yaw_quaternion
+from needle_planner.geometry import (
+    TAU,
+    Frame,
+    Pose2D,
+    entry_frame,
+    quaternion_to_matrix,
+    rotate,
+    segment_end,
+    yaw_quaternion,
+)
 from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
 from needle_planner.obstacles import Obstacle, convex_hull, point_distance
 from needle_planner.optimal import optimise
@@ -27,8 +37,8 @@ from needle_planner.plan import (
 )
 from needle_planner.planner3d import bending_twist, leg_options_3d, segments_3d
 from needle_planner.polyhedra import Polyhedron, point_distance_3d, polyhedron_hull
-from needle_planner.primitives import Leg, NoSolution
-from needle_planner.verify import plan_clearance, verify_plan
+from needle_planner.primitives import MIN_PIECE, Leg, NoSolution
+from needle_planner.verify import POSITION_TOLERANCE, passage_depths, plan_clearance, verify_plan
 
 # Two waypoints closer than this (m) are taken as the same point: 1 um is far below the
 # needle's positioning accuracy and far above rounding.
@@ -122,8 +132,85 @@ def plan_request(
     request: PlanRequest, model: ForceModel, weights: CostWeights | None = None
 ) -> Plan:
     """Plan a request; the plan is verified before it is returned, whatever its status."""
-    weights = weights or CostWeights()
+    return _plan(request, model, weights or CostWeights(), time.perf_counter())
+
+
+def plan_continuation(
+    executing: tuple[Segment, ...],
+    executed_waypoints,
+    depth: float,
+    request: PlanRequest,
+    model: ForceModel,
+    weights: CostWeights | None = None,
+) -> Plan:
+    """Replan during an insertion: a plan for `request` that repeats the executing plan's
+    segments up to `depth` (m of insertion: where the needle will be when the new plan takes
+    over) and from the pose there passes the request's waypoints that the executing plan had
+    not passed by then. The waypoints it had passed (of `executed_waypoints`) must stand
+    unchanged at the head of the request's, and the entry must be the same; the plan's
+    splice_depth is `depth`. Verified as a whole, like any plan."""
     started = time.perf_counter()
+    try:
+        validate_request(request)
+        passed = _passed_waypoints(executing, executed_waypoints, depth, request)
+    except InputError as error:
+        return failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started)
+    plan = _plan(request, model, weights or CostWeights(), started,
+                 _truncated(executing, depth), passed)
+    return replace(plan, splice_depth=depth) if plan.ok else plan
+
+
+def _passed_waypoints(executing, executed_waypoints, depth: float, request) -> int:
+    """How many waypoints the executing plan passes by `depth`, checked against the request;
+    InputError naming what does not fit."""
+    if not executing:
+        raise InputError("executing plan: it has no segments to continue")
+    total = sum(s.length for s in executing)
+    if not (math.isfinite(depth) and 0.0 <= depth <= total + POSITION_TOLERANCE):
+        raise InputError(
+            f"depth: {depth} m is not within the executing plan (0 to {total:.6f} m)")
+    first = executing[0]
+    if math.dist(first.position, request.entry_position) > POSITION_TOLERANCE:
+        raise InputError("entry.position: differs from the entry of the plan being executed")
+    direction = tuple(c / math.hypot(*request.entry_direction) for c in request.entry_direction)
+    tangent = rotate(quaternion_to_matrix(first.orientation), (1.0, 0.0, 0.0))
+    if math.dist(direction, tangent) > 1e-7:
+        raise InputError("entry.direction: differs from the entry of the plan being executed")
+    depths = passage_depths(executing, executed_waypoints)
+    passed = sum(1 for d in depths if d <= depth + POSITION_TOLERANCE)
+    for j in range(passed):
+        if j >= len(request.waypoints):
+            break
+        moved = math.dist(request.waypoints[j], executed_waypoints[j])
+        if moved > POSITION_TOLERANCE:
+            raise InputError(
+                f"waypoints[{j}]: moved {moved * 1e3:.3f} mm after the needle passed it "
+                f"(at {depths[j] * 1e3:.3f} mm of insertion)")
+    if passed >= len(request.waypoints):
+        raise InputError(
+            f"waypoints: all {len(request.waypoints)} were passed by {depth * 1e3:.3f} mm of "
+            "insertion; nothing is left to plan")
+    return passed
+
+
+def _truncated(segments, depth: float) -> tuple[Segment, ...]:
+    """The segments up to arc length `depth` (m), the one it falls in cut there."""
+    kept, start = [], 0.0
+    for segment in segments:
+        if start + segment.length <= depth + MIN_PIECE:
+            kept.append(segment)
+        elif depth - start > MIN_PIECE:
+            kept.append(replace(segment, length=depth - start))
+            break
+        else:
+            break
+        start += segment.length
+    return tuple(kept)
+
+
+def _plan(request, model, weights, started, prefix=(), passed=0) -> Plan:
+    """The plan of a request from its entry, or after `prefix` (segments from the entry) through
+    the waypoints from index `passed` on; verified, with its metrics."""
 
     def elapsed() -> float:
         return time.perf_counter() - started
@@ -133,12 +220,14 @@ def plan_request(
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error), elapsed())
     bounds = curvature_bounds(request, model)
+    start, previous = _start_of(request, prefix)
     if request.dimensions == 3:
         try:
             polyhedra = polyhedron_field(request)
         except InputError as error:
             return failed(STATUS_INVALID_INPUT, str(error), elapsed())
-        segments = _plan_3d(request, polyhedra, bounds, model, weights)
+        segments = _plan_3d(start, previous, request.waypoints[passed:], request.margin,
+                            polyhedra, bounds, model, weights)
         notes = []
     else:
         obstacles, notes = obstacle_field(request)
@@ -147,9 +236,15 @@ def plan_request(
                                       lambda o, p: point_distance(o, (p[0], p[1])))
         except InputError as error:
             return failed(STATUS_INVALID_INPUT, str(error), elapsed())
-        segments = _plan_2d(request, obstacles, bounds, model, weights)
+        segments = _plan_2d(start, previous, request.waypoints[passed:], request.mode,
+                            obstacles, bounds, model, weights)
     if isinstance(segments, NoSolution):
-        return failed(STATUS_INFEASIBLE, segments.reason, elapsed())
+        reason = segments.reason
+        if passed:  # name waypoints as the request does, not from the first one left
+            reason = re.sub(r"waypoints\[(\d+)\]", lambda m: f"waypoints[{int(m[1]) + passed}]",
+                            reason)
+        return failed(STATUS_INFEASIBLE, reason, elapsed())
+    segments = [*prefix, *segments]
     problems = verify_plan(segments, request, bounds)
     if problems:
         # A planner defect, never expected: refuse rather than publish an unverified plan.
@@ -169,12 +264,25 @@ def plan_request(
     return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
 
 
-def _plan_2d(request, obstacles, bounds, model, weights):
-    (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
-    start = Pose2D(x, y, math.atan2(dy, dx))
-    points = [(p[0], p[1]) for p in request.waypoints]
-    groups = _plan_legs(start, points, obstacles, bounds, model, weights)
-    if request.mode == "optimal":
+def _start_of(request, prefix):
+    """(pose, curvature of the last piece or None) to plan from: the entry, or the end of the
+    prefix; a Pose2D in 2D, a Frame in 3D."""
+    if not prefix:
+        if request.dimensions == 3:
+            return Frame.of(request.entry_position, entry_frame(request.entry_direction)), None
+        (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
+        return Pose2D(x, y, math.atan2(dy, dx)), None
+    position, rotation = segment_end(prefix[-1])
+    if request.dimensions == 3:
+        return Frame.of(position, rotation), prefix[-1].curvature
+    return Pose2D(position[0], position[1], math.atan2(rotation[1][0], rotation[0][0])), \
+        prefix[-1].curvature
+
+
+def _plan_2d(start, previous, waypoints, mode, obstacles, bounds, model, weights):
+    points = [(p[0], p[1]) for p in waypoints]
+    groups = _plan_legs(start, previous, points, obstacles, bounds, model, weights)
+    if mode == "optimal":
         # The global search also runs where the look-ahead found nothing: it may find a plan.
         found = optimise(start, points, None if isinstance(groups, NoSolution) else groups,
                          lambda leg: _clear(leg, obstacles), bounds, model, weights)
@@ -210,9 +318,8 @@ def polyhedron_field(request: PlanRequest) -> list[Polyhedron]:
     return polyhedra
 
 
-def _plan_3d(request, polyhedra, bounds, model, weights):
-    entry = Frame.of(request.entry_position, entry_frame(request.entry_direction))
-    points = list(request.waypoints)
+def _plan_3d(entry, previous_curvature, waypoints, margin, polyhedra, bounds, model, weights):
+    points = list(waypoints)
 
     def leg_options(pose, goal, following, field, previous, reasons):
         return _options(pose, goal, following, field, bounds, model, weights, previous, reasons)
@@ -240,11 +347,11 @@ def _plan_3d(request, polyhedra, bounds, model, weights):
         return cost
 
     def options(i: int, state, reasons: list[str]):
-        frame, previous = state or (entry, None)
+        frame, previous = state or (entry, previous_curvature)
         following = points[i + 1] if i + 1 < len(points) else None
         after = points[i + 2] if i + 2 < len(points) else None
         return leg_options_3d(frame, previous, points[i], following, after, polyhedra,
-                              request.margin, lambda *args: leg_options(*args, reasons),
+                              margin, lambda *args: leg_options(*args, reasons),
                               window_cost_3d(following, after))
 
     legs = plan_legs(len(points), options)
@@ -302,12 +409,12 @@ def plan_legs(count: int, options):
     return chosen
 
 
-def _plan_legs(start, points, obstacles, bounds, model, weights):
+def _plan_legs(start, previous_curvature, points, obstacles, bounds, model, weights):
     """2D legs through every point in order (a list of legs per point), or NoSolution naming
     the waypoint not reached."""
 
     def options(i: int, state, reasons: list[str]):
-        pose, previous = state or (start, None)
+        pose, previous = state or (start, previous_curvature)
         following = points[i + 1] if i + 1 < len(points) else None
         for legs in _options(pose, points[i], following, obstacles, bounds, model, weights,
                              previous, reasons):

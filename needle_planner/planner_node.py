@@ -12,7 +12,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from needle_msgs.msg import ObstacleArray, WaypointList
+from needle_msgs.msg import DriverStatus, ObstacleArray, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
@@ -55,7 +55,17 @@ FLOAT_PARAMETERS = {
     "twist_cost": (CostWeights.twist, 0.0, 100.0,
                    "Cost of one twist of the ribbon (J) when choosing between paths"),
     "path_step": (0.0005, 1e-5, 0.01, "Spacing of the poses in plan_path (m)"),
+    "replan_lead": (0.001, 0.0, 0.05,
+                    "Insertion (m) the driver makes, while executing, before a plan made during "
+                    "the insertion reaches it: the new plan takes over this far ahead of the "
+                    "driver's commanded depth"),
+    "driver_status_timeout": (1.0, 0.05, 60.0,
+                              "Age (s) after which the latest driver_status no longer counts: "
+                              "plans then start at the entry"),
 }
+# Driver states in which the needle is inserted along the plan the driver names.
+INSERTED = (DriverStatus.STATE_EXECUTING, DriverStatus.STATE_PAUSED, DriverStatus.STATE_DONE)
+RECENT_PLANS = 16  # ok plans kept by id, for continuing the one the driver executes
 
 
 class PlannerNode(Node):
@@ -94,6 +104,9 @@ class PlannerNode(Node):
         self.plan_id = 0
         self.waypoints: WaypointList | None = None
         self.obstacles: ObstacleArray = ObstacleArray()
+        self.published: dict[int, tuple] = {}  # plan id -> (Plan, waypoints it was made for)
+        self.driver_status: DriverStatus | None = None
+        self.driver_status_time = 0.0  # s, on this node's clock
 
         self.plan_pub = self.create_publisher(PlanMsg, "plan", LATCHED)
         self.path_pub = self.create_publisher(Path, "plan_path", LATCHED)
@@ -101,6 +114,7 @@ class PlannerNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
         self.create_subscription(WaypointList, "waypoints", self.on_waypoints, LATCHED)
         self.create_subscription(ObstacleArray, "obstacles", self.on_obstacles, LATCHED)
+        self.create_subscription(DriverStatus, "driver_status", self.on_driver_status, 10)
         self.get_logger().info("planner ready: waiting for waypoints")
 
     def weights(self) -> CostWeights:
@@ -120,23 +134,56 @@ class PlannerNode(Node):
         if changed and self.waypoints is not None:
             self.replan()
 
+    def on_driver_status(self, msg: DriverStatus) -> None:
+        self.driver_status = msg
+        self.driver_status_time = self.seconds()
+
+    def seconds(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def executing(self):
+        """(plan id, plan, its waypoints, depth to take over at) of the plan along which the
+        driver has the needle inserted, from its latest fresh status; None when it has none."""
+        status = self.driver_status
+        if status is None or status.state not in INSERTED or status.commanded_depth <= 0.0:
+            return None
+        if self.seconds() - self.driver_status_time > \
+                self.get_parameter("driver_status_timeout").value:
+            return None
+        if status.plan_id not in self.published:
+            return None  # not one of this planner's plans (or long gone): the driver decides
+        plan, waypoints = self.published[status.plan_id]
+        depth = status.commanded_depth
+        if status.state == DriverStatus.STATE_EXECUTING:
+            depth += self.get_parameter("replan_lead").value
+        # The needle stops at the plan's end: a take-over cannot lie beyond it.
+        return status.plan_id, plan, waypoints, min(depth, plan.metrics.length)
+
     def replan(self) -> None:
         msg = self.waypoints
+        executing = self.executing()
         try:
-            plan = self.plan(msg)
+            plan = self.plan(msg, executing)
         except Exception:  # a defect must not take the node down; say so loudly instead
             self.get_logger().error("planning failed:\n" + traceback.format_exc())
             plan = failed(STATUS_INVALID_INPUT, "internal planner error (see the planner log)")
         self.plan_id += 1
-        self.plan_pub.publish(plan_msg(plan, self.plan_id, msg, list(self.obstacles.obstacles)))
+        continues = executing[0] if executing is not None and plan.ok else 0
+        self.plan_pub.publish(plan_msg(plan, self.plan_id, msg, list(self.obstacles.obstacles),
+                                       continues))
+        if plan.ok:
+            self.published[self.plan_id] = (plan, tuple((p.x, p.y, p.z) for p in msg.points))
+            for old in sorted(self.published)[:-RECENT_PLANS]:
+                del self.published[old]
         self.publish_views(plan, msg)
-        self.publish_diagnostics(plan)
+        self.publish_diagnostics(plan, continues)
 
-    def plan(self, msg: WaypointList) -> Plan:
+    def plan(self, msg: WaypointList, executing=None) -> Plan:
         if self.model is None:
             return failed(STATUS_INVALID_INPUT, self.calibration_error)
         return plan_waypoint_list(msg, list(self.obstacles.obstacles), self.model,
-                                  self.weights(), self.get_parameter("mode").value)
+                                  self.weights(), self.get_parameter("mode").value,
+                                  None if executing is None else executing[1:])
 
     def publish_views(self, plan: Plan, msg: WaypointList) -> None:
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())
@@ -166,7 +213,7 @@ class PlannerNode(Node):
             markers.markers.append(line)
         self.marker_pub.publish(markers)
 
-    def publish_diagnostics(self, plan: Plan) -> None:
+    def publish_diagnostics(self, plan: Plan, continues: int = 0) -> None:
         level = DiagnosticStatus.OK if plan.ok else DiagnosticStatus.WARN
         status = DiagnosticStatus(
             level=level,
@@ -179,15 +226,19 @@ class PlannerNode(Node):
                 KeyValue(key="segments", value=str(len(plan.segments))),
                 KeyValue(key="length_m", value=f"{plan.metrics.length:.6f}"),
                 KeyValue(key="planning_time_s", value=f"{plan.metrics.planning_time_s:.6f}"),
+                KeyValue(key="continues_plan_id", value=str(continues)),
+                KeyValue(key="splice_depth_m", value=f"{plan.splice_depth:.6f}"),
             ],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
         if plan.ok:
+            during = (f", continuing plan {continues} from {plan.splice_depth * 1e3:.3f} mm"
+                      if continues else "")
             self.get_logger().info(
                 f"plan {self.plan_id}: {len(plan.segments)} segments, "
-                f"{plan.metrics.length * 1e3:.1f} mm"
+                f"{plan.metrics.length * 1e3:.1f} mm{during}"
             )
         else:
             self.get_logger().warn(f"plan {self.plan_id}: {plan.status}: {plan.reason}")

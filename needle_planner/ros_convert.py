@@ -22,7 +22,7 @@ from needle_planner.plan import (
     Segment,
     failed,
 )
-from needle_planner.planner import plan_request
+from needle_planner.planner import plan_continuation, plan_request
 
 STATUS_TO_MSG = {
     STATUS_OK: PlanMsg.STATUS_OK,
@@ -134,11 +134,15 @@ def _quaternion_from_x_axis(direction) -> tuple[float, float, float, float]:
 
 
 def plan_msg(
-    plan: Plan, plan_id: int, request: WaypointList | None, obstacles: list[Obstacle]
+    plan: Plan, plan_id: int, request: WaypointList | None, obstacles: list[Obstacle],
+    continues: int = 0,
 ) -> PlanMsg:
-    """The Plan message, echoing what it was planned for so a consumer can verify it."""
+    """The Plan message, echoing what it was planned for so a consumer can verify it;
+    `continues` is the id of the plan a continuation (plan.splice_depth) takes over from."""
     msg = PlanMsg()
     msg.plan_id = plan_id
+    msg.continues_plan_id = continues
+    msg.splice_depth = float(plan.splice_depth)
     msg.status = STATUS_TO_MSG[plan.status]
     msg.reason = plan.reason
     msg.segments = [
@@ -191,15 +195,21 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
             min_clearance=None if math.isnan(m.min_clearance) else m.min_clearance,
             planning_time_s=m.planning_time,
         ),
+        splice_depth=msg.splice_depth,
     )
 
 
 def plan_waypoint_list(msg: WaypointList, obstacles: list[Obstacle], model, weights,
-                       mode: str = "lookahead") -> Plan:
+                       mode: str = "lookahead", executing=None) -> Plan:
     """Plan a WaypointList among obstacle messages as the planner node does, in `mode`; bad
-    input becomes an invalid_input plan naming the field."""
+    input becomes an invalid_input plan naming the field. During an insertion, `executing` is
+    (the plan being executed, the waypoints it was made for, the depth to take over at): the
+    plan is then a continuation of it (planner.plan_continuation)."""
     try:
         request = replace(request_from_msg(msg, obstacles), mode=mode)
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error))
-    return plan_request(request, model, weights)
+    if executing is None:
+        return plan_request(request, model, weights)
+    plan, waypoints, depth = executing
+    return plan_continuation(plan.segments, waypoints, depth, request, model, weights)

@@ -77,6 +77,25 @@ def closest_arc_length(segment: Segment, point, s_from: float = 0.0) -> tuple[fl
     return best
 
 
+def passage_depths(segments, waypoints) -> list[float]:
+    """Arc length (m from the plan's start) where the plan passes each waypoint, in order, to
+    within POSITION_TOLERANCE; the list stops at the first waypoint it does not pass."""
+    depths: list[float] = []
+    index, s_from, start = 0, 0.0, 0.0  # start: arc length where segments[index] begins
+    for waypoint in waypoints:
+        while index < len(segments):
+            distance, s = closest_arc_length(segments[index], waypoint, s_from)
+            if distance <= POSITION_TOLERANCE:
+                s_from = s
+                depths.append(start + s)
+                break
+            start += segments[index].length
+            index, s_from = index + 1, 0.0
+        else:
+            break
+    return depths
+
+
 def _is_unit(q) -> bool:
     return abs(math.sqrt(sum(c * c for c in q)) - 1.0) <= 1e-9
 
@@ -148,17 +167,9 @@ def verify_plan(
     if request.obstacles and not problems:
         problems += _clearance_problems(segments, request)
 
-    index, s_from = 0, 0.0
-    for j, waypoint in enumerate(request.waypoints):
-        while index < len(segments):
-            distance, s = closest_arc_length(segments[index], waypoint, s_from)
-            if distance <= POSITION_TOLERANCE:
-                s_from = s
-                break
-            index, s_from = index + 1, 0.0
-        else:
-            problems.append(f"waypoint {j} is not passed (in order)")
-            break
+    depths = passage_depths(segments, request.waypoints)
+    if len(depths) < len(request.waypoints):
+        problems.append(f"waypoint {len(depths)} is not passed (in order)")
     if request.waypoints:
         end_position, _ = segment_end(segments[-1])
         if math.dist(end_position, request.waypoints[-1]) > POSITION_TOLERANCE:

@@ -96,6 +96,8 @@ def report(code, error=""):
                       s.measured_depth] for s in statuses],
         "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
                  if plans else None),
+        "plans": [[p.plan_id, p.status, p.continues_plan_id, p.splice_depth,
+                   sum(s.length for s in p.segments)] for p in plans],
     }), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
@@ -282,6 +284,46 @@ def test_a_plan_is_executed_to_the_end(processes, ros_env, tmp_path):
     assert all(a != b for a, b in zip(counters, counters[1:], strict=False)), "stale counter"
     assert max(abs(v["TendonForce"]) for v in sent) == pytest.approx(expected_max, abs=0.002)
     assert max(v["InsertionDepth"] for v in sent) == pytest.approx(depths[-1], abs=1e-5)
+
+
+def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes, ros_env,
+                                                                       tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(GENTLE.read_text().replace("[0.080, 0.009]", "[0.082, 0.011]"))
+    nodes = [
+        processes.start([BIN_DIR / "planner", "--ros-args", "--params-file", PLANNER_PARAMS,
+                         "-p", "replan_lead:=0.005"], env=env, name="planner"),
+        processes.start(driver_args("-p", f"insertion_speed:={TRACKING}"), env=env,
+                        name="driver"),
+    ]
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": 0.3, "timeout": 15},
+        {"publish": str(moved)},
+        {"wait_state": "DONE", "timeout": 25},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    (first, ok, continues, splice, _), (second, status, continued, splice_depth, length) = \
+        report["plans"][-2:]
+    assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
+    final = report["statuses"][-1]
+    assert final[0] == DONE and final[5] == second, final
+    assert [s for s in report["statuses"] if s[0] in (FAULT, PAUSED) or s[2] != 0] == []
+    run = [c for c in report["commands"] if c[0] in (MODE_INSERT, MODE_HOLD)]
+    depths = [c[1] for c in run]
+    assert all(b >= a for a, b in zip(depths, depths[1:], strict=False)), "insertion went back"
+    # The new plan took over where it said, with the needle still inserting, and was driven to
+    # its own end, which is the moved waypoint's.
+    took_over = next(c for c in run if c[4] == second)
+    assert 0.3 * 0.08 < splice_depth and took_over[1] <= splice_depth + 1e-9
+    assert [c[4] for c in run] == sorted(c[4] for c in run)
+    assert depths[-1] == pytest.approx(length, abs=1e-9)
+    assert length != pytest.approx(report["plans"][-2][4], abs=1e-6)
 
 
 def test_emergency_stop_during_execution(processes, ros_env, tmp_path):

@@ -26,11 +26,13 @@ from needle_driver.executor import (
     Driver,
     DriverConfig,
     PlanRefused,
+    drive_profile,
 )
 from needle_driver.protocol import AliveCounter, Protocol, default_dbc_path
 from needle_planner.force_model import ForceModel, default_calibration_path, load_calibration
+from needle_planner.geometry import segment_end
 from needle_planner.plan import PlanRequest
-from needle_planner.planner import plan_request
+from needle_planner.planner import plan_continuation, plan_request
 from needle_planner.scenario import load_scenario
 
 MODEL = load_calibration(default_calibration_path())
@@ -438,3 +440,90 @@ def test_a_3d_plans_twists_are_commanded_turning_the_short_way():
     assert min(turns) >= 0.0  # always the same way round
     assert sum(turns) == pytest.approx(3 * step, abs=1e-9)
     assert max(abs(t) for t in turns) <= CONFIG.max_twist_rate * PERIOD + 1e-12
+
+
+def continuation(depth, offset=(0.002, 0.001, 0.0)):
+    """The gentle plan continued from `depth` (m) to its last waypoint moved by `offset`."""
+    *kept, last = SCENARIO.request.waypoints
+    changed = replace(SCENARIO.request, waypoints=(
+        *kept, tuple(c + d for c, d in zip(last, offset, strict=True))))
+    plan = plan_continuation(PLAN.segments, SCENARIO.request.waypoints, depth, changed, MODEL)
+    assert plan.ok, plan.reason
+    return plan, changed
+
+
+def test_a_continuation_takes_over_mid_insertion_without_stopping(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    depth = r.driver.stream.depth
+    assert r.driver.status.state == EXECUTING and depth > 0.0
+    plan, changed = continuation(depth + 0.002)
+    before = len(r.commands())
+    r.driver.load_plan(plan, changed, plan_id=2, continues=1)
+    assert r.driver.status.state == EXECUTING and r.driver.status.plan_id == 2
+    r.run_until(DONE)
+    commands = r.commands()[before:]
+    # Insertion went on from where it was, never backwards, to the new plan's end.
+    depths = [c["InsertionDepth"] for c in commands]
+    assert depths[0] >= depth - 1e-6 and depths == sorted(depths)
+    assert math.isclose(depths[-1], plan.metrics.length, abs_tol=2e-5)
+    assert plan.metrics.length != PLAN.metrics.length
+    # Every depth after the splice is driven with the new plan's force.
+    profile = drive_profile(plan, MODEL)
+    for command in commands:
+        if command["Mode"] != MODE_INSERT:
+            continue
+        inside = [d for d in profile if d.start_depth + 1e-5 < command["InsertionDepth"]
+                  < d.end_depth - 1e-5]
+        if inside:
+            assert command["TendonForce"] == pytest.approx(inside[0].force, abs=0.01)
+
+
+def test_a_continuation_after_done_pauses_until_resumed(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.run_until(DONE)
+    # The operator appends a waypoint 15 mm on along the tip's heading, 1 mm to the side.
+    (x, y, _), rotation = segment_end(PLAN.segments[-1])
+    (c, s) = rotation[0][0], rotation[1][0]
+    extended = replace(SCENARIO.request, waypoints=(*SCENARIO.request.waypoints,
+                                                   (x + 0.015 * c - 0.001 * s,
+                                                    y + 0.015 * s + 0.001 * c, 0.0)))
+    plan = plan_continuation(PLAN.segments, SCENARIO.request.waypoints, PLAN.metrics.length,
+                             extended, MODEL)
+    assert plan.ok, plan.reason
+    r.driver.load_plan(plan, extended, plan_id=2, continues=1)
+    assert r.driver.status.state == PAUSED
+    r.tick(5)
+    assert r.driver.resume() == "executing"
+    r.run_until(DONE)
+    assert math.isclose(r.commands()[-1]["InsertionDepth"], plan.metrics.length, abs_tol=2e-5)
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("late", "already at"),
+    ("other plan", "continues plan 7"),
+    ("different prefix", "does not repeat"),
+])
+def test_a_continuation_that_does_not_fit_the_insertion_is_a_fault(rig, case, reason):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    depth = r.driver.stream.depth
+    continues = 7 if case == "other plan" else 1
+    plan, changed = continuation(depth - 0.001 if case == "late" else depth + 0.002)
+    if case == "different prefix":
+        # A verified plan from the entry for a first waypoint 1 mm aside, said to continue.
+        first, *rest = SCENARIO.request.waypoints
+        changed = replace(SCENARIO.request, waypoints=((first[0], first[1] + 0.001, 0.0),
+                                                       *rest))
+        plan = replace(plan_request(changed, MODEL), splice_depth=depth + 0.002)
+    with pytest.raises(PlanRefused, match=reason):
+        r.driver.load_plan(plan, changed, plan_id=2, continues=continues)
+    assert r.driver.status.state == FAULT
+    r.tick(3)
+    assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP

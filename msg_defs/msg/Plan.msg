@@ -22,3 +22,9 @@ geometry_msgs/Point[] waypoints
 Obstacle[] obstacles
 float64 min_radius          # m
 float64 margin              # m
+
+# A plan made during an insertion: it repeats plan continues_plan_id (the one the driver is
+# executing) up to splice_depth (m of insertion) and goes on from the pose there. 0 and 0.0 for
+# a plan from the entry.
+uint32 continues_plan_id
+float64 splice_depth
