@@ -326,6 +326,33 @@ def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes
     assert length != pytest.approx(report["plans"][-2][4], abs=1e-6)
 
 
+def test_a_changed_request_that_cannot_be_met_mid_insertion_pauses(processes, ros_env,
+                                                                    tmp_path):
+    # The first waypoint moved after the needle passed it: no plan can continue the insertion,
+    # and the executing plan no longer goes where the console asks. The driver holds.
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(GENTLE.read_text().replace("[0.020, 0.003]", "[0.020, 0.005]"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": 0.4, "timeout": 15},
+        {"publish": str(moved)},
+        {"wait_state": "PAUSED", "timeout": 10},
+        {"spin": 0.5},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+    plan_id, status = report["plans"][-1][:2]
+    assert status == 1 and "waypoints[0]: moved" in report["plan"]["reason"], report["plan"]
+    final = report["statuses"][-1]
+    assert final[0] == PAUSED and final[2] == 0 and final[5] == plan_id - 1, final
+    held = report["commands"][-20:]
+    assert {c[0] for c in held} == {MODE_HOLD} and len({c[1] for c in held}) == 1
+
+
 def test_emergency_stop_during_execution(processes, ros_env, tmp_path):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     can_log = tmp_path / "can.log"
