@@ -6,7 +6,7 @@ planner:
     curvature_change_cost: 0.02   # J per curvature change when choosing between paths
     twist_cost: 0.02              # J per twist when choosing between paths
     path_step: 0.0005             # m between poses of plan_path
-    mode: lookahead               # or optimal (2D): every exit heading chosen together
+    mode: lookahead               # or optimal: every exit heading chosen for the whole plan
     replan_lead: 0.001            # m: a plan made during an insertion takes over this far ahead
                                   # of the driver (>= insertion speed x status period + planning)
     driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state

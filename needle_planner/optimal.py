@@ -22,13 +22,21 @@ returned.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 
 import numpy as np
 
 from needle_planner.cost import pieces_cost
 from needle_planner.geometry import TAU, Pose2D
-from needle_planner.primitives import EPS, Leg, _leg, tangent_join, tangent_join_solutions
+from needle_planner.primitives import (
+    EPS,
+    MAX_RADIUS_RATIO,
+    Leg,
+    _leg,
+    tangent_join,
+    tangent_join_solutions,
+)
 
 HEADINGS = 36  # uniform grid headings per waypoint (10 degrees apart), before zooming
 ZOOM_POINTS = 17  # lattice headings per waypoint in a zoom round (odd: the chosen one is kept)
@@ -40,8 +48,17 @@ SIDES = (1, -1)  # tangent joins turning left, right
 ROUNDS = 50  # most re-solves after striking out colliding legs
 
 
+END_POSITION_TOLERANCE = 1e-8  # m, a tenth of the verifier's
+END_HEADING_TOLERANCE = 1e-7  # rad, the verifier's (dropped pieces turn by up to 3.3e-8 each)
+# Turns of a Dubins word within this (rad) of a full turn are rounding (a heading 1e-18 rad to
+# the wrong side of the chord), not loops: they are taken as no turn, which moves the leg's end
+# by 1e-10 of the radius, inside LegFamily.leg's check.
+TURN_EPS = 1e-10
+
+
 class _Scalar:
-    """numpy's functions used below, for plain floats (numpy's are slow on scalars)."""
+    """numpy's functions used below, for plain floats (numpy's are slow on scalars), and the
+    turn of a Dubins word wrapped to [0, 2 pi)."""
 
     sin, cos, arctan2 = staticmethod(math.sin), staticmethod(math.cos), staticmethod(math.atan2)
 
@@ -55,7 +72,8 @@ class _Scalar:
 
     @staticmethod
     def wrap(x):
-        return x % TAU
+        x %= TAU
+        return 0.0 if x > TAU - TURN_EPS else x
 
     @staticmethod
     def errstate(**_):
@@ -70,8 +88,9 @@ class _Array:
 
     @staticmethod
     def wrap(x):
-        """x wrapped to [0, 2 pi]: numpy's floor-mod % is ten times slower than this."""
-        return x - TAU * np.floor(x * (1.0 / TAU))
+        """x wrapped as _Scalar.wrap does (numpy's floor-mod % is ten times slower)."""
+        x = x - TAU * np.floor(x * (1.0 / TAU))
+        return np.where(x > TAU - TURN_EPS, 0.0, x)
 
 
 def _dubins(alpha, beta, d, only=WORDS):
@@ -170,8 +189,12 @@ class LegFamily:
                     r1, l1, r2, l2 = tangent_join_solutions(px, py, kind * sin_turn, cos_turn,
                                                             one_minus_cos)
                     scale = np.hypot(px, py)
-                    first = (r1 > 0.0) & (l1 >= -EPS * scale)
-                    valid = (first | ((r2 > 0.0) & (l2 >= -EPS * scale))) & (phi > 0.0)
+                    # As tangent_join: r > 0, l >= 0, and no radius beyond MAX_RADIUS_RATIO
+                    # times the distance (a turn of nothing, left to the straight words).
+                    largest = MAX_RADIUS_RATIO * scale
+                    first = (r1 > 0.0) & (r1 < largest) & (l1 >= -EPS * scale)
+                    second = (r2 > 0.0) & (r2 < largest) & (l2 >= -EPS * scale)
+                    valid = (first | second) & (phi > 0.0)
                     r = np.where(valid, np.where(first, r1, r2), np.nan)
                     line = np.maximum(np.where(first, l1, l2), 0.0)
                     arc = phi * r
@@ -198,10 +221,11 @@ class LegFamily:
             leg = tangent_join(start, point, heading, self.bounds, side=kind)
             if not isinstance(leg, Leg):
                 return None
+        # The leg ends at the point with the heading, but for the pieces _leg drops (shorter
+        # than MIN_PIECE: each moves the end by at most that and turns it by k times that).
         end = leg.end
-        scale = max(math.hypot(dx, dy), 1e-9)
-        if (math.hypot(end.x - point[0], end.y - point[1]) > 1e-9 * scale
-                or abs(math.remainder(end.heading - heading, TAU)) > 1e-9):
+        if (math.hypot(end.x - point[0], end.y - point[1]) > END_POSITION_TOLERANCE
+                or abs(math.remainder(end.heading - heading, TAU)) > END_HEADING_TOLERANCE):
             return None
         return leg
 
@@ -309,3 +333,125 @@ def _cheapest_chain(best):
 def _cost(legs, model, weights) -> float:
     """Work plus the curvature-change penalty of consecutive legs."""
     return pieces_cost([p for leg in legs for p in leg.pieces], model, weights)
+
+
+# --- 3D -------------------------------------------------------------------------------------
+# In 3D a leg's bending plane holds the tangent it starts with and its waypoint, so every exit
+# heading moves the planes of all the legs after it, and no program over independent heading
+# grids applies. Optimal mode improves on the look-ahead by rollout instead (Bertsekas): at each
+# waypoint in turn, every candidate for its leg is completed by the look-ahead itself through
+# the remaining waypoints, and the candidate whose completed plan costs least (work, curvature
+# changes, twists) is kept. The candidates are the look-ahead's own first ROLLOUT_OPTIONS
+# options and the closed-form family's leg with the exit heading moved by each of
+# ROLLOUT_OFFSETS; the plan in hand is always one of them, so no step makes it costlier. Passes
+# repeat with the offsets ROLLOUT_SHRINK times smaller while one improves the plan.
+ROLLOUT_OPTIONS = 3
+ROLLOUT_OFFSETS = (-0.5, -0.25, -0.1, 0.1, 0.25, 0.5)  # rad
+ROLLOUT_SHRINK = 5.0
+ROLLOUT_PASSES = 2  # a third pass gained 0.5 % of cost on bench_3d's scenarios for 40 % time
+
+
+def optimise_3d(entry, previous, points, legs, options, polyhedra, margin, bounds, model,
+                weights):
+    """The (twist, pieces) legs of the cheapest plan the rollout (above) finds from the
+    look-ahead's `legs`; `legs` when nothing is cheaper. `options(i, state)` yields the
+    look-ahead's options ((twist, pieces), end state) for the leg to points[i] from state
+    (frame, curvature before it), best first; `entry` is the start frame, `previous` the
+    curvature before it (None at the entry)."""
+    from needle_planner.planner3d import bending_twist, plane_obstacles
+
+    family = LegFamily(bounds, model, weights)
+
+    def cost(chosen, before) -> float:
+        """The plan's cost as its metrics count it: work, curvature changes (a twisted joint
+        between different curvatures included) and twists."""
+        total = 0.0
+        for twist, pieces in chosen:
+            total += pieces_cost(list(pieces), model, weights, before)
+            total += weights.twist * (twist != 0.0)
+            before = pieces[-1][0]
+        return total
+
+    def complete(j, state):
+        """The look-ahead's legs j.. from state, or None where it finds none."""
+        tail = []
+        for m in range(j, len(points)):
+            option = next(options(m, state), None)
+            if option is None:
+                return None
+            tail.append(option[0])
+            state = option[1]
+        return tail
+
+    def end_of(frame, twist, pieces):
+        frame = frame.twisted(twist) if twist else frame
+        for k, s in pieces:
+            frame = frame.advance(k, s)
+        return frame
+
+    def moved(frame, j, heading):
+        """The family's leg to points[j] from frame, its exit `heading` in the leg's plane:
+        ((twist, pieces), end state), or None (no leg, or one breaking the margin)."""
+        following = points[j + 1] if j + 1 < len(points) else None
+        twist = bending_twist(frame, points[j], following)
+        plane = frame.twisted(twist) if twist else frame
+        gx, gy, _ = plane.to_local(points[j])
+        leg = _cheapest(family, (gx, gy), heading, model, weights)
+        if leg is None:
+            return None
+        end = end_of(plane, 0.0, leg.pieces)
+        near = [p for p in polyhedra  # an ellipsoid with the leg's ends as foci holds the leg
+                if math.dist(p.centre, plane.position) + math.dist(p.centre, end.position)
+                <= leg.length + 2.0 * (p.radius + margin)]
+        if near and not plane_obstacles(near, plane, margin).keeps_margin_along(
+                leg.start, list(leg.pieces)):
+            return None
+        return (twist, leg.pieces), (end, leg.pieces[-1][0])
+
+    chosen, total = list(legs), cost(legs, previous)
+    remaining = [0.0] * (len(points) + 1)  # polyline length from points[j - 1] to the last
+    for j in range(len(points) - 1, 0, -1):
+        remaining[j] = remaining[j + 1] + math.dist(points[j - 1], points[j])
+    scale = 1.0
+    for _ in range(ROLLOUT_PASSES):
+        improved = False
+        frame, before, spent = entry, previous, 0.0
+        for j in range(len(points)):
+            heading = sum(k * s for k, s in chosen[j][1])
+            candidates = list(itertools.islice(options(j, (frame, before)), ROLLOUT_OPTIONS))
+            candidates += [c for offset in ROLLOUT_OFFSETS
+                           if (c := moved(frame, j, heading + scale * offset)) is not None]
+            for leg, state in candidates:
+                if leg[0] == chosen[j][0] and tuple(leg[1]) == tuple(chosen[j][1]):
+                    continue  # the plan in hand: its completion is the plan
+                # Any completion is at least as long as the polyline through what is left.
+                floor = weights.insertion_force * remaining[j + 1]
+                if spent + cost([leg], before) + floor >= total:
+                    continue
+                tail = complete(j + 1, state)
+                if tail is None:
+                    continue
+                trial = spent + cost([leg, *tail], before)
+                if trial < total * (1.0 - 1e-12):
+                    chosen[j:], total, improved = [leg, *tail], trial, True
+            spent += cost([chosen[j]], before)
+            frame = end_of(frame, *chosen[j])
+            before = chosen[j][1][-1][0]
+        if not improved:
+            break
+        scale /= ROLLOUT_SHRINK
+    return chosen
+
+
+def _cheapest(family, point, heading, model, weights) -> Leg | None:
+    """The cheapest leg of the family from the origin heading along +x to (point, heading)."""
+    origin = Pose2D(0.0, 0.0, 0.0)
+    best, best_cost = None, math.inf
+    for index in range(len(family.kinds)):
+        leg = family.leg(index, origin, point, heading)
+        if leg is None or not leg.pieces:
+            continue
+        cost = pieces_cost(list(leg.pieces), model, weights)
+        if cost < best_cost:
+            best, best_cost = leg, cost
+    return best

@@ -22,7 +22,7 @@ from needle_planner.geometry import (
 )
 from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
 from needle_planner.obstacles import Obstacle, convex_hull, point_distance
-from needle_planner.optimal import optimise
+from needle_planner.optimal import optimise, optimise_3d
 from needle_planner.plan import (
     STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
@@ -60,8 +60,6 @@ def validate_request(request: PlanRequest) -> None:
         raise InputError(f"margin: must be a non-negative length in m, got {request.margin}")
     if request.mode not in ("lookahead", "optimal"):
         raise InputError(f"mode: expected lookahead or optimal, got {request.mode!r}")
-    if request.mode == "optimal" and request.dimensions == 3:
-        raise InputError("mode: 'optimal' is available for 2D scenarios only in this version")
     for key, vector in (
         ("entry.position", request.entry_position),
         ("entry.direction", request.entry_direction),
@@ -226,8 +224,8 @@ def _plan(request, model, weights, started, prefix=(), passed=0) -> Plan:
             polyhedra = polyhedron_field(request)
         except InputError as error:
             return failed(STATUS_INVALID_INPUT, str(error), elapsed())
-        segments = _plan_3d(start, previous, request.waypoints[passed:], request.margin,
-                            polyhedra, bounds, model, weights)
+        segments = _plan_3d(start, previous, request.waypoints[passed:], request.mode,
+                            request.margin, polyhedra, bounds, model, weights)
         notes = []
     else:
         obstacles, notes = obstacle_field(request)
@@ -318,7 +316,8 @@ def polyhedron_field(request: PlanRequest) -> list[Polyhedron]:
     return polyhedra
 
 
-def _plan_3d(entry, previous_curvature, waypoints, margin, polyhedra, bounds, model, weights):
+def _plan_3d(entry, previous_curvature, waypoints, mode, margin, polyhedra, bounds, model,
+             weights):
     points = list(waypoints)
 
     def leg_options(pose, goal, following, field, previous, reasons):
@@ -355,7 +354,13 @@ def _plan_3d(entry, previous_curvature, waypoints, margin, polyhedra, bounds, mo
                               window_cost_3d(following, after))
 
     legs = plan_legs(len(points), options)
-    return legs if isinstance(legs, NoSolution) else segments_3d(entry, legs)
+    if isinstance(legs, NoSolution):
+        return legs
+    if mode == "optimal":
+        legs = optimise_3d(entry, previous_curvature, points, legs,
+                           lambda i, state: options(i, state, []), polyhedra, margin, bounds,
+                           model, weights)
+    return segments_3d(entry, legs)
 
 
 # Alternatives tried per leg where the look-ahead's leg meets an obstacle: legs over the whole

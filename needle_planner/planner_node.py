@@ -83,9 +83,9 @@ class PlannerNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, floating_point_range=_range(low, high)))
         self.declare_parameter("mode", "lookahead", ParameterDescriptor(
-            description="Planning mode: lookahead (greedy, fast) or optimal (2D: all exit "
-                        "headings together); another value answers every request with "
-                        "invalid_input"))
+            description="Planning mode: lookahead (greedy, fast) or optimal (every exit "
+                        "heading chosen for the whole plan's cost); another value answers "
+                        "every request with invalid_input"))
         calibration = self.get_parameter("calibration_file").value or str(
             default_calibration_path()
         )

@@ -1,5 +1,5 @@
-"""mode: optimal: never worse than the look-ahead, every plan verified, loops removed where a
-loop-free plan exists, and refused where it is not available."""
+"""mode: optimal, in 2D and 3D: never worse than the look-ahead, every plan verified, loops
+removed where a loop-free plan exists."""
 
 import math
 from dataclasses import replace
@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 from needle_planner.cost import CostWeights, pieces_cost
 from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.geometry import Pose2D
+from needle_planner.geometry import Frame, Pose2D, entry_frame
 from needle_planner.optimal import optimise
-from needle_planner.plan import STATUS_INVALID_INPUT, PlanRequest
+from needle_planner.plan import PlanRequest
 from needle_planner.planner import curvature_bounds, plan_request
 from needle_planner.verify import verify_plan
 
@@ -96,13 +96,56 @@ def test_the_global_search_alone_threads_waypoints_a_few_millimetres_apart(steps
     assert groups is not None
     legs = [leg for group in groups for leg in group]
     for leg, point in zip(legs, points, strict=True):
-        assert math.dist((leg.end.x, leg.end.y), point) < 1e-9
+        assert math.dist((leg.end.x, leg.end.y), point) < 1e-8
     assert max(abs(k) * s for leg in legs for k, s in leg.pieces) < math.pi / 2
     assert sum(leg.length for leg in legs) < 1.01 * sum(length for length, _ in steps)
 
 
-def test_optimal_in_3d_is_refused_naming_the_mode():
-    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), ((0.03, 0.0, 0.01),), 0.03,
-                          dimensions=3, mode="optimal")
-    plan = plan_request(request, MODEL)
-    assert plan.status == STATUS_INVALID_INPUT and plan.reason.startswith("mode:")
+def cost_3d(plan) -> float:
+    return cost(plan) + CostWeights().twist * plan.metrics.twists
+
+
+@given(st.lists(st.tuples(st.floats(0.008, 0.025), st.floats(-0.8, 0.8),
+                          st.floats(-math.pi, math.pi)), min_size=1, max_size=6),
+       st.booleans())
+@settings(max_examples=20, deadline=None)
+def test_optimal_in_3d_is_verified_and_never_worse_than_the_look_ahead(steps, cube):
+    # Waypoints on a twisted chain of arcs; optionally a cube beside the first leg's chord.
+    frame, points = Frame.of((0.0, 0.0, 0.0), entry_frame((1.0, 0.0, 0.0))), []
+    for length, bend, twist in steps:
+        frame = frame.twisted(twist).advance(bend / 0.03, length)
+        points.append(frame.position)
+    obstacles = ()
+    if cube:
+        cx, cy, cz = (c / 2.0 for c in points[0])
+        corners = tuple((cx + dx, cy + 0.004 + dy, cz + dz) for dx in (-0.001, 0.001)
+                        for dy in (-0.001, 0.001) for dz in (-0.001, 0.001))
+        if all(math.dist(p, (cx, cy + 0.004, cz)) > 0.004 for p in [(0.0, 0.0, 0.0), *points]):
+            obstacles = (corners,)
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), 0.03,
+                          margin=0.0005, obstacles=obstacles, dimensions=3)
+    greedy = plan_request(request, MODEL)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    if optimal.ok:
+        assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
+    if greedy.ok:
+        assert optimal.ok
+        assert cost_3d(optimal) <= cost_3d(greedy) * (1 + 1e-12)
+
+
+def test_optimal_in_3d_removes_a_loop_of_the_look_ahead():
+    # A twisted chain (bench_3d's generator, rounded to 10 um) where a greedy exit leaves the
+    # next waypoint inside the turning circle in its plane: the look-ahead loops, 582 mm for
+    # 61 mm of chord; the rollout does not.
+    points = ((0.01662, 0.00119, -0.00027), (0.02469, 0.00196, -0.00024),
+              (0.0356, 0.00106, 0.00086), (0.05227, -0.00214, 0.00345),
+              (0.06056, -0.0035, 0.00387))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, dimensions=3)
+    greedy = plan_request(request, MODEL)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    assert greedy.ok and optimal.ok
+    assert any(abs(s.curvature * s.length) > math.pi for s in greedy.segments)
+    assert optimal.metrics.length < 0.1 < greedy.metrics.length
+    assert cost_3d(optimal) < cost_3d(greedy)
+    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
+    assert not any(abs(s.curvature * s.length) > math.pi for s in optimal.segments)
