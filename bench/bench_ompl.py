@@ -1,5 +1,5 @@
 """Benchmark against the sampling planners: look-ahead, optimal and OMPL's RRT* and BIT* on the
-same 2D scenarios in one run (on demand, not by pytest; OMPL is a benchmark dependency only):
+same scenarios in one run (on demand, not by pytest; OMPL is a benchmark dependency only):
 
     source scripts/env.sh && pip install -r bench/requirements-ompl.txt
     python bench/bench_ompl.py [--scenarios 10] [--seconds 1.0]
@@ -9,7 +9,9 @@ Families (fixed seed, 10 waypoints, min_radius 0.03 m, the bundled calibration):
   free       bench_planner's smooth family: waypoints on a random arc chain, 8-20 mm apart;
   obstacles  the same waypoints among 20 scattered convex obstacles (bench_obstacles' scatter
              family), margin 1 mm;
-  tight      waypoints 3-6 mm apart on a gentle arc chain (|k| <= 0.3 / min_radius).
+  tight      waypoints 3-6 mm apart on a gentle arc chain (|k| <= 0.3 / min_radius);
+  3d         bench_3d's twisted chains (a random twist before every arc) among 5 polyhedra,
+             margin 1 mm.
 
 OMPL plans leg by leg in its Dubins state space with the same minimum radius: from the pose the
 previous leg ended in to the next waypoint at any of 360 headings, 1 degree apart (GoalStates;
@@ -19,6 +21,13 @@ state is valid when its position keeps the margin from every hull; motions are c
 succeeds when every leg has an exact solution. Its metrics come from the Dubins words between
 the path's states (the shortest at the minimum radius, what OMPL's Dubins space connects with):
 length, curvature changes and the work of ARCHITECTURE.md (tendon force of the tightest arc).
+
+OMPL's Dubins space is planar. In 3D, OMPL's nearest is its Vana space (a Dubins airplane:
+curvature bounded by 1/min_radius, pitch by 80 degrees, which the needle does not have), with
+the goal each waypoint at any of 36 x 9 directions; RRT* plans there, with the same validity
+and 1 s per leg. BIT* cannot: OMPL 2.0's BIT* needs an informed sampler, which it has only for
+real-vector, SE(2), SE(3), Dubins and Reeds-Shepp spaces (n/a in the table). Vana paths are
+helices, not constant-curvature segments: only their length is compared.
 
 Reference for the free family: a Dubins touring of the waypoints, the shortest path through them
 at the minimum radius over 72 headings per waypoint (dynamic programming). It is a lower bound
@@ -39,6 +48,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import bench_3d  # noqa: E402
 import bench_obstacles  # noqa: E402
 import bench_planner  # noqa: E402
 import numpy as np  # noqa: E402
@@ -50,12 +60,16 @@ from needle_planner.obstacles import Obstacle, point_distance  # noqa: E402
 from needle_planner.optimal import WORDS, _dubins  # noqa: E402
 from needle_planner.plan import PlanRequest  # noqa: E402
 from needle_planner.planner import plan_request  # noqa: E402
+from needle_planner.polyhedra import point_distance_3d, polyhedron_hull  # noqa: E402
 
 SEED = 20261214
 MIN_RADIUS = bench_planner.MIN_RADIUS
 GOAL_HEADINGS = 360
 RESOLUTION = 0.0001  # m between checked states of a motion
 TOUR_HEADINGS = 72
+POLYHEDRA_3D = 5  # obstacles of the 3D family
+VANA_PITCH = 1.4  # rad (80 degrees): the Vana space's pitch bound, the needle has none
+GOAL_YAWS, GOAL_PITCHES = 36, 9  # 3D goal directions per waypoint
 
 
 def tight_request(rng: random.Random) -> PlanRequest:
@@ -75,8 +89,15 @@ def families(rng: random.Random, count: int) -> dict[str, list[PlanRequest]]:
         with_obstacles.append(replace(
             request, margin=bench_obstacles.MARGIN,
             obstacles=tuple(tuple((x, y, 0.0) for x, y in o.vertices) for o in obstacles)))
-    return {"free": free, "obstacles": with_obstacles,
-            "tight": [tight_request(rng) for _ in range(count)]}
+    tight = [tight_request(rng) for _ in range(count)]
+    spatial = []
+    for _ in range(count):
+        points = bench_3d.waypoints(rng)
+        spatial.append(PlanRequest(
+            (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), MIN_RADIUS,
+            margin=bench_3d.MARGIN, dimensions=3,
+            obstacles=tuple(bench_3d.polyhedra(rng, points, POLYHEDRA_3D))))
+    return {"free": free, "obstacles": with_obstacles, "tight": tight, "3d": spatial}
 
 
 def shortest_word(a: Pose2D, b: Pose2D, k: float):
@@ -153,6 +174,63 @@ def ompl_plan(request: PlanRequest, planner_name: str, seconds: float, model):
     return True, total, pieces
 
 
+def ompl_plan_3d(request: PlanRequest, planner_name: str, seconds: float):
+    """(ok, planning time s, length m) of OMPL planning a 3D request leg by leg in its Vana
+    space (Dubins airplane: curvature bounded by 1/min_radius, pitch by VANA_PITCH), the goal
+    each waypoint at any of GOAL_YAWS x GOAL_PITCHES directions."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    space = ob.VanaStateSpace(request.min_radius, VANA_PITCH)
+    everything = [request.entry_position, *request.waypoints]
+    bounds = ob.RealVectorBounds(3)
+    for i in range(3):
+        bounds.setLow(i, min(p[i] for p in everything) - 0.06)
+        bounds.setHigh(i, max(p[i] for p in everything) + 0.06)
+    space.setBounds(bounds)
+    hulls = [polyhedron_hull(vertices) for vertices in request.obstacles]
+
+    def valid(state) -> bool:
+        p = (state[0], state[1], state[2])
+        return all(point_distance_3d(h, p) >= request.margin for h in hulls)
+
+    def state(position, yaw, pitch):
+        out = space.allocState()
+        out[0], out[1], out[2] = position
+        out.setYaw(yaw)
+        out.setPitch(pitch)
+        return out
+
+    dx, dy, dz = request.entry_direction
+    pose = (request.entry_position, math.atan2(dy, dx), math.asin(dz / math.hypot(dx, dy, dz)))
+    length, total = 0.0, 0.0
+    for waypoint in request.waypoints:
+        setup = og.SimpleSetup(space)
+        setup.setStateValidityChecker(valid)
+        info = setup.getSpaceInformation()
+        info.setStateValidityCheckingResolution(RESOLUTION / space.getMaximumExtent())
+        setup.setStartState(state(*pose))
+        goals = ob.GoalStates(info)
+        for i in range(GOAL_YAWS):
+            for j in range(GOAL_PITCHES):
+                pitch = -VANA_PITCH + (j + 0.5) * 2.0 * VANA_PITCH / GOAL_PITCHES
+                goals.addState(state(waypoint, -math.pi + i * TAU / GOAL_YAWS, pitch))
+        goals.setThreshold(1e-9)
+        setup.setGoal(goals)
+        setup.setPlanner(getattr(og, planner_name)(info))
+        setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(info))
+        started = time.perf_counter()
+        setup.solve(seconds)
+        total += time.perf_counter() - started
+        if not setup.haveExactSolutionPath():
+            return False, total, length
+        path = setup.getSolutionPath()
+        length += path.length()
+        last = path.getState(path.getStateCount() - 1)
+        pose = ((last[0], last[1], last[2]), last.getYaw(), last.getPitch())
+    return True, total, length
+
+
 def dubins_tour_length(request: PlanRequest) -> float:
     """Shortest Dubins tour through the waypoints (dynamic programming over headings)."""
     k = 1.0 / request.min_radius
@@ -196,6 +274,9 @@ def main(argv: list[str] | None = None) -> int:
     for family, requests in families(random.Random(args.seed), args.scenarios).items():
         tours = [dubins_tour_length(r) for r in requests] if family == "free" else None
         for method in ("lookahead", "optimal", "RRTstar", "BITstar"):
+            if family == "3d" and method == "BITstar":
+                table.append({"family": family, "method": method, "success": "n/a"})
+                continue  # OMPL's BIT* samples informed sets, which it has no sampler for here
             runs = []
             for request in requests:
                 if method in ("lookahead", "optimal"):
@@ -203,10 +284,14 @@ def main(argv: list[str] | None = None) -> int:
                     plan = plan_request(replace(request, mode=method), model)
                     elapsed = time.perf_counter() - t0
                     pieces = [(s.curvature, s.length) for s in plan.segments]
-                    runs.append((plan.ok, elapsed, pieces))
+                    runs.append((plan.ok, elapsed, metrics(pieces, model)))
+                elif family == "3d":
+                    good, elapsed, length = ompl_plan_3d(request, method, args.seconds)
+                    runs.append((good, elapsed, (length, math.nan, math.nan)))
                 else:
-                    runs.append(ompl_plan(request, method, args.seconds, model))
-            ok = [(t, metrics(p, model), i) for i, (good, t, p) in enumerate(runs) if good]
+                    good, elapsed, pieces = ompl_plan(request, method, args.seconds, model)
+                    runs.append((good, elapsed, metrics(pieces, model)))
+            ok = [(t, m, i) for i, (good, t, m) in enumerate(runs) if good]
             row = {
                 "family": family, "method": method,
                 "success": f"{len(ok)}/{len(requests)}",
@@ -220,21 +305,33 @@ def main(argv: list[str] | None = None) -> int:
             table.append(row)
             print(f"  {family:9s} {method:9s} done", file=sys.stderr, flush=True)
     print(f"Look-ahead and optimal (needle_planner.planner.plan_request) against OMPL's RRT* and "
-          f"BIT* (Dubins state space, min_radius {MIN_RADIUS} m, {args.seconds:g} s per leg, "
-          f"leg by leg, {GOAL_HEADINGS} goal headings), {args.scenarios} scenarios per family, "
+          f"BIT* (Dubins state space in 2D, Vana in 3D, min_radius {MIN_RADIUS} m, "
+          f"{args.seconds:g} s per leg, leg by leg, {GOAL_HEADINGS} goal headings in 2D, "
+          f"{GOAL_YAWS * GOAL_PITCHES} directions in 3D), {args.scenarios} scenarios per family, "
           f"seed {args.seed}. Medians over the scenarios (length, changes, work over successful "
           "ones); 'length / tour' is against the Dubins touring reference (free family).\n")
     print("| family | method | success | median time (s) | length (mm) | curvature changes "
           "| work (J) | length / tour |")
     print("|---|---|---|---|---|---|---|---|")
     for row in table:
+        if row["success"] == "n/a":
+            print(f"| {row['family']} | {row['method']} | n/a | - | - | - | - | - |")
+            continue
         tour = f"{row['tour']:.2f}" if row["tour"] is not None else "-"
+        cells = [f"{row['length'] * 1e3:.1f}", f"{row['changes']:g}", f"{row['work']:.4f}"]
+        cells = [c if "nan" not in c else "-" for c in cells]
         print(f"| {row['family']} | {row['method']} | {row['success']} | {row['time']:.4f} | "
-              f"{row['length'] * 1e3:.1f} | {row['changes']:g} | {row['work']:.4f} | {tour} |")
+              f"{' | '.join(cells)} | {tour} |")
+    print()
     for family in ("free", "obstacles", "tight"):
         rows = {r["method"]: r for r in table if r["family"] == family}
-        ratio = rows["BITstar"]["time"] / rows["optimal"]["time"]
-        print(f"\n{family}: BIT* median time / optimal median time = {ratio:.0f}")
+        print(f"{family}: BIT* median time / look-ahead's = "
+              f"{rows['BITstar']['time'] / rows['lookahead']['time']:.0f}, / optimal's = "
+              f"{rows['BITstar']['time'] / rows['optimal']['time']:.0f}")
+    rows = {r["method"]: r for r in table if r["family"] == "3d"}
+    print(f"3d: RRT* median time / look-ahead's = "
+          f"{rows['RRTstar']['time'] / rows['lookahead']['time']:.0f}, / optimal's = "
+          f"{rows['RRTstar']['time'] / rows['optimal']['time']:.0f}")
     print(f"\nPython {sys.version.split()[0]}; measured in {time.perf_counter() - started:.0f} s")
     return 0
 
