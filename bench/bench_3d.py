@@ -15,7 +15,8 @@ times; its time is the median. Baseline measured in the same run: the same scena
 obstacles; ratios are medians over that baseline's median.
 
 A second table compares twists and work on coplanar runs (waypoints on one planar chain tilted
-from the entry's plane) against the seed's aim, each exit at the next waypoint's projection.
+from the entry's plane) against the seed's aim, each exit at the next waypoint's projection; a
+third, mode: optimal against the look-ahead at N = 0 and 20 (bench_planner's table).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
+
+import bench_planner  # noqa: E402  (this script's directory is on sys.path)
 
 from needle_planner import planner3d  # noqa: E402
 from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
@@ -188,6 +191,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nTarget: median <= {target * 1e3:g} ms at N = {n}: "
           f"{'met' if median <= target else 'not met'} ({median * 1e3:.2f} ms)")
     print_coplanar(rng, model, args.scenarios)
+    bench_planner.print_modes({
+        f"N = {n}": [PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), MIN_RADIUS,
+                                 MARGIN, tuple(obstacles[:n]), dimensions=3)
+                     for points, obstacles in bases]
+        for n in (0, 20)}, model)
+    print()
     print(f"Python {sys.version.split()[0]}; measured in {time.perf_counter() - started:.0f} s")
     for n in COUNTS:
         for reason in table[n][7]:

@@ -189,9 +189,11 @@ def print_modes(families: dict[str, list[PlanRequest]], model) -> None:
     weights = CostWeights()
 
     def cost(plan) -> float:
-        return pieces_cost([(s.curvature, s.length) for s in plan.segments], model, weights)
+        return (pieces_cost([(s.curvature, s.length) for s in plan.segments], model, weights)
+                + weights.twist * plan.metrics.twists)
 
-    print("\nmode: optimal against mode: lookahead on the same scenarios (one run each):\n")
+    print("\nmode: optimal against mode: lookahead on the same scenarios (one run each; cost: "
+          "work, curvature changes and twists at the default weights):\n")
     print("| family, mode | plans ok | median time (ms) | median length (mm) | plans with a loop "
           "| median cost (J) | optimal worse than look-ahead |")
     print("|---|---|---|---|---|---|---|")

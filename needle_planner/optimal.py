@@ -1,5 +1,5 @@
-"""`mode: optimal` in 2D: the exit headings at all waypoints chosen together for the plan's
-total cost, continuously; never worse than the look-ahead plan.
+"""`mode: optimal`: the exit headings at all waypoints chosen for the whole plan's cost; never
+worse than the look-ahead plan. In 2D as below; in 3D by rollout (`optimise_3d`).
 
 Between two poses (waypoint and heading) the leg is the cheapest of a closed-form family: the
 tangent joins (MP V, an arc and a line, either order, either side) and Dubins' six words with
@@ -14,9 +14,10 @@ struck out and the program is solved again until every chosen leg keeps it.
 The result is then made continuous by zooming: the program is solved again over a finer
 lattice around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice
 step either side, for all waypoints together (a joint move, not one heading at a time), until
-the step is below ZOOM_RESOLUTION. The chosen headings stay on every lattice, so no round is
-worse than the one before. The look-ahead plan is the fallback: the cheaper of the two is
-returned.
+the step is below ZOOM_RESOLUTION or a round finds nothing cheaper (the plan is then the best
+of its lattice: a local minimum to within one step). The chosen headings stay on every
+lattice, and a round's plan is taken only when it is cheaper. The look-ahead plan is the
+fallback: the cheaper of the two is returned.
 """
 
 from __future__ import annotations
