@@ -46,7 +46,7 @@ WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 # Dubins words use the tightest allowed curvature only: arcs half as tight were tried too, and
 # no plan of bench_planner's came out cheaper with them.
 SIDES = (1, -1)  # tangent joins turning left, right
-ROUNDS = 50  # most re-solves after striking out colliding legs
+ROUNDS = 200  # most re-solves after striking out colliding legs
 
 
 END_POSITION_TOLERANCE = 1e-8  # m, a tenth of the verifier's
@@ -293,42 +293,68 @@ def _solve(family, start, points, grids, keeps_margin, precision=np.float64):
                          grids[:-1].astype(precision), grids[1:].astype(precision))
     kind = costs.argmin(axis=0)  # (n, H, H): the cheapest kind per heading pair
     best = np.take_along_axis(costs, kind[None], axis=0)[0]
+    chain = _Chain(best)
+    built: dict = {}  # (kind, start pose, waypoint index, heading) -> leg keeping the margin
+
+    def leg_at(i, ia, ib, pose):
+        key = (int(kind[i, ia, ib]), pose, i, float(grids[i + 1, ib]))
+        if key not in built:
+            leg = family.leg(key[0], pose, points[i], key[3])
+            built[key] = leg if leg is not None and keeps_margin(leg) else None
+        return built[key]
+
     for _ in range(ROUNDS):
-        picks = _cheapest_chain(best)
+        picks = chain.cheapest()
         if picks is None:
             return None
-        legs = []
+        # Every chosen leg is built and checked (a failed one's successor from the pose it was
+        # to end in); all that fail are struck out at once.
+        legs, struck, pose = [], [], start
         for i in range(n):
             ia, ib = picks[i], picks[i + 1]
-            pose = start if i == 0 else legs[-1].end
-            leg = family.leg(int(kind[i, ia, ib]), pose, points[i], float(grids[i + 1, ib]))
-            if leg is None or not keeps_margin(leg):
-                costs[kind[i, ia, ib], i, ia, ib] = np.inf  # struck out: solve again
-                kind[i, ia, ib] = costs[:, i, ia, ib].argmin()
-                best[i, ia, ib] = costs[kind[i, ia, ib], i, ia, ib]
-                break
+            leg = leg_at(i, ia, ib, pose)
+            if leg is None:
+                struck.append((i, ia, ib))
             legs.append(leg)
-        else:
+            pose = leg.end if leg is not None else Pose2D(*points[i], float(grids[i + 1, ib]))
+        if not struck:
             return legs
+        for i, ia, ib in struck:
+            costs[kind[i, ia, ib], i, ia, ib] = np.inf  # struck out: solve again
+            kind[i, ia, ib] = costs[:, i, ia, ib].argmin()
+            best[i, ia, ib] = costs[kind[i, ia, ib], i, ia, ib]
+        chain.changed(struck[0][0])
     return None
 
 
-def _cheapest_chain(best):
-    """Dynamic program over leg costs best (n, H, H), starting from heading 0 of the first
-    row: the heading index per pose (entry first), or None when every chain costs inf."""
-    value = np.full(best.shape[1], np.inf)
-    value[0] = 0.0
-    back = []
-    for cost in best:
-        total = value[:, None] + cost
-        back.append(np.argmin(total, axis=0))
-        value = total[back[-1], np.arange(total.shape[1])]
-    if not np.isfinite(value.min()):
-        return None
-    picks = [int(np.argmin(value))]
-    for pointers in back[:0:-1]:
-        picks.append(int(pointers[picks[-1]]))
-    return [0, *picks[::-1]]
+class _Chain:
+    """Dynamic program over leg costs best (n, H, H), from heading 0 of the first row; after a
+    change of best[i] only the values from leg i on are computed again."""
+
+    def __init__(self, best) -> None:
+        self.best = best
+        start = np.full(best.shape[1], np.inf)
+        start[0] = 0.0
+        self.values = [start]  # values[i]: cheapest cost to each heading of pose i
+        self.back: list = []
+
+    def changed(self, i: int) -> None:
+        del self.values[i + 1:], self.back[i:]
+
+    def cheapest(self):
+        """The heading index per pose (entry first), or None when every chain costs inf."""
+        columns = np.arange(self.best.shape[2])
+        while len(self.back) < len(self.best):
+            total = self.values[-1][:, None] + self.best[len(self.back)]
+            self.back.append(np.argmin(total, axis=0))
+            self.values.append(total[self.back[-1], columns])
+        value = self.values[-1]
+        if not np.isfinite(value.min()):
+            return None
+        picks = [int(np.argmin(value))]
+        for pointers in self.back[:0:-1]:
+            picks.append(int(pointers[picks[-1]]))
+        return [0, *picks[::-1]]
 
 
 def _cost(legs, model, weights) -> float:
