@@ -14,8 +14,9 @@ struck out and the program is solved again until every chosen leg keeps it.
 The result is then made continuous by zooming: the program is solved again over a finer
 lattice around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice
 step either side, for all waypoints together (a joint move, not one heading at a time), until
-the step is below ZOOM_RESOLUTION or a round finds nothing cheaper (the plan is then the best
-of its lattice: a local minimum to within one step). The chosen headings stay on every
+the step is below ZOOM_RESOLUTION, a round finds nothing cheaper (the plan is then the best
+of its lattice: a local minimum to within one step) or a round gains less than ZOOM_GAIN of the
+cost (the gains shrink with the lattice). The chosen headings stay on every
 lattice, and a round's plan is taken only when it is cheaper. The look-ahead plan is the
 fallback: the cheaper of the two is returned.
 """
@@ -41,7 +42,8 @@ from needle_planner.primitives import (
 
 HEADINGS = 36  # uniform grid headings per waypoint (10 degrees apart), before zooming
 ZOOM_POINTS = 17  # lattice headings per waypoint in a zoom round (odd: the chosen one is kept)
-ZOOM_RESOLUTION = 1e-6  # rad: zooming stops when the lattice step is below this
+ZOOM_RESOLUTION = 1e-6  # rad: zooming stops when the lattice step is below this,
+ZOOM_GAIN = 1e-4  # or when a round lowers the cost by less than this fraction (0.01 %)
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 # Dubins words use the tightest allowed curvature only: arcs half as tight were tried too, and
 # no plan of bench_planner's came out cheaper with them.
@@ -254,7 +256,10 @@ def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weigh
         zoomed = _solve(family, start, points, grids, keeps_margin)
         if zoomed is None or _cost(zoomed, model, weights) >= cost:
             break  # the best of its lattice: a local minimum to within a lattice step
-        legs, cost = zoomed, _cost(zoomed, model, weights)
+        gain = cost - _cost(zoomed, model, weights)
+        legs, cost = zoomed, cost - gain
+        if gain < ZOOM_GAIN * cost:
+            break  # converged: finer lattices gain less still
         width *= 2.0 / (ZOOM_POINTS - 1)
     if fallback is None or cost < _cost([leg for group in fallback for leg in group], model,
                                         weights):

@@ -10,6 +10,7 @@ Names used in docstrings: k = curvature (1/m), r = 1/k radius (m), phi = heading
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -31,7 +32,7 @@ class Leg:
     start: Pose2D
     pieces: tuple[tuple[float, float], ...]
 
-    @property
+    @functools.cached_property
     def end(self) -> Pose2D:
         pose = self.start
         for curvature, length in self.pieces:
