@@ -4,23 +4,29 @@ Starts the planner node and the driver node (simulated actuator on a virtual CAN
 CAN traffic written to a candump log) as processes; a second process publishes a bundled
 scenario's waypoints as the surgical console would, prints the plan it receives and writes the
 plot. The demo itself then waits for the driver to arm the plan, starts it, shows the insertion
-depth as it goes and ends with a summary. Exit status 0 only when the plan was executed to the
-end without a fault.
+depth as it goes and ends with a summary. Partway in (`--move-at`), it moves the last waypoint
+as a surgeon would (`--move-last`) and republishes the waypoints: the planner replans from where
+the needle is, and the driver takes the new plan over without stopping. Exit status 0 only when
+the plan was executed to the end without a fault.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from needle_planner.force_model import default_calibration_path
+from needle_planner.plan import InputError
 from needle_planner.progress import ProgressBar
 from needle_planner.recording import RecordingError, summary_line
+from needle_planner.scenario import load_scenario
 
 CONFIG = default_calibration_path().parent
 # needle_msgs/DriverStatus states and needle_msgs/TendonCommand modes (as in the .msg files).
@@ -134,6 +140,18 @@ class Operator:
         self.node.create_subscription(TendonCommand, "tendon_command", self._on_command, 1000)
         self.node.create_subscription(PlanMsg, "plan", self._on_plan, LATCHED)
         self.start_client = self.node.create_client(Trigger, "start")
+        from needle_msgs.msg import WaypointList
+
+        self.waypoints_pub = self.node.create_publisher(WaypointList, "waypoints", LATCHED)
+
+    def publish_waypoints(self, request) -> None:
+        """Publish a request's waypoints as the console does."""
+        from needle_planner.ros_convert import waypoint_list_msg
+
+        msg = waypoint_list_msg(request)
+        msg.header.frame_id = "world"
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.waypoints_pub.publish(msg)
 
     def _on_status(self, msg) -> None:
         self.status = msg
@@ -174,8 +192,9 @@ class Operator:
 
 
 def _execute(op: Operator, children: Children, speed: float, console: subprocess.Popen,
-             bar: ProgressBar) -> None:
-    """Wait for the console, then for ARMED; start; follow the driver until DONE or FAULT."""
+             bar: ProgressBar, move=None) -> None:
+    """Wait for the console, then for ARMED; start; follow the driver until DONE or FAULT.
+    `move` is (fraction of the insertion, the changed request) to publish then, or None."""
     while console.poll() is None:  # spinning meanwhile lets discovery and the plan come in
         children.check_running("planner", "driver")
         op.spin(0.05)
@@ -209,10 +228,53 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
                      + f"  {STATE_NAMES[state] if state < len(STATE_NAMES) else state}", state)
             if status.state in (DONE, FAULT, IDLE):
                 break
+            if move is not None and status.progress >= move[0]:
+                bar.close()
+                replaced = op.plan
+                op.publish_waypoints(move[1])
+                print(f"console: the last waypoint moved at {status.commanded_depth * 1e3:.1f} "
+                      "mm of insertion; waypoints republished", flush=True)
+                move = None
+                if op.spin_until(lambda old=replaced: op.plan is not old, 5.0, children):
+                    _report_replan(op.plan)
+                    if op.plan.status == op.plan.STATUS_OK:
+                        total, segments = op.plan.metrics.length, len(op.plan.segments)
+                        deadline = time.monotonic() + total / speed * 1.5 + 10.0
     bar.close()
     op.spin_until(lambda: False, 0.2, children)  # the last commands on their way
     if last is None or last.state not in (DONE, FAULT, IDLE):
         raise Demo(f"the plan did not finish within {budget:.0f} s")
+
+
+def _report_replan(plan) -> None:
+    if plan.status != plan.STATUS_OK:
+        print(f"planner: plan {plan.plan_id} not executable: {plan.reason}", flush=True)
+    elif plan.continues_plan_id:
+        print(f"planner: plan {plan.plan_id} continues plan {plan.continues_plan_id} from "
+              f"{plan.splice_depth * 1e3:.1f} mm, {plan.metrics.length * 1e3:.1f} mm in all, "
+              f"planned in {plan.metrics.planning_time * 1e3:.1f} ms", flush=True)
+    else:
+        print(f"planner: plan {plan.plan_id} starts at the entry", flush=True)
+
+
+def _offset(text: str):
+    """'off', or DX,DY[,DZ] in mm -> (m, m, m)."""
+    if text == "off":
+        return None
+    try:
+        values = [float(v) / 1e3 for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3) or not all(map(math.isfinite, values)):
+        raise argparse.ArgumentTypeError(f"expected DX,DY[,DZ] in mm or 'off', got {text!r}")
+    return (*values, 0.0)[:3]
+
+
+def _fraction(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"must lie strictly between 0 and 1, got {text}")
+    return value
 
 
 def _count_lines(path: Path) -> int:
@@ -230,7 +292,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="candump log of all CAN traffic; the nodes' logs go beside it")
     parser.add_argument("--insertion-speed", type=_speed, default=0.01, metavar="M_PER_S",
                         help="the driver's insertion speed (default 0.01 m/s)")
+    parser.add_argument("--move-last", type=_offset, default="0,2", metavar="DX,DY[,DZ]",
+                        help="mid-insertion the last waypoint moves by this (mm; default 0,2), "
+                             "or 'off'")
+    parser.add_argument("--move-at", type=_fraction, default=0.4, metavar="FRACTION",
+                        help="the fraction of the insertion at which it moves (default 0.4)")
     args = parser.parse_args(argv)
+    move = None
+    if args.move_last is not None:
+        try:
+            request = load_scenario(args.scenario).request
+        except InputError as why:
+            print(f"needle-demo: {why}", file=sys.stderr)
+            return 2
+        *kept, last = request.waypoints
+        moved = tuple(c + d for c, d in zip(last, args.move_last, strict=True))
+        move = (args.move_at, replace(request, waypoints=(*kept, moved)))
     began = time.monotonic()
     env = os.environ  # this process's own node uses the same DDS settings as its children
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(CONFIG / "fastdds_loopback.xml"))
@@ -283,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
             + [args.scenario, "--plot", args.plot, "--hold", "3"],
             env,
         )
-        _execute(op, children, args.insertion_speed, console, bar)
+        _execute(op, children, args.insertion_speed, console, bar, move)
     except Demo as why:
         error = str(why)
     except KeyboardInterrupt:
@@ -311,11 +388,14 @@ def main(argv: list[str] | None = None) -> int:
         segments = len(op.plan.segments)
         executed = 0 if status is None else min(
             segments, status.segment_index + (1 if status.state == DONE else 0))
-        print(f"  plan:              {op.plan.plan_id}, {segments} segments, "
+        after = (f" (continues plan {op.plan.continues_plan_id} from "
+                 f"{op.plan.splice_depth * 1e3:.1f} mm)" if op.plan.continues_plan_id else "")
+        print(f"  plan:              {op.plan.plan_id}{after}, {segments} segments, "
               f"{op.plan.metrics.length * 1e3:.1f} mm")
         print(f"  segments executed: {executed} of {segments}")
     if status is not None:
-        print(f"  driver state:      {STATE_NAMES[status.state]}, insertion "
+        print(f"  driver state:      {STATE_NAMES[status.state]} on plan {status.plan_id}, "
+              "insertion "
               f"{status.commanded_depth * 1e3:.1f} mm commanded, "
               f"{status.measured_depth * 1e3:.1f} mm measured")
     if op is not None:

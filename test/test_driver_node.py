@@ -535,7 +535,11 @@ def test_the_demo_drives_a_plan_to_the_end(processes, ros_env, tmp_path):
     assert "plan 1 from the planner: ok" in out  # the console's table
     assert (tmp_path / "out" / "plan.png").is_file()
     assert "insertion [" in out and "DONE" in out  # the progress lines (not a terminal here)
+    # Partway in the last waypoint moved: plan 2 continued plan 1 and was driven to its end.
+    assert re.search(r"planner: plan 2 continues plan 1 from [\d.]+ mm", out), out
     summary = out[out.index("\nsummary"):]
+    assert "plan:              2 (continues plan 1 from" in summary, summary
+    assert "driver state:      DONE on plan 2" in summary, summary
     assert re.search(r"segments executed: (\d+) of \1\n", summary), summary
     assert "faults:            none" in summary
     force = float(re.search(r"max \|force\| sent:\s+([\d.]+) N", summary).group(1))
