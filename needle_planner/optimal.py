@@ -13,7 +13,9 @@ struck out and the program is solved again until every chosen leg keeps it.
 
 The result is then made continuous by zooming: the program is solved again over a finer
 lattice around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice
-step either side, for all waypoints together (a joint move, not one heading at a time), until
+step either side, and the heading a single arc from the chosen heading before reaches (where
+the cost has a kink: a leg's line shrinking to nothing saves its curvature change), for all
+waypoints together (a joint move, not one heading at a time), until
 the step is below ZOOM_RESOLUTION, a round finds nothing cheaper (the plan is then the best
 of its lattice: a local minimum to within one step) or a round gains less than ZOOM_GAIN of the
 cost (the gains shrink with the lattice). The chosen headings stay on every
@@ -34,6 +36,7 @@ from needle_planner.geometry import TAU, Pose2D
 from needle_planner.primitives import (
     EPS,
     MAX_RADIUS_RATIO,
+    MIN_PIECE,
     Leg,
     _leg,
     tangent_join,
@@ -182,8 +185,10 @@ class LegFamily:
                 t, p, q = words[kind]
                 arcs = (t + q + (0.0 if kind[1] == "S" else p)) / k
                 line = p / k if kind[1] == "S" else 0.0
+                # Pieces the leg keeps (_leg drops shorter ones): one change between each two.
+                pieces = (t > MIN_PIECE * k) * 1 + (p > MIN_PIECE * k) + (q > MIN_PIECE * k)
                 cost = (w.insertion_force * (arcs + line) + tightest * arcs
-                        + 2.0 * w.curvature_change)
+                        + w.curvature_change * np.maximum(pieces - 1, 0))
             else:
                 px, py = ca * dx + sa * dy, kind * (ca * dy - sa * dx)
                 # The turn toward this side, with its sine and 1 - cos from the factors.
@@ -202,7 +207,7 @@ class LegFamily:
                     line = np.maximum(np.where(first, l1, l2), 0.0)
                     arc = phi * r
                     cost = (w.insertion_force * (arc + line) + self._arc_cost(1.0 / r, arc)
-                            + w.curvature_change)
+                            + w.curvature_change * (line > MIN_PIECE))  # no line: one arc
             out.append(np.where(np.isfinite(cost), cost, np.inf))
         return np.stack([np.broadcast_to(c, shape) for c in out])
 
@@ -251,7 +256,10 @@ def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weigh
     while width > ZOOM_RESOLUTION:
         offsets = np.linspace(-width, width, ZOOM_POINTS)
         headings = np.array([start.heading] + [leg.end.heading for leg in legs])
-        grids = headings[:, None] + offsets[None, :]
+        # The lattice, and the heading a single arc from the chosen one before reaches: where
+        # cost has a kink (a line of the leg shrinking to nothing saves a curvature change).
+        arcs = np.concatenate([[start.heading], _arc_headings(start, points, headings)])
+        grids = np.column_stack([headings[:, None] + offsets, arcs])
         grids[0] = start.heading
         zoomed = _solve(family, start, points, grids, keeps_margin)
         if zoomed is None or _cost(zoomed, model, weights) >= cost:
@@ -284,6 +292,15 @@ def _informed_headings(start, points, fallback):
         exit_heading = chord_in if fallback is None else fallback[i - 1][-1].end.heading
         out.append([exit_heading, chord_in, chord_out, across])
     return np.array(out) % TAU
+
+
+def _arc_headings(start, points, headings):
+    """(n,) the heading a single arc from each pose (the point before, at `headings`, row 0 the
+    entry) reaches each point with: twice the chord's direction less the start heading."""
+    before = np.array([(start.x, start.y), *points[:-1]])
+    here = np.asarray(points, dtype=float)
+    chords = np.arctan2(here[:, 1] - before[:, 1], here[:, 0] - before[:, 0])
+    return (2.0 * chords - headings[:-1]) % TAU
 
 
 def _solve(family, start, points, grids, keeps_margin, precision=np.float64):
