@@ -11,16 +11,15 @@ and the chord directions (a few millimetres apart under a 30 mm radius, only a n
 headings passes without a loop, and a uniform grid misses it). Legs that break the margin are
 struck out and the program is solved again until every chosen leg keeps it.
 
-The result is then made continuous by zooming: the program is solved again over a finer
-lattice around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice
-step either side, and the heading a single arc from the chosen heading before reaches (where
-the cost has a kink: a leg's line shrinking to nothing saves its curvature change), for all
-waypoints together (a joint move, not one heading at a time), until
-the step is below ZOOM_RESOLUTION, a round finds nothing cheaper (the plan is then the best
-of its lattice: a local minimum to within one step) or a round gains less than ZOOM_GAIN of the
-cost (the gains shrink with the lattice). The chosen headings stay on every
-lattice, and a round's plan is taken only when it is cheaper. The look-ahead plan is the
-fallback: the cheaper of the two is returned.
+The result is then made continuous by zooming: the program is solved again over a finer lattice
+around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice step either
+side, and the heading a single arc from the chosen heading before reaches (where the cost has a
+kink: a leg's line shrinking to nothing saves its curvature change), for all waypoints together
+(a joint move, not one heading at a time), until the step is below ZOOM_RESOLUTION, a round
+finds nothing cheaper (the plan is then the best of its lattice: a local minimum to within one
+step) or a round gains less than ZOOM_GAIN of the cost (the gains shrink with the lattice). The
+chosen headings stay on every lattice, and a round's plan is taken only when it is cheaper. The
+look-ahead plan is the fallback: the cheaper of the two is returned.
 """
 
 from __future__ import annotations
