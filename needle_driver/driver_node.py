@@ -33,6 +33,7 @@ from needle_planner.force_model import CalibrationError, default_calibration_pat
 from needle_planner.plan import InputError
 from needle_planner.planner_node import LATCHED
 from needle_planner.ros_convert import plan_from_msg, request_from_plan_msg
+from needle_planner.ros_spin import spin_until_stopped
 
 FLOAT_PARAMETERS = {
     # name: (default, low, high, description)
@@ -240,8 +241,8 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = DriverNode()
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        spin_until_stopped(node)
+    except ExternalShutdownException:
         pass
     finally:
         node.shutdown()

@@ -28,6 +28,7 @@ from needle_planner.obstacles import convex_hull
 from needle_planner.plan import STATUS_INVALID_INPUT, Plan, failed
 from needle_planner.polyhedra import polyhedron_hull
 from needle_planner.ros_convert import plan_msg, plan_waypoint_list, point_msg, pose_msg
+from needle_planner.ros_spin import spin_until_stopped
 
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -248,8 +249,8 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = PlannerNode()
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        spin_until_stopped(node)
+    except ExternalShutdownException:
         pass
     finally:
         node.destroy_node()

@@ -11,7 +11,6 @@ prints its path with a summary. Exit status: 0 recorded, 2 usage error or an unk
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from datetime import datetime
@@ -22,6 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from needle_planner.recording import Qos, RecordingWriter, summary_line
+from needle_planner.ros_spin import stop_on_signals
 
 # The suite's topics and their types and QoS (ARCHITECTURE.md), recorded by default.
 KNOWN_TOPICS = {
@@ -108,13 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=[sys.argv[0], *ros_args])
     writer = RecordingWriter(output)
     node = RecorderNode(writer)
-    stopping = []
-
-    def stop(signum, frame) -> None:
-        stopping.append(signum)
-
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    stopping = stop_on_signals()
     status = 0
     try:
         for topic in args.topics:

@@ -12,7 +12,6 @@ be played at all.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 
@@ -22,6 +21,7 @@ from rclpy.node import Node
 from needle_planner.progress import ProgressBar
 from needle_planner.record import message_class, ros_qos, topic_qos
 from needle_planner.recording import RecordingError, read_recording
+from needle_planner.ros_spin import stop_on_signals
 
 HOLD = 1.0  # s the publishers stay up after the last message, for late latched subscribers
 
@@ -61,9 +61,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rclpy.init(args=[sys.argv[0], *ros_args])
     node = Node("needle_replay")
-    stopping = []
-    signal.signal(signal.SIGINT, lambda signum, frame: stopping.append(signum))
-    signal.signal(signal.SIGTERM, lambda signum, frame: stopping.append(signum))
+    stopping = stop_on_signals()
     publishers = {}
     for message in messages:
         if message.topic in publishers:
