@@ -51,6 +51,7 @@ WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 # no plan of bench_planner's came out cheaper with them.
 SIDES = (1, -1)  # tangent joins turning left, right
 ROUNDS = 200  # most re-solves after striking out colliding legs
+GRID_MATCH = 1.001  # a built leg may cost this much more than the grid said
 
 
 END_POSITION_TOLERANCE = 1e-8  # m, a tenth of the verifier's
@@ -247,7 +248,7 @@ def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weigh
     grids = np.full((len(points) + 1, HEADINGS + 4), float(start.heading))
     grids[1:, :HEADINGS] = np.arange(HEADINGS) * step
     grids[1:, HEADINGS:] = _informed_headings(start, points, fallback)
-    legs = _solve(family, start, points, grids, keeps_margin, np.float32)
+    legs = _solve(family, start, points, grids, keeps_margin)
     if legs is None:
         return fallback
     cost = _cost(legs, model, weights)
@@ -302,49 +303,60 @@ def _arc_headings(start, points, headings):
     return (2.0 * chords - headings[:-1]) % TAU
 
 
-def _solve(family, start, points, grids, keeps_margin, precision=np.float64):
+def _solve(family, start, points, grids, keeps_margin):
     """The cheapest legs through the points over the (n + 1, H) candidate headings (row 0 the
-    entry heading, repeated), every leg built and keeping the margin; None when there is none
-    within ROUNDS strike-outs. The grid costs are computed in `precision` (float32 only ranks
-    the coarse grid, 2.6 times faster: each leg is still built and checked in float64)."""
+    entry heading, repeated), every leg built, costing what the grid said and keeping the
+    margin; None when there is none within ROUNDS strike-outs."""
     n = len(points)
     targets = np.asarray(points, dtype=float)
     sources = np.concatenate([[[start.x, start.y]], targets[:-1]])
-    costs = family.costs(sources.astype(precision), targets.astype(precision),
-                         grids[:-1].astype(precision), grids[1:].astype(precision))
+    costs = family.costs(sources, targets, grids[:-1], grids[1:])
     kind = costs.argmin(axis=0)  # (n, H, H): the cheapest kind per heading pair
     best = np.take_along_axis(costs, kind[None], axis=0)[0]
     chain = _Chain(best)
     built: dict = {}  # (kind, start pose, waypoint index, heading) -> leg keeping the margin
 
-    def leg_at(i, ia, ib, pose):
-        key = (int(kind[i, ia, ib]), pose, i, float(grids[i + 1, ib]))
+    def build(i, k, pose, heading, estimate):
+        """The leg, if it keeps the margin and costs what the grid said (a turn a hair under a
+        full turn in the grid's rounding is a loop when built: struck out, not taken)."""
+        key = (k, pose, i, heading)
         if key not in built:
-            leg = family.leg(key[0], pose, points[i], key[3])
-            built[key] = leg if leg is not None and keeps_margin(leg) else None
+            leg = family.leg(k, pose, points[i], heading)
+            ok = leg is not None and pieces_cost(list(leg.pieces), family.model,
+                                                 family.weights) <= estimate * GRID_MATCH
+            built[key] = leg if ok and keeps_margin(leg) else None
         return built[key]
 
     for _ in range(ROUNDS):
         picks = chain.cheapest()
         if picks is None:
             return None
-        # Every chosen leg is built and checked (a failed one's successor from the pose it was
-        # to end in); all that fail are struck out at once.
-        legs, struck, pose = [], [], start
+        # Every chosen leg is built and checked, its kinds cheapest first from the pose the leg
+        # before really ends in (a kind can fail from there by a rounding of its start, cost
+        # more than the grid said, or break the margin); kinds that fail are struck out, and
+        # where a costlier one had to be taken, or none works (its successor is then built
+        # from the pose it was to end in), the program is solved again.
+        legs, changed, pose = [], [], start
         for i in range(n):
             ia, ib = picks[i], picks[i + 1]
-            leg = leg_at(i, ia, ib, pose)
-            if leg is None:
-                struck.append((i, ia, ib))
+            heading = float(grids[i + 1, ib])
+            leg = None
+            for k in np.argsort(costs[:, i, ia, ib], kind="stable"):
+                if not np.isfinite(costs[k, i, ia, ib]):
+                    break
+                leg = build(i, int(k), pose, heading, float(costs[k, i, ia, ib]))
+                if leg is not None:
+                    break
+                costs[k, i, ia, ib] = np.inf  # struck out
+            if costs[kind[i, ia, ib], i, ia, ib] == np.inf:  # the program's kind failed
+                kind[i, ia, ib] = costs[:, i, ia, ib].argmin()
+                best[i, ia, ib] = costs[kind[i, ia, ib], i, ia, ib]
+                changed.append(i)
             legs.append(leg)
-            pose = leg.end if leg is not None else Pose2D(*points[i], float(grids[i + 1, ib]))
-        if not struck:
+            pose = leg.end if leg is not None else Pose2D(*points[i], heading)
+        if not changed:
             return legs
-        for i, ia, ib in struck:
-            costs[kind[i, ia, ib], i, ia, ib] = np.inf  # struck out: solve again
-            kind[i, ia, ib] = costs[:, i, ia, ib].argmin()
-            best[i, ia, ib] = costs[kind[i, ia, ib], i, ia, ib]
-        chain.changed(struck[0][0])
+        chain.changed(changed[0])
     return None
 
 
