@@ -32,6 +32,7 @@ import numpy as np
 
 from needle_planner.cost import pieces_cost
 from needle_planner.geometry import TAU, Pose2D
+from needle_planner.planner3d import bending_twist, plane_obstacles
 from needle_planner.primitives import (
     EPS,
     MAX_RADIUS_RATIO,
@@ -262,9 +263,9 @@ def optimise(start: Pose2D, points, fallback, keeps_margin, bounds, model, weigh
         grids = np.column_stack([headings[:, None] + offsets, arcs])
         grids[0] = start.heading
         zoomed = _solve(family, start, points, grids, keeps_margin)
-        if zoomed is None or _cost(zoomed, model, weights) >= cost:
+        gain = -math.inf if zoomed is None else cost - _cost(zoomed, model, weights)
+        if gain <= 0.0:
             break  # the best of its lattice: a local minimum to within a lattice step
-        gain = cost - _cost(zoomed, model, weights)
         legs, cost = zoomed, cost - gain
         if gain < ZOOM_GAIN * cost:
             break  # converged: finer lattices gain less still
@@ -418,8 +419,6 @@ def optimise_3d(entry, previous, points, legs, options, polyhedra, margin, bound
     look-ahead's options ((twist, pieces), end state) for the leg to points[i] from state
     (frame, curvature before it), best first; `entry` is the start frame, `previous` the
     curvature before it (None at the entry)."""
-    from needle_planner.planner3d import bending_twist, plane_obstacles
-
     family = LegFamily(bounds, model, weights)
 
     def cost(chosen, before) -> float:
