@@ -116,56 +116,71 @@ def shortest_word(a: Pose2D, b: Pose2D, k: float):
     return [(turn[c], x / k) for c, x in zip(word, lengths, strict=True) if x > 1e-12]
 
 
-def ompl_plan(request: PlanRequest, planner_name: str, seconds: float, model):
-    """(ok, planning time s, pieces) of OMPL planning the request leg by leg."""
+def bounded(space, request: PlanRequest, dimensions: int):
+    """The space with position bounds: the entry and the waypoints' box grown by 60 mm."""
+    from ompl import base as ob
+
+    everything = [request.entry_position, *request.waypoints]
+    bounds = ob.RealVectorBounds(dimensions)
+    for i in range(dimensions):
+        bounds.setLow(i, min(p[i] for p in everything) - 0.06)
+        bounds.setHigh(i, max(p[i] for p in everything) + 0.06)
+    space.setBounds(bounds)
+    return space
+
+
+def solve_leg(space, valid, start, goals, planner_name: str, seconds: float):
+    """(planning time s, solution path or None) of one leg: from state `start` to any of the
+    states `goals`, motions checked every RESOLUTION, path length the objective."""
     from ompl import base as ob
     from ompl import geometric as og
 
-    space = ob.DubinsStateSpace(request.min_radius)
-    xs = [p[0] for p in (request.entry_position, *request.waypoints)]
-    ys = [p[1] for p in (request.entry_position, *request.waypoints)]
-    grow = 0.06
-    bounds = ob.RealVectorBounds(2)
-    bounds.setLow(0, min(xs) - grow)
-    bounds.setHigh(0, max(xs) + grow)
-    bounds.setLow(1, min(ys) - grow)
-    bounds.setHigh(1, max(ys) + grow)
-    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    setup.setStateValidityChecker(valid)
+    info = setup.getSpaceInformation()
+    info.setStateValidityCheckingResolution(RESOLUTION / space.getMaximumExtent())
+    setup.setStartState(start)
+    region = ob.GoalStates(info)
+    for goal in goals:
+        region.addState(goal)
+    region.setThreshold(1e-9)
+    setup.setGoal(region)
+    setup.setPlanner(getattr(og, planner_name)(info))
+    setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(info))
+    started = time.perf_counter()
+    setup.solve(seconds)
+    elapsed = time.perf_counter() - started
+    return elapsed, setup.getSolutionPath() if setup.haveExactSolutionPath() else None
+
+
+def ompl_plan(request: PlanRequest, planner_name: str, seconds: float):
+    """(ok, planning time s, pieces) of OMPL planning the request leg by leg."""
+    from ompl import base as ob
+
+    space = bounded(ob.DubinsStateSpace(request.min_radius), request, 2)
     hulls = [Obstacle(tuple((v[0], v[1]) for v in o)) for o in request.obstacles]
 
     def valid(state) -> bool:
         p = (state.getX(), state.getY())
         return all(point_distance(h, p) >= request.margin for h in hulls)
 
+    def state(x, y, yaw):
+        out = space.allocState()
+        out.setXY(x, y)
+        out.setYaw(yaw)
+        return out
+
     (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
     pose = Pose2D(x, y, math.atan2(dy, dx))
     pieces, total = [], 0.0
     for waypoint in request.waypoints:
-        setup = og.SimpleSetup(space)
-        setup.setStateValidityChecker(valid)
-        info = setup.getSpaceInformation()
-        extent = space.getMaximumExtent()
-        info.setStateValidityCheckingResolution(RESOLUTION / extent)
-        start = space.allocState()
-        start.setXY(pose.x, pose.y)
-        start.setYaw(pose.heading)
-        setup.setStartState(start)
-        goals = ob.GoalStates(info)
-        for i in range(GOAL_HEADINGS):
-            goal = space.allocState()
-            goal.setXY(waypoint[0], waypoint[1])
-            goal.setYaw(-math.pi + i * TAU / GOAL_HEADINGS)
-            goals.addState(goal)
-        goals.setThreshold(1e-9)
-        setup.setGoal(goals)
-        setup.setPlanner(getattr(og, planner_name)(info))
-        setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(info))
-        started = time.perf_counter()
-        setup.solve(seconds)
-        total += time.perf_counter() - started
-        if not setup.haveExactSolutionPath():
+        goals = [state(waypoint[0], waypoint[1], -math.pi + i * TAU / GOAL_HEADINGS)
+                 for i in range(GOAL_HEADINGS)]
+        elapsed, path = solve_leg(space, valid, state(pose.x, pose.y, pose.heading), goals,
+                                  planner_name, seconds)
+        total += elapsed
+        if path is None:
             return False, total, pieces
-        path = setup.getSolutionPath()
         states = [path.getState(i) for i in range(path.getStateCount())]
         poses = [Pose2D(s.getX(), s.getY(), s.getYaw()) for s in states]
         for a, b in zip(poses, poses[1:], strict=False):
@@ -179,15 +194,8 @@ def ompl_plan_3d(request: PlanRequest, planner_name: str, seconds: float):
     space (Dubins airplane: curvature bounded by 1/min_radius, pitch by VANA_PITCH), the goal
     each waypoint at any of GOAL_YAWS x GOAL_PITCHES directions."""
     from ompl import base as ob
-    from ompl import geometric as og
 
-    space = ob.VanaStateSpace(request.min_radius, VANA_PITCH)
-    everything = [request.entry_position, *request.waypoints]
-    bounds = ob.RealVectorBounds(3)
-    for i in range(3):
-        bounds.setLow(i, min(p[i] for p in everything) - 0.06)
-        bounds.setHigh(i, max(p[i] for p in everything) + 0.06)
-    space.setBounds(bounds)
+    space = bounded(ob.VanaStateSpace(request.min_radius, VANA_PITCH), request, 3)
     hulls = [polyhedron_hull(vertices) for vertices in request.obstacles]
 
     def valid(state) -> bool:
@@ -205,26 +213,13 @@ def ompl_plan_3d(request: PlanRequest, planner_name: str, seconds: float):
     pose = (request.entry_position, math.atan2(dy, dx), math.asin(dz / math.hypot(dx, dy, dz)))
     length, total = 0.0, 0.0
     for waypoint in request.waypoints:
-        setup = og.SimpleSetup(space)
-        setup.setStateValidityChecker(valid)
-        info = setup.getSpaceInformation()
-        info.setStateValidityCheckingResolution(RESOLUTION / space.getMaximumExtent())
-        setup.setStartState(state(*pose))
-        goals = ob.GoalStates(info)
-        for i in range(GOAL_YAWS):
-            for j in range(GOAL_PITCHES):
-                pitch = -VANA_PITCH + (j + 0.5) * 2.0 * VANA_PITCH / GOAL_PITCHES
-                goals.addState(state(waypoint, -math.pi + i * TAU / GOAL_YAWS, pitch))
-        goals.setThreshold(1e-9)
-        setup.setGoal(goals)
-        setup.setPlanner(getattr(og, planner_name)(info))
-        setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(info))
-        started = time.perf_counter()
-        setup.solve(seconds)
-        total += time.perf_counter() - started
-        if not setup.haveExactSolutionPath():
+        goals = [state(waypoint, -math.pi + i * TAU / GOAL_YAWS,
+                       -VANA_PITCH + (j + 0.5) * 2.0 * VANA_PITCH / GOAL_PITCHES)
+                 for i in range(GOAL_YAWS) for j in range(GOAL_PITCHES)]
+        elapsed, path = solve_leg(space, valid, state(*pose), goals, planner_name, seconds)
+        total += elapsed
+        if path is None:
             return False, total, length
-        path = setup.getSolutionPath()
         length += path.length()
         last = path.getState(path.getStateCount() - 1)
         pose = ((last[0], last[1], last[2]), last.getYaw(), last.getPitch())
@@ -289,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
                     good, elapsed, length = ompl_plan_3d(request, method, args.seconds)
                     runs.append((good, elapsed, (length, math.nan, math.nan)))
                 else:
-                    good, elapsed, pieces = ompl_plan(request, method, args.seconds, model)
+                    good, elapsed, pieces = ompl_plan(request, method, args.seconds)
                     runs.append((good, elapsed, metrics(pieces, model)))
             ok = [(t, m, i) for i, (good, t, m) in enumerate(runs) if good]
             row = {
