@@ -19,7 +19,25 @@ MODEL = load_calibration(default_calibration_path())
 
 
 def cost(plan) -> float:
-    return pieces_cost([(s.curvature, s.length) for s in plan.segments], MODEL, CostWeights())
+    """Work, curvature changes and twists (none in 2D) at the default weights."""
+    return (pieces_cost([(s.curvature, s.length) for s in plan.segments], MODEL, CostWeights())
+            + CostWeights().twist * plan.metrics.twists)
+
+
+def loops(plan) -> bool:
+    return any(abs(s.curvature * s.length) > math.pi for s in plan.segments)
+
+
+def assert_optimal_removes_the_loop(request, longest: float) -> None:
+    """The look-ahead's plan loops and is longer than `longest` (m); optimal mode's is
+    verified, cheaper, shorter than that and loop-free."""
+    greedy = plan_request(request, MODEL)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    assert greedy.ok and optimal.ok
+    assert loops(greedy) and not loops(optimal)
+    assert optimal.metrics.length < longest < greedy.metrics.length
+    assert cost(optimal) < cost(greedy)
+    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
 
 
 def chain(steps):
@@ -65,15 +83,8 @@ def test_optimal_removes_the_look_aheads_loop_on_a_smooth_chain():
         (0.015916, 0.00201), (0.02762, 0.006344), (0.035412, 0.01116), (0.041601, 0.016276),
         (0.048649, 0.02337), (0.062477, 0.036375), (0.077884, 0.04733), (0.085254, 0.052311),
         (0.09568, 0.06025), (0.102026, 0.066544)))
-    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03)
-    greedy = plan_request(request, MODEL)
-    optimal = plan_request(replace(request, mode="optimal"), MODEL)
-    assert greedy.ok and optimal.ok
-    assert any(abs(s.curvature * s.length) > math.pi for s in greedy.segments)
-    assert optimal.metrics.length < 0.2 < greedy.metrics.length
-    assert cost(optimal) < cost(greedy)
-    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
-    assert not any(abs(s.curvature * s.length) > math.pi for s in optimal.segments)
+    assert_optimal_removes_the_loop(
+        PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03), 0.2)
 
 
 @given(st.lists(st.tuples(st.floats(0.003, 0.006), st.floats(-0.3, 0.3)), min_size=2,
@@ -101,10 +112,6 @@ def test_the_global_search_alone_threads_waypoints_a_few_millimetres_apart(steps
     assert sum(leg.length for leg in legs) < 1.01 * sum(length for length, _ in steps)
 
 
-def cost_3d(plan) -> float:
-    return cost(plan) + CostWeights().twist * plan.metrics.twists
-
-
 @given(st.lists(st.tuples(st.floats(0.008, 0.025), st.floats(-0.8, 0.8),
                           st.floats(-math.pi, math.pi)), min_size=1, max_size=6),
        st.booleans())
@@ -130,7 +137,7 @@ def test_optimal_in_3d_is_verified_and_never_worse_than_the_look_ahead(steps, cu
         assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
     if greedy.ok:
         assert optimal.ok
-        assert cost_3d(optimal) <= cost_3d(greedy) * (1 + 1e-12)
+        assert cost(optimal) <= cost(greedy) * (1 + 1e-12)
 
 
 def test_optimal_in_3d_removes_a_loop_of_the_look_ahead():
@@ -140,12 +147,5 @@ def test_optimal_in_3d_removes_a_loop_of_the_look_ahead():
     points = ((0.01662, 0.00119, -0.00027), (0.02469, 0.00196, -0.00024),
               (0.0356, 0.00106, 0.00086), (0.05227, -0.00214, 0.00345),
               (0.06056, -0.0035, 0.00387))
-    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, dimensions=3)
-    greedy = plan_request(request, MODEL)
-    optimal = plan_request(replace(request, mode="optimal"), MODEL)
-    assert greedy.ok and optimal.ok
-    assert any(abs(s.curvature * s.length) > math.pi for s in greedy.segments)
-    assert optimal.metrics.length < 0.1 < greedy.metrics.length
-    assert cost_3d(optimal) < cost_3d(greedy)
-    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
-    assert not any(abs(s.curvature * s.length) > math.pi for s in optimal.segments)
+    assert_optimal_removes_the_loop(
+        PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, dimensions=3), 0.1)
