@@ -39,14 +39,7 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
             axis = figure.add_subplot(rows, columns, index + 1, projection="3d")
             _draw_3d(figure, axis, title, request, plan, limit)
             continue
-        lines, colours = [], []
-        for segment in plan.segments:
-            points = [p for p, _ in sample_segment(segment, SAMPLE_STEP)]
-            lines += [
-                [(a[0] * 1e3, a[1] * 1e3), (b[0] * 1e3, b[1] * 1e3)]
-                for a, b in zip(points, points[1:], strict=False)
-            ]
-            colours += [segment.curvature] * (len(points) - 1)
+        lines, colours = _curvature_lines(plan, 2)
         if lines:
             collection = LineCollection(lines, cmap="coolwarm", linewidths=2.5)
             collection.set_array(colours)
@@ -98,11 +91,7 @@ def _subtitle(plan: Plan) -> str:
 
 def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: float) -> None:
     """A 3D plan: segments coloured by curvature, twists marked, polyhedra as hull faces."""
-    lines, colours = [], []
-    for segment in plan.segments:
-        points = [tuple(c * 1e3 for c in p) for p, _ in sample_segment(segment, SAMPLE_STEP)]
-        lines += list(zip(points, points[1:], strict=False))
-        colours += [segment.curvature] * (len(points) - 1)
+    lines, colours = _curvature_lines(plan, 3)
     if lines:
         collection = Line3DCollection(lines, cmap="coolwarm", linewidths=2.5)
         collection.set_array(colours)
@@ -136,3 +125,15 @@ def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: 
     axis.set_ylabel("y (mm)")
     axis.set_zlabel("z (mm)")
     axis.legend(loc="best", fontsize=8)
+
+
+def _curvature_lines(plan, dimensions: int):
+    """The plan sampled every SAMPLE_STEP as line pieces in mm (x, y or x, y, z), and the
+    curvature of each piece's segment, for a line collection coloured by curvature."""
+    lines, colours = [], []
+    for segment in plan.segments:
+        points = [tuple(c * 1e3 for c in p[:dimensions])
+                  for p, _ in sample_segment(segment, SAMPLE_STEP)]
+        lines += list(zip(points, points[1:], strict=False))
+        colours += [segment.curvature] * (len(points) - 1)
+    return lines, colours
