@@ -163,12 +163,13 @@ def driver_args(*extra: str) -> list:
     return [BIN_DIR / "driver", "--ros-args", "--params-file", DRIVER_PARAMS, *extra]
 
 
-def start_nodes(processes, env, *driver_extra: str, planner: bool = True):
+def start_nodes(processes, env, *driver_extra: str, planner: bool = True,
+                planner_extra: tuple[str, ...] = ()):
     started = []
     if planner:
         started.append(processes.start(
-            [BIN_DIR / "planner", "--ros-args", "--params-file", PLANNER_PARAMS], env=env,
-            name="planner"))
+            [BIN_DIR / "planner", "--ros-args", "--params-file", PLANNER_PARAMS,
+             *planner_extra], env=env, name="planner"))
     started.append(processes.start(driver_args(*driver_extra), env=env, name="driver"))
     return started
 
@@ -193,6 +194,23 @@ def run_client(processes, env, tmp_path, steps, nodes) -> dict:
     for proc in nodes:
         assert proc.returncode is None, f"{proc.name} exited\n" + proc.describe()
     return report
+
+
+def mid_insertion_change(tmp_path, old: str, new: str, progress: float, *then) -> list:
+    """Client steps: the gentle scenario started, then at `progress` republished with waypoint
+    `old` (its YAML text) at `new`, then the steps `then`."""
+    text = GENTLE.read_text()
+    assert old in text, old
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(text.replace(old, new))
+    return [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": progress, "timeout": 15},
+        {"publish": str(moved)},
+        *then,
+    ]
 
 
 def stop_cleanly(proc) -> None:
@@ -289,26 +307,15 @@ def test_a_plan_is_executed_to_the_end(processes, ros_env, tmp_path):
 def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes, ros_env,
                                                                        tmp_path):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
-    moved = tmp_path / "moved.yaml"
-    moved.write_text(GENTLE.read_text().replace("[0.080, 0.009]", "[0.082, 0.011]"))
-    nodes = [
-        processes.start([BIN_DIR / "planner", "--ros-args", "--params-file", PLANNER_PARAMS,
-                         "-p", "replan_lead:=0.005"], env=env, name="planner"),
-        processes.start(driver_args("-p", f"insertion_speed:={TRACKING}"), env=env,
-                        name="driver"),
-    ]
-    report = run_client(processes, env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"call": "start"},
-        {"wait_progress": 0.3, "timeout": 15},
-        {"publish": str(moved)},
-        {"wait_state": "DONE", "timeout": 25},
-    ], nodes)
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}",
+                        planner_extra=("-p", "replan_lead:=0.005"))
+    report = run_client(processes, env, tmp_path, mid_insertion_change(
+        tmp_path, "[0.080, 0.009]", "[0.082, 0.011]", 0.3,
+        {"wait_state": "DONE", "timeout": 25}), nodes)
     for proc in nodes:
         stop_cleanly(proc)
 
-    (first, ok, continues, splice, _), (second, status, continued, splice_depth, length) = \
+    (first, ok, continues, _, _), (second, status, continued, splice_depth, length) = \
         report["plans"][-2:]
     assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
     final = report["statuses"][-1]
@@ -331,18 +338,10 @@ def test_a_changed_request_that_cannot_be_met_mid_insertion_pauses(processes, ro
     # The first waypoint moved after the needle passed it: no plan can continue the insertion,
     # and the executing plan no longer goes where the console asks. The driver holds.
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
-    moved = tmp_path / "moved.yaml"
-    moved.write_text(GENTLE.read_text().replace("[0.020, 0.003]", "[0.020, 0.005]"))
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}")
-    report = run_client(processes, env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"call": "start"},
-        {"wait_progress": 0.4, "timeout": 15},
-        {"publish": str(moved)},
-        {"wait_state": "PAUSED", "timeout": 10},
-        {"spin": 0.5},
-    ], nodes)
+    report = run_client(processes, env, tmp_path, mid_insertion_change(
+        tmp_path, "[0.020, 0.003]", "[0.020, 0.005]", 0.4,
+        {"wait_state": "PAUSED", "timeout": 10}, {"spin": 0.5}), nodes)
     for proc in nodes:
         stop_cleanly(proc)
     plan_id, status = report["plans"][-1][:2]
