@@ -1,13 +1,13 @@
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "needle_planner"
 
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["needle_planner", "needle_driver"],
+    packages=find_packages(include=["needle_planner*", "needle_driver*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -26,14 +26,14 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "planner = needle_planner.planner_node:main",
-            "needle-plan = needle_planner.cli:main",
-            "needle-console = needle_planner.console:main",
-            "needle-demo = needle_planner.demo:main",
-            "needle-calibrate = needle_planner.calibrate:main",
-            "needle-record = needle_planner.record:main",
-            "needle-replay = needle_planner.replay:main",
-            "driver = needle_driver.driver_node:main",
+            "planner = needle_planner.ros.planner_node:main",
+            "needle-plan = needle_planner.tools.plan:main",
+            "needle-console = needle_planner.tools.console:main",
+            "needle-demo = needle_planner.tools.demo:main",
+            "needle-calibrate = needle_planner.tools.calibrate:main",
+            "needle-record = needle_planner.tools.record:main",
+            "needle-replay = needle_planner.tools.replay:main",
+            "driver = needle_driver.ros.driver_node:main",
         ],
     },
 )

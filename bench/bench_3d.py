@@ -9,7 +9,7 @@ bundled calibration. Obstacles: N polyhedra, each the hull of 4-8 random points 
 2-5 mm a side, scattered in the waypoints' bounding box grown by 10 mm, each >= 3 mm from the
 entry and every waypoint, the first N of one list per scenario.
 
-Every scenario is planned in-process with needle_planner.planner.plan_request (which verifies
+Every scenario is planned in-process with search.planner.plan_request (which verifies
 the plan in 3D, clearance included, before it returns), once as a warm-up, then timed `repeats`
 times; its time is the median. Baseline measured in the same run: the same scenarios without
 obstacles; ratios are medians over that baseline's median.
@@ -33,12 +33,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 import bench_planner  # noqa: E402  (this script's directory is on sys.path)
 
-from needle_planner import planner3d  # noqa: E402
-from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
-from needle_planner.geometry import Frame, entry_frame  # noqa: E402
-from needle_planner.plan import PlanRequest  # noqa: E402
-from needle_planner.planner import curvature_bounds, plan_request  # noqa: E402
-from needle_planner.polyhedra import point_distance_3d, polyhedron_hull  # noqa: E402
+from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull  # noqa: E402
+from needle_planner.geometry.frames import Frame, entry_frame  # noqa: E402
+from needle_planner.model.config_files import default_calibration_path  # noqa: E402
+from needle_planner.model.force_model import load_calibration  # noqa: E402
+from needle_planner.model.plan import PlanRequest  # noqa: E402
+from needle_planner.search import spatial  # noqa: E402
+from needle_planner.search.planner import curvature_bounds, plan_request  # noqa: E402
 from needle_planner.verify import verify_plan  # noqa: E402
 
 COUNTS = (0, 5, 20, 50)
@@ -105,12 +106,12 @@ def print_coplanar(rng: random.Random, model, count: int) -> None:
     """Twists and work on coplanar runs: the planner against the seed's aim (each exit at the
     next waypoint's projection), which is the planner with plane_keeping_aim switched off."""
     requests = [coplanar_request(rng) for _ in range(count)]
-    keeping = planner3d.plane_keeping_aim
+    keeping = spatial.plane_keeping_aim
     results = {}
     for name, aim in (("planner", keeping), ("seed's aim", lambda *args: None)):
-        planner3d.plane_keeping_aim = aim
+        spatial.plane_keeping_aim = aim
         results[name] = [plan_request(r, model) for r in requests]
-    planner3d.plane_keeping_aim = keeping
+    spatial.plane_keeping_aim = keeping
     print(f"\nCoplanar runs: {count} scenarios, {COPLANAR_WAYPOINTS} waypoints on one planar arc "
           f"chain (|k| <= {COPLANAR_BEND:g}/min_radius, steps {COPLANAR_STEPS[0] * 1e3:g}-"
           f"{COPLANAR_STEPS[1] * 1e3:g} mm) tilted from the entry's plane, no obstacles.\n")

@@ -2,7 +2,7 @@
 
     source scripts/env.sh && python bench/bench_driver.py [--seconds 30] [--baseline-seconds 10]
 
-In-process, no ROS: needle_driver.executor.Driver and CommandLoop(record_periods=True) on a
+In-process, no ROS: needle_driver.driver.Driver and CommandLoop(record_periods=True) on a
 python-can virtual channel, needle_driver.bus.ActuatorSimulator playing the actuator on the same
 channel, and a third bus on that channel, read by a thread of its own, that timestamps every
 frame (time.perf_counter) as it sees it. The plan is the bundled both_ways scenario (8 segments,
@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 import can  # noqa: E402
 
 from needle_driver.bus import ActuatorSimulator, TappedBus  # noqa: E402
-from needle_driver.executor import (  # noqa: E402
+from needle_driver.driver import (  # noqa: E402
     ARMED,
     DONE,
     EXECUTING,
@@ -57,9 +57,10 @@ from needle_driver.executor import (  # noqa: E402
     DriverConfig,
 )
 from needle_driver.protocol import MODE_INSERT, Protocol  # noqa: E402
-from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
-from needle_planner.planner import plan_request  # noqa: E402
-from needle_planner.scenario import load_scenario  # noqa: E402
+from needle_planner.io.scenario import load_scenario  # noqa: E402
+from needle_planner.model.config_files import default_calibration_path  # noqa: E402
+from needle_planner.model.force_model import load_calibration  # noqa: E402
+from needle_planner.search.planner import plan_request  # noqa: E402
 
 SCENARIO = default_calibration_path().parent / "scenarios" / "both_ways.yaml"
 RATE_HZ = 1000.0

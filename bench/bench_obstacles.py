@@ -18,7 +18,7 @@ grows with N and the time growth reflects N alone. Two families, on the same way
   scatter  only obstacles scattered uniformly in the bounding box of the entry and the waypoints
            grown by 20 mm (the same draws as the chord family's scattered ones).
 
-Every scenario is planned in-process with needle_planner.planner.plan_request (which verifies its
+Every scenario is planned in-process with search.planner.plan_request (which verifies its
 plan before returning), once as a warm-up (the plan the figures use), then timed `repeats` times;
 its time is the median of the timed runs. A scenario whose warm-up takes longer than `--budget`
 / `repeats` gets fewer timed runs (at least one; none beyond the warm-up when the warm-up alone
@@ -48,17 +48,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 from bench_planner import percentile  # noqa: E402
 
-from needle_planner.avoidance import ObstacleField  # noqa: E402
-from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
-from needle_planner.geometry import Pose2D  # noqa: E402
-from needle_planner.obstacles import (  # noqa: E402
+from needle_planner.collision.checker import ObstacleField  # noqa: E402
+from needle_planner.collision.polygon import (  # noqa: E402
     Obstacle,
     convex_hull,
     point_distance,
     segment_distance,
 )
-from needle_planner.plan import PlanRequest  # noqa: E402
-from needle_planner.planner import curvature_bounds, plan_request  # noqa: E402
+from needle_planner.geometry.frames import Pose2D  # noqa: E402
+from needle_planner.model.config_files import default_calibration_path  # noqa: E402
+from needle_planner.model.force_model import load_calibration  # noqa: E402
+from needle_planner.model.plan import PlanRequest  # noqa: E402
+from needle_planner.search.planner import curvature_bounds, plan_request  # noqa: E402
 from needle_planner.verify import verify_plan  # noqa: E402
 
 COUNTS = (10, 20, 50, 100, 200)  # obstacle counts N
@@ -334,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
             results[family][n] = measure(requests, model, args, base_plans)
 
     print(
-        f"Planning time of needle_planner.planner.plan_request among N convex obstacles, "
+        f"Planning time of search.planner.plan_request among N convex obstacles, "
         f"in-process: {args.scenarios} scenarios per N, {WAYPOINTS} waypoints on a random arc "
         f"chain (|k| <= {SMOOTH_BEND:g}/min_radius, steps {STEP_RANGE[0] * 1e3:g}-"
         f"{STEP_RANGE[1] * 1e3:g} mm), 2D, min_radius {MIN_RADIUS} m, margin {MARGIN * 1e3:g} "

@@ -53,14 +53,15 @@ import bench_obstacles  # noqa: E402
 import bench_planner  # noqa: E402
 import numpy as np  # noqa: E402
 
-from needle_planner.cost import CostWeights, curvature_changes, work  # noqa: E402
-from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
-from needle_planner.geometry import TAU, Pose2D  # noqa: E402
-from needle_planner.obstacles import Obstacle, point_distance  # noqa: E402
-from needle_planner.optimal import WORDS, _dubins  # noqa: E402
-from needle_planner.plan import PlanRequest  # noqa: E402
-from needle_planner.planner import plan_request  # noqa: E402
-from needle_planner.polyhedra import point_distance_3d, polyhedron_hull  # noqa: E402
+from needle_planner.collision.polygon import Obstacle, point_distance  # noqa: E402
+from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull  # noqa: E402
+from needle_planner.geometry.frames import TAU, Pose2D  # noqa: E402
+from needle_planner.model.config_files import default_calibration_path  # noqa: E402
+from needle_planner.model.force_model import load_calibration  # noqa: E402
+from needle_planner.model.objective import CostWeights, curvature_changes, work  # noqa: E402
+from needle_planner.model.plan import PlanRequest  # noqa: E402
+from needle_planner.search.optimal import WORDS, _dubins  # noqa: E402
+from needle_planner.search.planner import plan_request  # noqa: E402
 
 SEED = 20261214
 MIN_RADIUS = bench_planner.MIN_RADIUS
@@ -299,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
             }
             table.append(row)
             print(f"  {family:9s} {method:9s} done", file=sys.stderr, flush=True)
-    print(f"Look-ahead and optimal (needle_planner.planner.plan_request) against OMPL's RRT* and "
+    print(f"Look-ahead and optimal (search.planner.plan_request) against OMPL's RRT* and "
           f"BIT* (Dubins state space in 2D, Vana in 3D, min_radius {MIN_RADIUS} m, "
           f"{args.seconds:g} s per leg, leg by leg, {GOAL_HEADINGS} goal headings in 2D, "
           f"{GOAL_YAWS * GOAL_PITCHES} directions in 3D), {args.scenarios} scenarios per family, "

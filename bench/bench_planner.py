@@ -16,7 +16,7 @@ Two families:
 A last table compares mode: optimal with the look-ahead on the same scenarios (one timed run of
 each): success, time, length, loops, cost, and how often optimal came out worse (it must not).
 
-Every scenario is planned in-process with needle_planner.planner.plan_request `repeats` times;
+Every scenario is planned in-process with search.planner.plan_request `repeats` times;
 a scenario's time is the median of its runs (time.perf_counter around the call), and the table
 gives statistics over the scenarios of a family.
 
@@ -41,11 +41,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 
-from needle_planner.cost import CostWeights, pieces_cost  # noqa: E402
-from needle_planner.force_model import default_calibration_path, load_calibration  # noqa: E402
-from needle_planner.geometry import Pose2D, sample_segment  # noqa: E402
-from needle_planner.plan import PlanRequest  # noqa: E402
-from needle_planner.planner import curvature_bounds, plan_request  # noqa: E402
+from needle_planner.geometry.frames import Pose2D, sample_segment  # noqa: E402
+from needle_planner.model.config_files import default_calibration_path  # noqa: E402
+from needle_planner.model.force_model import load_calibration  # noqa: E402
+from needle_planner.model.objective import CostWeights, pieces_cost  # noqa: E402
+from needle_planner.model.plan import PlanRequest  # noqa: E402
+from needle_planner.search.planner import curvature_bounds, plan_request  # noqa: E402
 from needle_planner.verify import verify_plan  # noqa: E402
 
 TARGET_S = 0.002  # median planning time target for a 10-waypoint 2D scenario
@@ -236,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     tables = {name: rows(result) for name, result in results.items()}
 
     print(
-        f"Planning time of needle_planner.planner.plan_request, in-process: {args.scenarios} "
+        f"Planning time of search.planner.plan_request, in-process: {args.scenarios} "
         f"scenarios per family, {WAYPOINTS} waypoints, 2D, no obstacles, min_radius "
         f"{MIN_RADIUS} m, bundled calibration, seed {args.seed}; per scenario the median of "
         f"{args.repeats} timed runs. Baselines on the same ok plans, in the same run: "

@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import cantools
 
-from needle_planner.force_model import default_calibration_path
+from needle_planner.model.config_files import default_dbc_path
 
 COMMAND = "NeedleCommand"
 STATUS = "ActuatorStatus"
@@ -29,9 +29,6 @@ ACTUATOR_IDLE, ACTUATOR_MOVING, ACTUATOR_HOLDING, ACTUATOR_STOPPED, ACTUATOR_FAU
 class ProtocolError(ValueError):
     """A frame that cannot be encoded or decoded; the message says which field and why."""
 
-
-def default_dbc_path() -> Path:
-    return default_calibration_path().parent / "needle_can.dbc"
 
 
 def crc8(data: bytes) -> int:

@@ -21,7 +21,9 @@ import functools
 import heapq
 import math
 
-from needle_planner.geometry import (
+from needle_planner.collision.polygon import Obstacle, convex_hull, piece_distance
+from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull
+from needle_planner.geometry.frames import (
     Matrix,
     Pose2D,
     entry_frame,
@@ -32,9 +34,7 @@ from needle_planner.geometry import (
     segment_end,
     segment_point,
 )
-from needle_planner.obstacles import Obstacle, convex_hull, piece_distance
-from needle_planner.plan import CurvatureBounds, PlanRequest, Segment
-from needle_planner.polyhedra import point_distance_3d, polyhedron_hull
+from needle_planner.model.plan import CurvatureBounds, PlanRequest, Segment
 
 POSITION_TOLERANCE = 1e-7  # m
 ANGLE_TOLERANCE = 1e-7  # rad

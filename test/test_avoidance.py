@@ -7,14 +7,15 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from needle_planner.avoidance import ObstacleField, VisibilityGraph, _route_cost
-from needle_planner.cost import CostWeights
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.geometry import sample_segment
-from needle_planner.obstacles import Obstacle, convex_hull, point_distance, segment_distance
-from needle_planner.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, PlanRequest
-from needle_planner.planner import curvature_bounds, plan_request
-from needle_planner.scenario import load_scenario
+from needle_planner.collision.checker import ObstacleField, VisibilityGraph, _route_cost
+from needle_planner.collision.polygon import Obstacle, convex_hull, point_distance, segment_distance
+from needle_planner.geometry.frames import sample_segment
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.objective import CostWeights
+from needle_planner.model.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, PlanRequest
+from needle_planner.search.planner import curvature_bounds, plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())

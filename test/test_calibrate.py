@@ -1,7 +1,7 @@
 """needle-calibrate: the quadratic fit and its uncertainties, refusals, bad CSV files, the CLI
 round trip into load_calibration, and the bundled calibration's reproducibility.
 
-The CLI runs as `python -m needle_planner.calibrate` with this checkout's source tree first on
+The CLI runs as `python -m needle_planner.tools.calibrate` with this checkout's source tree first on
 PYTHONPATH. Exit status: 0 written, 1 data or fit error, 2 usage error.
 """
 
@@ -16,15 +16,15 @@ import numpy as np
 import pytest
 from conftest import REPO_ROOT
 
-from needle_planner.calibrate import (
+from needle_planner.io.yaml_files import load_yaml
+from needle_planner.model.force_model import CalibrationError, load_calibration
+from needle_planner.tools.calibrate import (
     FitRefused,
     check_fit,
     fit_quadratic,
     read_samples,
     synthetic_samples,
 )
-from needle_planner.force_model import CalibrationError, load_calibration
-from needle_planner.yaml_loader import load_yaml
 
 BUNDLED_CSV = REPO_ROOT / "config" / "calibration_data_synthetic.csv"
 BUNDLED_YAML = REPO_ROOT / "config" / "calibration.yaml"
@@ -33,13 +33,13 @@ HEADER = "force_n,curvature_per_m\n"
 
 
 def calibrate(*args, cwd: Path = REPO_ROOT, timeout: float = 60.0):
-    """Run `python -m needle_planner.calibrate ARGS`; returns the CompletedProcess."""
+    """Run `python -m needle_planner.tools.calibrate ARGS`; returns the CompletedProcess."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
         [str(REPO_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     )
     return subprocess.run(
-        [sys.executable, "-m", "needle_planner.calibrate", *[str(a) for a in args]],
+        [sys.executable, "-m", "needle_planner.tools.calibrate", *[str(a) for a in args]],
         cwd=cwd, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
         timeout=timeout, check=False,
     )

@@ -1,6 +1,7 @@
 """needle-plan, the offline planning CLI, run as a subprocess through its installed entry point
-(install/needle_planner/lib/needle_planner/needle-plan; `python -m needle_planner.cli` when the
-install tree is missing). Exit status: 0 all planned, 1 any invalid or infeasible, 2 usage."""
+(install/needle_planner/lib/needle_planner/needle-plan; `python -m needle_planner.tools.plan`
+when the install tree is missing). Exit status: 0 all planned, 1 any invalid or infeasible,
+2 usage."""
 
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ def needle_plan(*args, cwd: Path = REPO_ROOT, timeout: float = 60.0):
     if installed.is_file() and os.access(installed, os.X_OK):
         command = [str(installed)]
     else:
-        command = [sys.executable, "-m", "needle_planner.cli"]
+        command = [sys.executable, "-m", "needle_planner.tools.plan"]
     return subprocess.run(
         command + [str(a) for a in args], cwd=cwd, env=overlay_env(SESSION_DOMAIN_ID),
         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout, check=False,

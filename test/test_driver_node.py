@@ -27,7 +27,8 @@ import cantools
 import pytest
 from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
 
-from needle_planner.force_model import default_calibration_path, load_calibration
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
 
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
 PLANNER_PARAMS = REPO_ROOT / "config" / "planner.yaml"
@@ -58,10 +59,10 @@ from needle_msgs.msg import DriverStatus, TendonCommand, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from std_srvs.srv import Trigger
 
-from needle_planner.plan import plan_to_dict
-from needle_planner.planner_node import LATCHED
-from needle_planner.ros_convert import plan_from_msg, waypoint_list_msg
-from needle_planner.scenario import load_scenario
+from needle_planner.model.plan import plan_to_dict
+from needle_planner.ros.planner_node import LATCHED
+from needle_planner.ros.convert import plan_from_msg, waypoint_list_msg
+from needle_planner.io.scenario import load_scenario
 
 STATES = {"IDLE": 0, "ARMED": 1, "EXECUTING": 2, "PAUSED": 3, "DONE": 4, "FAULT": 5}
 steps = json.load(open(sys.argv[1]))

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from needle_driver.bus import TappedBus
-from needle_driver.executor import (
+from needle_driver.driver import (
     ARMED,
     DONE,
     EXECUTING,
@@ -28,12 +28,13 @@ from needle_driver.executor import (
     PlanRefused,
     drive_profile,
 )
-from needle_driver.protocol import AliveCounter, Protocol, default_dbc_path
-from needle_planner.force_model import ForceModel, default_calibration_path, load_calibration
-from needle_planner.geometry import segment_end
-from needle_planner.plan import PlanRequest
-from needle_planner.planner import plan_continuation, plan_request
-from needle_planner.scenario import load_scenario
+from needle_driver.protocol import AliveCounter, Protocol
+from needle_planner.geometry.frames import segment_end
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path, default_dbc_path
+from needle_planner.model.force_model import ForceModel, load_calibration
+from needle_planner.model.plan import PlanRequest
+from needle_planner.search.planner import plan_continuation, plan_request
 
 MODEL = load_calibration(default_calibration_path())
 DBC = cantools.database.load_file(str(default_dbc_path()))
@@ -422,8 +423,8 @@ def tampered_plan(plan, index, value):
 def test_a_3d_plans_twists_are_commanded_turning_the_short_way():
     # Twists of +80 deg each: the absolute twist passes 180 deg and wraps to -160 deg; the
     # command must keep turning the same way, never swing back through 320 deg.
-    from needle_driver.executor import CommandStream, drive_profile
-    from needle_planner.plan import Metrics, Plan, Segment
+    from needle_driver.driver import CommandStream, drive_profile
+    from needle_planner.model.plan import Metrics, Plan, Segment
 
     step = math.radians(80.0)
     segments = tuple(Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), 10.0, 0.005, step)

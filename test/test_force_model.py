@@ -4,11 +4,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from needle_planner.force_model import (
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import (
     CalibrationError,
     CurvatureOutOfRange,
     ForceModel,
-    default_calibration_path,
     load_calibration,
 )
 

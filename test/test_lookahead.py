@@ -4,12 +4,13 @@ import math
 
 import pytest
 
-from needle_planner.cost import CostWeights, pieces_cost
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.geometry import Pose2D, wrap_angle
-from needle_planner.lookahead import choose_exit, end_path, reachable_headings
-from needle_planner.plan import CurvatureBounds
-from needle_planner.primitives import Leg, arc_line_to_point
+from needle_planner.geometry.frames import Pose2D, wrap_angle
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.objective import CostWeights, pieces_cost
+from needle_planner.model.plan import CurvatureBounds
+from needle_planner.primitives.closed_form import Leg, arc_line_to_point
+from needle_planner.search.lookahead import choose_exit, end_path, reachable_headings
 
 MODEL = load_calibration(default_calibration_path())
 WEIGHTS = CostWeights()

@@ -11,8 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from needle_planner.geometry import TAU, Pose2D
-from needle_planner.obstacles import (
+from needle_planner.collision.polygon import (
     Obstacle,
     convex_hull,
     offset_corners,
@@ -20,6 +19,7 @@ from needle_planner.obstacles import (
     point_distance,
     segment_distance,
 )
+from needle_planner.geometry.frames import TAU, Pose2D
 
 SAMPLES = 2000  # steps of the dense sampling of a piece
 EPS = 1e-12  # m

@@ -7,12 +7,13 @@ from dataclasses import replace
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from needle_planner.cost import CostWeights, pieces_cost
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.geometry import Frame, Pose2D, entry_frame
-from needle_planner.optimal import optimise
-from needle_planner.plan import PlanRequest
-from needle_planner.planner import curvature_bounds, plan_request
+from needle_planner.geometry.frames import Frame, Pose2D, entry_frame
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.objective import CostWeights, pieces_cost
+from needle_planner.model.plan import PlanRequest
+from needle_planner.search.optimal import optimise
+from needle_planner.search.planner import curvature_bounds, plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())

@@ -8,10 +8,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from needle_planner.force_model import ForceModel, default_calibration_path, load_calibration
-from needle_planner.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, InputError, PlanRequest
-from needle_planner.planner import curvature_bounds, plan_request
-from needle_planner.scenario import load_scenario, parse_scenario
+from needle_planner.io.scenario import load_scenario, parse_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import ForceModel, load_calibration
+from needle_planner.model.plan import (
+    STATUS_INFEASIBLE,
+    STATUS_INVALID_INPUT,
+    InputError,
+    PlanRequest,
+)
+from needle_planner.search.planner import curvature_bounds, plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())
@@ -143,7 +149,7 @@ def test_random_sequences_plan_and_verify(steps, min_radius, entry_heading):
 
 
 def test_calibration_file_key_errors(tmp_path: Path):
-    from needle_planner.force_model import CalibrationError
+    from needle_planner.model.force_model import CalibrationError
 
     path = tmp_path / "cal.yaml"
     path.write_text("a: 0.2\nb: 3.0\nc: 0.0\nforce_range: [0, 10]\nmax_force: 10\nsource: x\n"

@@ -7,9 +7,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from needle_planner import planner3d
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.geometry import (
+from needle_planner.collision.polyhedron import plane_section, point_distance_3d, polyhedron_hull
+from needle_planner.geometry.frames import (
     Frame,
     entry_frame,
     matmul,
@@ -18,10 +17,12 @@ from needle_planner.geometry import (
     sample_segment,
     segment_end,
 )
-from needle_planner.plan import STATUS_INVALID_INPUT, PlanRequest
-from needle_planner.planner import curvature_bounds, plan_request
-from needle_planner.polyhedra import plane_section, point_distance_3d, polyhedron_hull
-from needle_planner.scenario import load_scenario
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.plan import STATUS_INVALID_INPUT, PlanRequest
+from needle_planner.search import spatial as planner3d
+from needle_planner.search.planner import curvature_bounds, plan_request
 from needle_planner.verify import METRIC_TOLERANCE, verify_plan
 
 MODEL = load_calibration(default_calibration_path())
@@ -149,7 +150,7 @@ def test_keeping_the_margin_from_a_section_keeps_it_in_3d(centre, twist, point):
     if not section:
         assert point_distance_3d(hull, world) > margin
         return
-    from needle_planner.obstacles import Obstacle, point_distance
+    from needle_planner.collision.polygon import Obstacle, point_distance
 
     if point_distance(Obstacle(tuple(section)), point) >= margin:
         assert point_distance_3d(hull, world) >= margin * (1 - 1e-9)

@@ -3,7 +3,7 @@ process, a console stand-in (CLIENT below, run with the venv's python) in anothe
 a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
 
 The client publishes WaypointLists one at a time (latched QoS, as planner_node.LATCHED), pairs
-each Plan with its request by the echoed header stamp (as needle_planner.console does), and
+each Plan with its request by the echoed header stamp (as needle_planner.tools.console does), and
 prints one JSON line per plan, then one summary line of what it saw on diagnostics, plan_path
 and plan_markers.
 """
@@ -17,10 +17,11 @@ import sys
 import pytest
 from conftest import BIN_DIR, REPO_ROOT
 
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.plan import Metrics, Plan, Segment
-from needle_planner.planner import curvature_bounds
-from needle_planner.scenario import load_scenario
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.plan import Metrics, Plan, Segment
+from needle_planner.search.planner import curvature_bounds
 from needle_planner.verify import verify_plan
 
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
@@ -41,10 +42,10 @@ from needle_msgs.msg import Obstacle, ObstacleArray, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from visualization_msgs.msg import MarkerArray
 
-from needle_planner.plan import plan_to_dict
-from needle_planner.planner_node import LATCHED
-from needle_planner.ros_convert import plan_from_msg, point_msg, waypoint_list_msg
-from needle_planner.scenario import load_scenario
+from needle_planner.model.plan import plan_to_dict
+from needle_planner.ros.planner_node import LATCHED
+from needle_planner.ros.convert import plan_from_msg, point_msg, waypoint_list_msg
+from needle_planner.io.scenario import load_scenario
 
 
 def emit(obj):
@@ -109,7 +110,7 @@ for index, spec in enumerate(requests):
             return bool(answer)
     else:
         msg = build(spec)
-        # A stamp of its own per request (pairs the answer, as needle_planner.console does).
+        # A stamp of its own per request (pairs the answer, as needle_planner.tools.console does).
         msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + index, 12345
         waypoints_pub.publish(msg)
 

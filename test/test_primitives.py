@@ -6,9 +6,9 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from needle_planner.geometry import Pose2D, wrap_angle
-from needle_planner.plan import CurvatureBounds
-from needle_planner.primitives import (
+from needle_planner.geometry.frames import Pose2D, wrap_angle
+from needle_planner.model.plan import CurvatureBounds
+from needle_planner.primitives.closed_form import (
     Leg,
     NoSolution,
     arc_line_to_point,

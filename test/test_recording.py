@@ -20,19 +20,20 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from needle_planner import recording
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.planner import plan_request
-from needle_planner.record import KNOWN_TOPICS
-from needle_planner.recording import (
+from needle_planner.io import recording
+from needle_planner.io.recording import (
     Qos,
     RecordingError,
     RecordingWriter,
     message_definition,
     read_recording,
 )
-from needle_planner.ros_convert import obstacle_msgs, waypoint_list_msg
-from needle_planner.scenario import load_scenario
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.ros.convert import obstacle_msgs, waypoint_list_msg
+from needle_planner.search.planner import plan_request
+from needle_planner.tools.record import KNOWN_TOPICS
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIO = REPO_ROOT / "config" / "scenarios" / "obstacles.yaml"

@@ -7,11 +7,12 @@ import can
 import pytest
 
 from needle_driver.bus import ActuatorSimulator, BusError, TappedBus, open_bus
-from needle_driver.executor import DONE, EXECUTING, FAULT, CommandLoop, Driver, DriverConfig
+from needle_driver.driver import DONE, EXECUTING, FAULT, CommandLoop, Driver, DriverConfig
 from needle_driver.protocol import MODE_SAFE_STOP
-from needle_planner.force_model import default_calibration_path, load_calibration
-from needle_planner.planner import plan_request
-from needle_planner.scenario import load_scenario
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.search.planner import plan_request
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "gentle.yaml")

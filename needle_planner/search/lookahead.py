@@ -28,11 +28,11 @@ from dataclasses import dataclass
 
 from scipy.optimize import minimize_scalar
 
-from needle_planner.cost import CostWeights, pieces_cost
-from needle_planner.force_model import ForceModel
-from needle_planner.geometry import TAU, Pose2D
-from needle_planner.plan import CurvatureBounds
-from needle_planner.primitives import (
+from needle_planner.geometry.frames import TAU, Pose2D
+from needle_planner.model.force_model import ForceModel
+from needle_planner.model.objective import CostWeights, pieces_cost
+from needle_planner.model.plan import CurvatureBounds
+from needle_planner.primitives.closed_form import (
     EPS,
     Leg,
     NoSolution,

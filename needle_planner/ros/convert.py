@@ -10,8 +10,8 @@ from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from needle_msgs.msg import Segment as SegmentMsg
 
-from needle_planner.geometry import quaternion_to_matrix, rotate, yaw_quaternion
-from needle_planner.plan import (
+from needle_planner.geometry.frames import quaternion_to_matrix, rotate, yaw_quaternion
+from needle_planner.model.plan import (
     STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
     STATUS_OK,
@@ -22,7 +22,7 @@ from needle_planner.plan import (
     Segment,
     failed,
 )
-from needle_planner.planner import plan_continuation, plan_request
+from needle_planner.search.planner import plan_continuation, plan_request
 
 STATUS_TO_MSG = {
     STATUS_OK: PlanMsg.STATUS_OK,

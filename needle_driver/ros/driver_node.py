@@ -1,6 +1,6 @@
 """The driver node: plan in; tendon commands over CAN; status, diagnostics and services out.
 
-A wiring diagram only: the state machine and the command stream are needle_driver.executor,
+A wiring diagram only: the state machine and the command stream are needle_driver.driver,
 the bus and the simulated actuator needle_driver.bus.
 """
 
@@ -18,7 +18,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from needle_driver.bus import ActuatorSimulator, BusError, TappedBus, open_bus, open_can_log
-from needle_driver.executor import (
+from needle_driver.driver import (
     EXECUTING,
     FAULT,
     FAULT_SETUP,
@@ -29,11 +29,12 @@ from needle_driver.executor import (
     PlanRefused,
 )
 from needle_driver.protocol import Protocol, ProtocolError
-from needle_planner.force_model import CalibrationError, default_calibration_path, load_calibration
-from needle_planner.plan import InputError
-from needle_planner.planner_node import LATCHED
-from needle_planner.ros_convert import plan_from_msg, request_from_plan_msg
-from needle_planner.ros_spin import spin_until_stopped
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import CalibrationError, load_calibration
+from needle_planner.model.plan import InputError
+from needle_planner.ros.convert import plan_from_msg, request_from_plan_msg
+from needle_planner.ros.planner_node import LATCHED
+from needle_planner.ros.spin import spin_until_stopped
 
 FLOAT_PARAMETERS = {
     # name: (default, low, high, description)

@@ -1,6 +1,6 @@
 """The planner node: waypoints and obstacles in; plan, path, markers and diagnostics out.
 
-A wiring diagram only: the planning is needle_planner.planner.plan_request.
+A wiring diagram only: the planning is needle_planner.search.planner.plan_request.
 """
 
 from __future__ import annotations
@@ -21,14 +21,15 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from needle_planner.cost import CostWeights
-from needle_planner.force_model import CalibrationError, default_calibration_path, load_calibration
-from needle_planner.geometry import sample_segment
-from needle_planner.obstacles import convex_hull
-from needle_planner.plan import STATUS_INVALID_INPUT, Plan, failed
-from needle_planner.polyhedra import polyhedron_hull
-from needle_planner.ros_convert import plan_msg, plan_waypoint_list, point_msg, pose_msg
-from needle_planner.ros_spin import spin_until_stopped
+from needle_planner.collision.polygon import convex_hull
+from needle_planner.collision.polyhedron import polyhedron_hull
+from needle_planner.geometry.frames import sample_segment
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import CalibrationError, load_calibration
+from needle_planner.model.objective import CostWeights
+from needle_planner.model.plan import STATUS_INVALID_INPUT, Plan, failed
+from needle_planner.ros.convert import plan_msg, plan_waypoint_list, point_msg, pose_msg
+from needle_planner.ros.spin import spin_until_stopped
 
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL

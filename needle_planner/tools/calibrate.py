@@ -17,7 +17,7 @@ uncertainties are the square roots of the covariance diagonal, scaled by the res
 increasing over that range (dk/dF = 2 a F + b > 0 at both ends, hence everywhere in between) and
 gives a positive curvature at the top of the range.
 
-Output: the calibration YAML that needle_planner.force_model.load_calibration reads (a, b, c,
+Output: the calibration YAML that needle_planner.model.force_model.load_calibration reads (a, b, c,
 force_range, max_force, source, example, and `fit` with the uncertainties and residual
 statistics), under a comment block saying how it was produced. max_force is the top of the
 fitted range unless --max-force sets a lower one inside it. The file is written only when the
@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from needle_planner.force_model import CalibrationError, ForceModel, load_calibration
+from needle_planner.model.force_model import CalibrationError, ForceModel, load_calibration
 
 PROG = "needle-calibrate"
 FORCE_COLUMN = "force_n"
@@ -492,7 +492,7 @@ def write_synthetic_csv(path: str | Path) -> None:
         f"Gaussian noise, sigma {SYNTHETIC_SIGMA} 1/m;",
         f"# forces numpy.linspace({lo:g}, {hi:g}, {count}) N, noise "
         f"numpy.random.default_rng({SYNTHETIC_SEED}).normal(0, {SYNTHETIC_SIGMA}, {count});",
-        "# curvatures rounded to 1e-4 1/m. Regenerate with needle_planner.calibrate."
+        "# curvatures rounded to 1e-4 1/m. Regenerate with needle_planner.tools.calibrate."
         "write_synthetic_csv.",
         ",".join(COLUMNS),
     ]

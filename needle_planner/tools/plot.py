@@ -13,10 +13,10 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 
-from needle_planner.geometry import sample_segment  # noqa: E402
-from needle_planner.obstacles import Obstacle, convex_hull, offset_corners  # noqa: E402
-from needle_planner.plan import Plan, PlanRequest  # noqa: E402
-from needle_planner.polyhedra import polyhedron_hull  # noqa: E402
+from needle_planner.collision.polygon import Obstacle, convex_hull, offset_corners  # noqa: E402
+from needle_planner.collision.polyhedron import polyhedron_hull  # noqa: E402
+from needle_planner.geometry.frames import sample_segment  # noqa: E402
+from needle_planner.model.plan import Plan, PlanRequest  # noqa: E402
 
 SAMPLE_STEP = 0.0002  # m between drawn points
 

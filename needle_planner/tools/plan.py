@@ -17,8 +17,11 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from needle_planner.force_model import CalibrationError, default_calibration_path, load_calibration
-from needle_planner.plan import (
+from needle_planner.io.scenario import MODES, load_scenario
+from needle_planner.io.tables import plan_table
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import CalibrationError, load_calibration
+from needle_planner.model.plan import (
     STATUS_INVALID_INPUT,
     InputError,
     Plan,
@@ -26,9 +29,7 @@ from needle_planner.plan import (
     failed,
     plan_to_dict,
 )
-from needle_planner.planner import plan_request
-from needle_planner.report import plan_table
-from needle_planner.scenario import MODES, load_scenario
+from needle_planner.search.planner import plan_request
 
 
 def plan_scenario_file(
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot:
         drawable = [(p, r, plan) for p, r, plan in results if r is not None]
         if drawable:
-            from needle_planner.plot import plot_plans
+            from needle_planner.tools.plot import plot_plans
 
             plot_plans(drawable, args.plot)
             if not args.json:
@@ -100,10 +101,10 @@ def replan_recording(source: str, target: str, calibration: Path | None) -> int:
     from needle_msgs.msg import ObstacleArray, WaypointList
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from needle_planner.cost import CostWeights
-    from needle_planner.record import KNOWN_TOPICS, topic_qos
-    from needle_planner.recording import RecordingError, RecordingWriter, read_recording
-    from needle_planner.ros_convert import plan_msg, plan_waypoint_list
+    from needle_planner.io.recording import RecordingError, RecordingWriter, read_recording
+    from needle_planner.model.objective import CostWeights
+    from needle_planner.ros.convert import plan_msg, plan_waypoint_list
+    from needle_planner.tools.record import KNOWN_TOPICS, topic_qos
 
     try:
         model = load_calibration(calibration or default_calibration_path())

@@ -14,8 +14,8 @@ import functools
 import math
 from dataclasses import dataclass
 
-from needle_planner.geometry import TAU, Pose2D
-from needle_planner.plan import CurvatureBounds
+from needle_planner.geometry.frames import TAU, Pose2D
+from needle_planner.model.plan import CurvatureBounds
 
 # Relative tolerance of the closed-form constructions: far above the 1e-16 rounding of the
 # formulas, far below any length that matters (1e-12 of a 10 cm path is 0.1 pm).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from needle_planner.plan import Plan
+from needle_planner.model.plan import Plan
 
 
 def _heading_deg(orientation: tuple[float, float, float, float]) -> float:

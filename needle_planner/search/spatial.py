@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import math
 
-from needle_planner.avoidance import ObstacleField
-from needle_planner.geometry import Frame, Pose2D, cross, dot, matrix_to_quaternion, sub
-from needle_planner.obstacles import Obstacle
-from needle_planner.plan import Segment
-from needle_planner.polyhedra import Polyhedron, plane_section
+from needle_planner.collision.checker import ObstacleField
+from needle_planner.collision.polygon import Obstacle
+from needle_planner.collision.polyhedron import Polyhedron, plane_section
+from needle_planner.geometry.frames import Frame, Pose2D, cross, dot, matrix_to_quaternion, sub
+from needle_planner.model.plan import Segment
 
 # A waypoint whose bending plane is within this angle (rad) of the current one needs no twist:
 # over a 10 cm leg it is 0.1 nm out of plane, far below the plan's position tolerance.

@@ -19,11 +19,11 @@ from needle_msgs.msg import ObstacleArray, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from rclpy.node import Node
 
-from needle_planner.plan import InputError
-from needle_planner.planner_node import LATCHED
-from needle_planner.report import plan_table
-from needle_planner.ros_convert import obstacle_msgs, plan_from_msg, waypoint_list_msg
-from needle_planner.scenario import load_scenario
+from needle_planner.io.scenario import load_scenario
+from needle_planner.io.tables import plan_table
+from needle_planner.model.plan import InputError
+from needle_planner.ros.convert import obstacle_msgs, plan_from_msg, waypoint_list_msg
+from needle_planner.ros.planner_node import LATCHED
 
 WATCH_PERIOD = 0.25  # s between looks at the scenario file's modification time
 
@@ -106,7 +106,7 @@ def _request_plan(node: ConsoleNode, scenario, args) -> int:
     print(plan_table(plan, f"plan {node.answer.plan_id} from the planner: {plan.status}"),
           flush=True)
     if args.plot:
-        from needle_planner.plot import plot_plans
+        from needle_planner.tools.plot import plot_plans
 
         plot_plans([(args.scenario, scenario.request, plan)], args.plot)
         print(f"plot written to {args.plot}", flush=True)

@@ -20,8 +20,8 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from needle_planner.recording import Qos, RecordingWriter, summary_line
-from needle_planner.ros_spin import stop_on_signals
+from needle_planner.io.recording import Qos, RecordingWriter, summary_line
+from needle_planner.ros.spin import stop_on_signals
 
 # The suite's topics and their types and QoS (ARCHITECTURE.md), recorded by default.
 KNOWN_TOPICS = {

@@ -7,10 +7,10 @@ import re
 import time
 from dataclasses import replace
 
-from needle_planner.avoidance import ObstacleField, VisibilityGraph, keeps_margin
-from needle_planner.cost import CostWeights, curvature_changes, pieces_cost, work
-from needle_planner.force_model import ForceModel
-from needle_planner.geometry import (
+from needle_planner.collision.checker import ObstacleField, VisibilityGraph, keeps_margin
+from needle_planner.collision.polygon import Obstacle, convex_hull, point_distance
+from needle_planner.collision.polyhedron import Polyhedron, point_distance_3d, polyhedron_hull
+from needle_planner.geometry.frames import (
     TAU,
     Frame,
     Pose2D,
@@ -20,10 +20,9 @@ from needle_planner.geometry import (
     segment_end,
     yaw_quaternion,
 )
-from needle_planner.lookahead import choose_exit, cone_legs, end_path, window_cost
-from needle_planner.obstacles import Obstacle, convex_hull, point_distance
-from needle_planner.optimal import optimise, optimise_3d
-from needle_planner.plan import (
+from needle_planner.model.force_model import ForceModel
+from needle_planner.model.objective import CostWeights, curvature_changes, pieces_cost, work
+from needle_planner.model.plan import (
     STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
     STATUS_OK,
@@ -35,9 +34,10 @@ from needle_planner.plan import (
     Segment,
     failed,
 )
-from needle_planner.planner3d import bending_twist, leg_options_3d, segments_3d
-from needle_planner.polyhedra import Polyhedron, point_distance_3d, polyhedron_hull
-from needle_planner.primitives import MIN_PIECE, Leg, NoSolution
+from needle_planner.primitives.closed_form import MIN_PIECE, Leg, NoSolution
+from needle_planner.search.lookahead import choose_exit, cone_legs, end_path, window_cost
+from needle_planner.search.optimal import optimise, optimise_3d
+from needle_planner.search.spatial import bending_twist, leg_options_3d, segments_3d
 from needle_planner.verify import POSITION_TOLERANCE, passage_depths, plan_clearance, verify_plan
 
 # Two waypoints closer than this (m) are taken as the same point: 1 um is far below the

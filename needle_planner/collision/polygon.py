@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
-from needle_planner.geometry import TAU, Pose2D
+from needle_planner.geometry.frames import TAU, Pose2D
 
 Point = tuple[float, float]
 

@@ -16,9 +16,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from needle_planner.cost import CostWeights
-from needle_planner.geometry import Pose2D
-from needle_planner.obstacles import (
+from needle_planner.collision.polygon import (
     Obstacle,
     Point,
     offset_corners,
@@ -28,6 +26,8 @@ from needle_planner.obstacles import (
     segment_meets_hull,
     segments_closer_than,
 )
+from needle_planner.geometry.frames import Pose2D
+from needle_planner.model.objective import CostWeights
 
 # Corners sit this much further out than the margin (relative), so that straight edges between
 # them keep the margin despite rounding.

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from needle_planner.force_model import ForceModel
+from needle_planner.model.force_model import ForceModel
 
 
 @dataclass(frozen=True)

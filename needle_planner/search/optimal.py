@@ -30,10 +30,9 @@ import math
 
 import numpy as np
 
-from needle_planner.cost import pieces_cost
-from needle_planner.geometry import TAU, Pose2D
-from needle_planner.planner3d import bending_twist, plane_obstacles
-from needle_planner.primitives import (
+from needle_planner.geometry.frames import TAU, Pose2D
+from needle_planner.model.objective import pieces_cost
+from needle_planner.primitives.closed_form import (
     EPS,
     MAX_RADIUS_RATIO,
     MIN_PIECE,
@@ -42,6 +41,7 @@ from needle_planner.primitives import (
     tangent_join,
     tangent_join_solutions,
 )
+from needle_planner.search.spatial import bending_twist, plane_obstacles
 
 HEADINGS = 36  # uniform grid headings per waypoint (10 degrees apart), before zooming
 ZOOM_POINTS = 17  # lattice headings per waypoint in a zoom round (odd: the chosen one is kept)

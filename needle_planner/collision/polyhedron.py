@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from needle_planner.geometry import Frame, cross, dot, sub
-from needle_planner.obstacles import Point, convex_hull
+from needle_planner.collision.polygon import Point, convex_hull
+from needle_planner.geometry.frames import Frame, cross, dot, sub
 
 Vector3 = tuple[float, float, float]
 

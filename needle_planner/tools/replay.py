@@ -18,10 +18,10 @@ import time
 import rclpy
 from rclpy.node import Node
 
-from needle_planner.progress import ProgressBar
-from needle_planner.record import message_class, ros_qos, topic_qos
-from needle_planner.recording import RecordingError, read_recording
-from needle_planner.ros_spin import stop_on_signals
+from needle_planner.io.recording import RecordingError, read_recording
+from needle_planner.ros.spin import stop_on_signals
+from needle_planner.tools.progress import ProgressBar
+from needle_planner.tools.record import message_class, ros_qos, topic_qos
 
 HOLD = 1.0  # s the publishers stay up after the last message, for late latched subscribers
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from needle_planner.yaml_loader import load_yaml
+from needle_planner.io.yaml_files import load_yaml
 
 REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
 OPTIONAL_KEYS = ("example", "fit")
@@ -162,18 +162,3 @@ def load_calibration(path: str | Path) -> ForceModel:
         )
     except CalibrationError as error:
         raise CalibrationError(f"{path}: {error}") from None
-
-
-def default_calibration_path() -> Path:
-    """config/calibration.yaml of the source tree, else of the installed package's share dir."""
-    here = Path(__file__).resolve().parent
-    candidates = [here.parent / "config" / "calibration.yaml"]
-    # <prefix>/lib/python3.X/site-packages/needle_planner -> <prefix>/share/needle_planner
-    if len(here.parents) > 3:
-        candidates.append(
-            here.parents[3] / "share" / "needle_planner" / "config" / "calibration.yaml"
-        )
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    return candidates[0]

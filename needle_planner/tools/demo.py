@@ -22,11 +22,11 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from needle_planner.force_model import default_calibration_path
-from needle_planner.plan import InputError
-from needle_planner.progress import ProgressBar
-from needle_planner.recording import RecordingError, summary_line
-from needle_planner.scenario import load_scenario
+from needle_planner.io.recording import RecordingError, summary_line
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.plan import InputError
+from needle_planner.tools.progress import ProgressBar
 
 CONFIG = default_calibration_path().parent
 # needle_msgs/DriverStatus states and needle_msgs/TendonCommand modes (as in the .msg files).
@@ -125,7 +125,7 @@ class Operator:
         from rclpy.signals import SignalHandlerOptions
         from std_srvs.srv import Trigger
 
-        from needle_planner.planner_node import LATCHED
+        from needle_planner.ros.planner_node import LATCHED
 
         self.rclpy, self.Trigger = rclpy, Trigger
         # The demo handles SIGINT and SIGTERM itself, so its children are always stopped.
@@ -146,7 +146,7 @@ class Operator:
 
     def publish_waypoints(self, request) -> None:
         """Publish a request's waypoints as the console does."""
-        from needle_planner.ros_convert import waypoint_list_msg
+        from needle_planner.ros.convert import waypoint_list_msg
 
         msg = waypoint_list_msg(request)
         msg.header.frame_id = "world"
@@ -335,18 +335,18 @@ def main(argv: list[str] | None = None) -> int:
     try:
         children.start(
             "recorder",
-            _tool("needle-record", "needle_planner.record") + ["--output", str(recording)],
+            _tool("needle-record", "needle_planner.tools.record") + ["--output", str(recording)],
             env, can_log.parent / "demo_recorder.log",
         )
         children.start(
             "planner",
-            _tool("planner", "needle_planner.planner_node")
+            _tool("planner", "needle_planner.ros.planner_node")
             + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")],
             env, can_log.parent / "demo_planner.log",
         )
         children.start(
             "driver",
-            _tool("driver", "needle_driver.driver_node")
+            _tool("driver", "needle_driver.ros.driver_node")
             + ["--ros-args", "--params-file", str(CONFIG / "driver.yaml"),
                "-p", f"can_log:={can_log}", "-p", f"insertion_speed:={args.insertion_speed}"],
             env, can_log.parent / "demo_driver.log",
@@ -354,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         op = Operator()
         console = children.start(
             "console",
-            _tool("needle-console", "needle_planner.console")
+            _tool("needle-console", "needle_planner.tools.console")
             # --hold: the request stays published long enough for the recorder, whose DDS
             # discovery of the console can come seconds after the planner's.
             + [args.scenario, "--plot", args.plot, "--hold", "3"],
