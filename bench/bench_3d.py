@@ -35,11 +35,12 @@ import bench_planner  # noqa: E402  (this script's directory is on sys.path)
 
 from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull  # noqa: E402
 from needle_planner.geometry.frames import Frame, entry_frame  # noqa: E402
+from needle_planner.model.bounds import curvature_bounds  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
 from needle_planner.model.plan import PlanRequest  # noqa: E402
 from needle_planner.search import spatial  # noqa: E402
-from needle_planner.search.planner import curvature_bounds, plan_request  # noqa: E402
+from needle_planner.search.planner import plan_request  # noqa: E402
 from needle_planner.verify import verify_plan  # noqa: E402
 
 COUNTS = (0, 5, 20, 50)

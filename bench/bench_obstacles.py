@@ -48,18 +48,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 from bench_planner import percentile  # noqa: E402
 
-from needle_planner.collision.checker import ObstacleField  # noqa: E402
+from needle_planner.collision.checker import PlanarChecker  # noqa: E402
 from needle_planner.collision.polygon import (  # noqa: E402
-    Obstacle,
+    Polygon,
     convex_hull,
     point_distance,
     segment_distance,
 )
 from needle_planner.geometry.frames import Pose2D  # noqa: E402
+from needle_planner.model.bounds import curvature_bounds  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
 from needle_planner.model.plan import PlanRequest  # noqa: E402
-from needle_planner.search.planner import curvature_bounds, plan_request  # noqa: E402
+from needle_planner.search.planner import plan_request  # noqa: E402
 from needle_planner.verify import verify_plan  # noqa: E402
 
 COUNTS = (10, 20, 50, 100, 200)  # obstacle counts N
@@ -78,7 +79,7 @@ SEED = 20240612
 SCENARIOS_200 = 10  # scenarios at N = 200
 
 
-def random_obstacle(rng: random.Random, cx: float, cy: float) -> Obstacle:
+def random_obstacle(rng: random.Random, cx: float, cy: float) -> Polygon:
     """The hull of 3-6 random points in a box of 2-5 mm a side centred on (cx, cy)."""
     while True:
         width, height = rng.uniform(*BOX_RANGE), rng.uniform(*BOX_RANGE)
@@ -88,7 +89,7 @@ def random_obstacle(rng: random.Random, cx: float, cy: float) -> Obstacle:
         ]
         hull = convex_hull(points)
         if len(hull) >= 3:
-            return Obstacle(tuple(hull))
+            return Polygon(tuple(hull))
 
 
 def smooth_points(rng: random.Random) -> list[tuple[float, float]]:
@@ -101,16 +102,16 @@ def smooth_points(rng: random.Random) -> list[tuple[float, float]]:
     return points
 
 
-def scenario(rng: random.Random, count: int) -> tuple[list[tuple[float, float]], list[Obstacle],
+def scenario(rng: random.Random, count: int) -> tuple[list[tuple[float, float]], list[Polygon],
                                                          int]:
     """(waypoints, `count` obstacles: chord ones first, then scattered, chord obstacle count)."""
     points = smooth_points(rng)
     path = [(0.0, 0.0), *points]
 
-    def clear(obstacle: Obstacle) -> bool:
+    def clear(obstacle: Polygon) -> bool:
         return all(point_distance(obstacle, p) >= KEEP_OFF for p in path)
 
-    obstacles: list[Obstacle] = []
+    obstacles: list[Polygon] = []
     for a, b in zip(path, path[1:], strict=False):
         middle = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
         for _ in range(ATTEMPTS):
@@ -123,13 +124,13 @@ def scenario(rng: random.Random, count: int) -> tuple[list[tuple[float, float]],
     return points, obstacles[:count], chords
 
 
-def scattered(rng: random.Random, points, count: int) -> list[Obstacle]:
+def scattered(rng: random.Random, points, count: int) -> list[Polygon]:
     """`count` obstacles scattered in the bounding box of the entry and the waypoints grown by
     GROW, each >= KEEP_OFF from all of them."""
     path = [(0.0, 0.0), *points]
     xs, ys = [p[0] for p in path], [p[1] for p in path]
     box = (min(xs) - GROW, min(ys) - GROW, max(xs) + GROW, max(ys) + GROW)
-    found: list[Obstacle] = []
+    found: list[Polygon] = []
     while len(found) < count:
         obstacle = random_obstacle(rng, rng.uniform(box[0], box[2]), rng.uniform(box[1], box[3]))
         if all(point_distance(obstacle, p) >= KEEP_OFF for p in path):
@@ -164,9 +165,9 @@ def time_scenario(req: PlanRequest, model, repeats: int, budget: float):
     return plan, statistics.median(times), runs
 
 
-def field_of(req: PlanRequest) -> ObstacleField:
-    return ObstacleField(
-        [Obstacle(tuple((x, y) for x, y, _ in o)) for o in req.obstacles], req.margin
+def field_of(req: PlanRequest) -> PlanarChecker:
+    return PlanarChecker(
+        [Polygon(tuple((x, y) for x, y, _ in o)) for o in req.obstacles], req.margin
     )
 
 

@@ -53,14 +53,14 @@ import bench_obstacles  # noqa: E402
 import bench_planner  # noqa: E402
 import numpy as np  # noqa: E402
 
-from needle_planner.collision.polygon import Obstacle, point_distance  # noqa: E402
+from needle_planner.collision.polygon import Polygon, point_distance  # noqa: E402
 from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull  # noqa: E402
 from needle_planner.geometry.frames import TAU, Pose2D  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
-from needle_planner.model.objective import CostWeights, curvature_changes, work  # noqa: E402
+from needle_planner.model.objective import Objective, curvature_changes  # noqa: E402
 from needle_planner.model.plan import PlanRequest  # noqa: E402
-from needle_planner.search.optimal import WORDS, _dubins  # noqa: E402
+from needle_planner.primitives.dubins import WORDS, dubins_words  # noqa: E402
 from needle_planner.search.planner import plan_request  # noqa: E402
 
 SEED = 20261214
@@ -105,7 +105,7 @@ def shortest_word(a: Pose2D, b: Pose2D, k: float):
     """The pieces (curvature, length) of the shortest Dubins word from a to b at curvature k."""
     dx, dy = b.x - a.x, b.y - a.y
     theta = math.atan2(dy, dx)
-    words = _dubins((a.heading - theta) % TAU, (b.heading - theta) % TAU,
+    words = dubins_words((a.heading - theta) % TAU, (b.heading - theta) % TAU,
                     math.hypot(dx, dy) * k)
     best = None
     for word in WORDS:
@@ -159,7 +159,7 @@ def ompl_plan(request: PlanRequest, planner_name: str, seconds: float):
     from ompl import base as ob
 
     space = bounded(ob.DubinsStateSpace(request.min_radius), request, 2)
-    hulls = [Obstacle(tuple((v[0], v[1]) for v in o)) for o in request.obstacles]
+    hulls = [Polygon(tuple((v[0], v[1]) for v in o)) for o in request.obstacles]
 
     def valid(state) -> bool:
         p = (state.getX(), state.getY())
@@ -239,7 +239,7 @@ def dubins_tour_length(request: PlanRequest) -> float:
         ax, ay = points[i - 1]
         bx, by = points[i]
         theta = math.atan2(by - ay, bx - ax)
-        words = _dubins((a_headings[:, None] - theta) % TAU, (grid[None, :] - theta) % TAU,
+        words = dubins_words((a_headings[:, None] - theta) % TAU, (grid[None, :] - theta) % TAU,
                         math.hypot(bx - ax, by - ay) * k)
         lengths = np.nanmin(np.stack([t + p + q for t, p, q in words.values()]), axis=0) / k
         value = lengths[0] if value is None else np.min(value[:, None] + lengths, axis=0)
@@ -248,7 +248,7 @@ def dubins_tour_length(request: PlanRequest) -> float:
 
 def metrics(pieces, model) -> tuple[float, int, float]:
     return (sum(length for _, length in pieces), curvature_changes([k for k, _ in pieces]),
-            work(pieces, model, CostWeights().insertion_force))
+            Objective(model).work(pieces))
 
 
 def main(argv: list[str] | None = None) -> int:

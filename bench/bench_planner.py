@@ -41,12 +41,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's sources
 
-from needle_planner.geometry.frames import Pose2D, sample_segment  # noqa: E402
+from needle_planner.geometry.frames import Pose2D  # noqa: E402
+from needle_planner.geometry.segments import sample_segment  # noqa: E402
+from needle_planner.model.bounds import curvature_bounds  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
-from needle_planner.model.objective import CostWeights, pieces_cost  # noqa: E402
+from needle_planner.model.objective import Objective  # noqa: E402
 from needle_planner.model.plan import PlanRequest  # noqa: E402
-from needle_planner.search.planner import curvature_bounds, plan_request  # noqa: E402
+from needle_planner.search.planner import plan_request  # noqa: E402
 from needle_planner.verify import verify_plan  # noqa: E402
 
 TARGET_S = 0.002  # median planning time target for a 10-waypoint 2D scenario
@@ -187,11 +189,10 @@ def rows(result: dict) -> list[tuple[str, str]]:
 
 def print_modes(families: dict[str, list[PlanRequest]], model) -> None:
     """mode: optimal against the look-ahead on the same scenarios: one timed run of each."""
-    weights = CostWeights()
+    objective = Objective(model)
 
     def cost(plan) -> float:
-        return (pieces_cost([(s.curvature, s.length) for s in plan.segments], model, weights)
-                + weights.twist * plan.metrics.twists)
+        return objective.segments_cost(plan.segments)
 
     print("\nmode: optimal against mode: lookahead on the same scenarios (one run each; cost: "
           "work, curvature changes and twists at the default weights):\n")

@@ -36,9 +36,9 @@ from needle_driver.protocol import (
     Status,
 )
 from needle_driver.worker import Worker
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.force_model import CurvatureOutOfRange, ForceModel
 from needle_planner.model.plan import Plan, PlanRequest
-from needle_planner.search.planner import curvature_bounds
 from needle_planner.verify import POSITION_TOLERANCE, verify_plan
 
 IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = range(6)

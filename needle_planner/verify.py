@@ -21,7 +21,7 @@ import functools
 import heapq
 import math
 
-from needle_planner.collision.polygon import Obstacle, convex_hull, piece_distance
+from needle_planner.collision.polygon import Polygon, convex_hull, piece_distance
 from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull
 from needle_planner.geometry.frames import (
     Matrix,
@@ -31,10 +31,10 @@ from needle_planner.geometry.frames import (
     quaternion_to_matrix,
     rot_x,
     rotate,
-    segment_end,
-    segment_point,
 )
-from needle_planner.model.plan import CurvatureBounds, PlanRequest, Segment
+from needle_planner.geometry.segments import segment_end, segment_point
+from needle_planner.model.bounds import CurvatureBounds
+from needle_planner.model.plan import PlanRequest, Segment
 
 POSITION_TOLERANCE = 1e-7  # m
 ANGLE_TOLERANCE = 1e-7  # rad
@@ -209,7 +209,7 @@ def _shapes(obstacles, dimensions: int):
     polyhedra in 3D; kept for the few latest requests, since verifying a plan and measuring its
     clearance both need them."""
     if dimensions == 2:
-        hulls = [Obstacle(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
+        hulls = [Polygon(tuple(convex_hull(sorted({(v[0], v[1]) for v in vertices}))))
                  for vertices in obstacles]
         points = [[(*p, 0.0) for p in o.vertices] for o in hulls]
     else:

@@ -7,26 +7,28 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from needle_planner.collision.checker import ObstacleField, VisibilityGraph, _route_cost
-from needle_planner.collision.polygon import Obstacle, convex_hull, point_distance, segment_distance
-from needle_planner.geometry.frames import sample_segment
+from needle_planner.collision.checker import PlanarChecker
+from needle_planner.collision.polygon import Polygon, convex_hull, point_distance, segment_distance
+from needle_planner.geometry.segments import sample_segment
 from needle_planner.io.scenario import load_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
-from needle_planner.model.objective import CostWeights
+from needle_planner.model.objective import CostWeights, Objective
 from needle_planner.model.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, PlanRequest
-from needle_planner.search.planner import curvature_bounds, plan_request
+from needle_planner.search.planner import plan_request
+from needle_planner.search.roadmap import VisibilityGraph, _route_cost
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())
-WEIGHTS = CostWeights()
+OBJECTIVE = Objective(MODEL)
 OBSTACLES = load_scenario(default_calibration_path().parent / "scenarios" / "obstacles.yaml")
 
 box = st.tuples(st.floats(0.0, 0.04), st.floats(-0.01, 0.01))
 
 
 def square(cx, cy, half):
-    return Obstacle(tuple(convex_hull([(cx - half, cy - half), (cx + half, cy - half),
+    return Polygon(tuple(convex_hull([(cx - half, cy - half), (cx + half, cy - half),
                                        (cx + half, cy + half), (cx - half, cy + half)])))
 
 
@@ -36,7 +38,7 @@ def brute_force_costs(graph: VisibilityGraph) -> list[float]:
 
     def walk(path):
         if path[-1] == 1:
-            costs.append(_route_cost([nodes[i] for i in path], WEIGHTS))
+            costs.append(_route_cost([nodes[i] for i in path], OBJECTIVE))
             return
         for v in range(len(nodes)):
             if v not in path and graph.edge(path[-1], v):
@@ -49,13 +51,13 @@ def brute_force_costs(graph: VisibilityGraph) -> list[float]:
 @given(st.lists(st.tuples(box, st.floats(0.001, 0.004)), min_size=1, max_size=3))
 @settings(max_examples=40, deadline=None)
 def test_a_star_and_yen_match_brute_force_on_small_graphs(squares):
-    field = ObstacleField([square(x, y, h) for (x, y), h in squares], margin=0.0005)
+    field = PlanarChecker([square(x, y, h) for (x, y), h in squares], margin=0.0005)
     start, goal = (-0.01, 0.0), (0.05, 0.001)
     assume(field.free(start) and field.free(goal))
     graph = VisibilityGraph(field, start, goal)
     graph.nodes = graph.nodes[:7]  # start, goal and five corners: brute force stays small
     expected = brute_force_costs(graph)
-    found = [_route_cost(route, WEIGHTS) for route in graph.routes(WEIGHTS, 4)]
+    found = [_route_cost(route, OBJECTIVE) for route in graph.routes(OBJECTIVE, 4)]
     if not expected:
         assert found == []
         return
@@ -68,11 +70,11 @@ def test_a_star_and_yen_match_brute_force_on_small_graphs(squares):
 def test_tangent_edges_keep_the_shortest_route(squares):
     # The graph keeps only lines tangent to the offset polygons at their corners: the shortest
     # route by length is the same as over every visible pair of nodes.
-    field = ObstacleField([square(x, y, h) for (x, y), h in squares], margin=0.0005)
+    field = PlanarChecker([square(x, y, h) for (x, y), h in squares], margin=0.0005)
     start, goal = (-0.01, 0.0), (0.05, 0.001)
     assume(field.free(start) and field.free(goal))
     graph = VisibilityGraph(field, start, goal)
-    length_only = CostWeights(curvature_change=0.0)
+    length_only = Objective(MODEL, CostWeights(curvature_change=0.0))
     # Dijkstra over every visible pair, O(n^2), as plain as it gets.
     nodes = graph.nodes
     distance = [math.inf] * len(nodes)
@@ -84,7 +86,7 @@ def test_tangent_edges_keep_the_shortest_route(squares):
             if v not in done and field.visible(nodes[u], nodes[v]):
                 distance[v] = min(distance[v], distance[u] + math.dist(nodes[u], nodes[v]))
     found = [_route_cost(route, length_only) for route in graph.routes(length_only, 1)]
-    expected = [] if distance[1] == math.inf else [length_only.insertion_force * distance[1]]
+    expected = [] if distance[1] == math.inf else [length_only.line_cost(distance[1])]
     assert found == pytest.approx(expected, rel=1e-12)
 
 
@@ -105,7 +107,7 @@ def test_an_obstacle_beside_the_straight_start_is_passed_with_an_s_bend():
 def test_the_bundled_obstacle_scenario_has_chords_across_obstacles_and_rounds_them():
     request = OBSTACLES.request
     points = [request.entry_position[:2]] + [w[:2] for w in request.waypoints]
-    hulls = [Obstacle(tuple(convex_hull([v[:2] for v in o]))) for o in request.obstacles]
+    hulls = [Polygon(tuple(convex_hull([v[:2] for v in o]))) for o in request.obstacles]
     blocked = [
         any(segment_distance(h, a, b) < request.margin for h in hulls)
         for a, b in zip(points, points[1:], strict=False)
@@ -152,7 +154,7 @@ def test_every_planned_path_keeps_the_margin(steps, placements):
         assert plan.status == STATUS_INFEASIBLE and plan.reason.startswith("waypoints[")
         return
     assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
-    hulls = [Obstacle(tuple(convex_hull([v[:2] for v in o]))) for o in obstacles]
+    hulls = [Polygon(tuple(convex_hull([v[:2] for v in o]))) for o in obstacles]
     assert plan.metrics.min_clearance >= request.margin
     assert sampled_clearance(plan, hulls) >= request.margin * (1 - 1e-9)
 

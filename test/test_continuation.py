@@ -9,10 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from needle_planner.io.scenario import load_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import STATUS_INVALID_INPUT, PlanRequest
-from needle_planner.search.planner import curvature_bounds, plan_continuation, plan_request
+from needle_planner.search.planner import plan_continuation, plan_request
 from needle_planner.verify import passage_depths, verify_plan
 
 MODEL = load_calibration(default_calibration_path())

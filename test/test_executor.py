@@ -29,7 +29,7 @@ from needle_driver.driver import (
     drive_profile,
 )
 from needle_driver.protocol import AliveCounter, Protocol
-from needle_planner.geometry.frames import segment_end
+from needle_planner.geometry.segments import segment_end
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path, default_dbc_path
 from needle_planner.model.force_model import ForceModel, load_calibration

@@ -4,23 +4,29 @@ import math
 
 import pytest
 
+from needle_planner.collision.checker import PlanarChecker
 from needle_planner.geometry.frames import Pose2D, wrap_angle
+from needle_planner.model.bounds import CurvatureBounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
-from needle_planner.model.objective import CostWeights, pieces_cost
-from needle_planner.model.plan import CurvatureBounds
-from needle_planner.primitives.closed_form import Leg, arc_line_to_point
-from needle_planner.search.lookahead import choose_exit, end_path, reachable_headings
+from needle_planner.model.objective import CostWeights, Objective
+from needle_planner.primitives.closed_form import arc_line_to_point
+from needle_planner.primitives.families import ARC_THEN_LINE, reachable_headings
+from needle_planner.primitives.legs import Leg
+from needle_planner.search.context import PlanningContext
+from needle_planner.search.lookahead import choose_exit, end_path
 
 MODEL = load_calibration(default_calibration_path())
-WEIGHTS = CostWeights()
+OBJECTIVE = Objective(MODEL)
 BOUNDS = CurvatureBounds(MODEL.curvature_min, min(1 / 0.03, MODEL.curvature_max))
+CONTEXT = PlanningContext(BOUNDS, OBJECTIVE, PlanarChecker([], 0.0))
 START = Pose2D(0.0, 0.0, 0.0)
 POINT = (0.03, 0.01)  # ahead and to the left
 
 
 def cone_limits():
-    (arc_line, line_arc) = sorted(reachable_headings(START, POINT, BOUNDS), key=lambda i: i.family)
+    (arc_line, line_arc) = sorted(reachable_headings(START, POINT, BOUNDS),
+                                  key=lambda i: i.family.name)
     return arc_line, line_arc
 
 
@@ -35,7 +41,7 @@ def test_cone_runs_from_tightest_arc_line_through_single_arc_to_line_arc():
 
 
 def exit_heading(next_point):
-    choice = choose_exit(START, POINT, next_point, BOUNDS, MODEL, WEIGHTS)
+    choice = choose_exit(CONTEXT, START, POINT, next_point)
     return choice, choice.leg.end.heading
 
 
@@ -72,12 +78,12 @@ def test_a_reachable_heading_is_not_aimed_at_through_a_huge_arc():
     # a 12 m arc; the look-ahead must weigh that against the cone boundaries.
     heading = math.radians(163.1)
     start = Pose2D(0.0359, 0.0014, heading)
-    choice = choose_exit(start, (0.0452, -0.0014), (0.0578, 0.0020), BOUNDS, MODEL, WEIGHTS)
+    choice = choose_exit(CONTEXT, start, (0.0452, -0.0014), (0.0578, 0.0020))
     assert choice.leg.length < 0.3
 
 
 def test_point_inside_the_turning_circle_turns_away_and_back():
-    choice = choose_exit(START, (0.005, 0.008), (0.03, 0.01), BOUNDS, MODEL, WEIGHTS)
+    choice = choose_exit(CONTEXT, START, (0.005, 0.008), (0.03, 0.01))
     assert choice.kind == "turn_away_and_back"
     signs = [math.copysign(1, k) for k, _ in choice.leg.pieces]
     assert signs == [-1, 1]
@@ -85,22 +91,23 @@ def test_point_inside_the_turning_circle_turns_away_and_back():
 
 @pytest.mark.parametrize("point", [(0.04, 0.012), (0.03, -0.02), (0.02, 0.06), (-0.02, 0.07)])
 def test_end_path_minimiser_matches_a_brute_force_scan(point):
-    choice = end_path(START, point, BOUNDS, MODEL, WEIGHTS)
+    choice = end_path(CONTEXT, START, point)
     assert choice.kind == "end_path"
-    found = pieces_cost(list(choice.leg.pieces), MODEL, WEIGHTS)
-    (family,) = [i for i in reachable_headings(START, point, BOUNDS) if i.family == "arc_line"]
+    found = OBJECTIVE.pieces_cost(list(choice.leg.pieces))
+    (family,) = [i for i in reachable_headings(START, point, BOUNDS) if i.family is ARC_THEN_LINE]
     low, high = sorted((family.curvature_low, family.curvature_high))
     best = math.inf
     for i in range(20001):
         k = low + (high - low) * i / 20000
         leg = arc_line_to_point(START, point, k)
         assert isinstance(leg, Leg)
-        best = min(best, pieces_cost(list(leg.pieces), MODEL, WEIGHTS))
+        best = min(best, OBJECTIVE.pieces_cost(list(leg.pieces)))
     assert found <= best + 1e-9
     assert found == pytest.approx(best, rel=1e-6)
 
 
 def test_end_path_prefers_the_single_arc_when_changes_are_expensive():
-    expensive = CostWeights(curvature_change=10.0)
-    choice = end_path(START, (0.04, 0.012), BOUNDS, MODEL, expensive)
+    expensive = PlanningContext(BOUNDS, Objective(MODEL, CostWeights(curvature_change=10.0)),
+                                PlanarChecker([], 0.0))
+    choice = end_path(expensive, START, (0.04, 0.012))
     assert len(choice.leg.pieces) == 1  # the MP III arc: no curvature change

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from needle_planner.collision.polygon import (
-    Obstacle,
+    Polygon,
     convex_hull,
     offset_corners,
     piece_distance,
@@ -29,7 +29,7 @@ coordinate = st.floats(-0.01, 0.01, allow_nan=False, allow_infinity=False).map(
     lambda x: round(x, 9))
 points = st.tuples(coordinate, coordinate)
 point_lists = st.lists(points, min_size=1, max_size=7)
-obstacles = point_lists.map(lambda ps: Obstacle(tuple(convex_hull(ps))))
+obstacles = point_lists.map(lambda ps: Polygon(tuple(convex_hull(ps))))
 micrometres = st.integers(-10_000, 10_000).map(lambda i: i * 1e-6)
 grid_points = st.tuples(micrometres, micrometres)
 
@@ -41,7 +41,7 @@ def edge_point_obstacles(draw):
     a, b, c = draw(grid_points), draw(grid_points), draw(grid_points)
     t = draw(st.floats(0.0, 1.0))
     m = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
-    return Obstacle(tuple(convex_hull([a, b, c, m])))
+    return Polygon(tuple(convex_hull([a, b, c, m])))
 
 
 near = st.floats(-0.02, 0.02, allow_nan=False, allow_infinity=False)
@@ -50,19 +50,19 @@ arc_curvatures = st.builds(lambda sign, k: sign * k, st.sampled_from([-1.0, 1.0]
                            st.floats(5.0, 100.0))
 margins = st.floats(1e-4, 5e-3)
 
-SQUARE = Obstacle(((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)))
+SQUARE = Polygon(((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)))
 
 
 def cross(o, a, b) -> float:
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
-def square(cx: float, cy: float, half: float) -> Obstacle:
-    return Obstacle(((cx - half, cy - half), (cx + half, cy - half), (cx + half, cy + half),
+def square(cx: float, cy: float, half: float) -> Polygon:
+    return Polygon(((cx - half, cy - half), (cx + half, cy - half), (cx + half, cy + half),
                      (cx - half, cy + half)))
 
 
-def sampled(obstacle: Obstacle, start: Pose2D, curvature: float, length: float):
+def sampled(obstacle: Polygon, start: Pose2D, curvature: float, length: float):
     """(least distance of the samples, whether a sample lies inside) over SAMPLES steps."""
     best, inside = math.inf, False
     for i in range(SAMPLES + 1):
@@ -73,7 +73,7 @@ def sampled(obstacle: Obstacle, start: Pose2D, curvature: float, length: float):
     return best, inside
 
 
-def check_against_samples(obstacle: Obstacle, start: Pose2D, curvature: float, length: float):
+def check_against_samples(obstacle: Polygon, start: Pose2D, curvature: float, length: float):
     exact = piece_distance(obstacle, start, curvature, length)
     best, inside = sampled(obstacle, start, curvature, length)
     context = (obstacle, start, curvature, length, exact, best)
@@ -99,7 +99,7 @@ def test_hull_is_ccw_convex_subset_containing_every_point(pts):
             assert cross(hull[i - 1], hull[i], hull[(i + 1) % n]) > 0.0, hull
         area2 = sum(hull[i - 1][0] * hull[i][1] - hull[i][0] * hull[i - 1][1] for i in range(n))
         assert area2 > 0.0
-    obstacle = Obstacle(tuple(hull))
+    obstacle = Polygon(tuple(hull))
     for p in pts:
         assert obstacle.contains(p) or point_distance(obstacle, p) <= EPS, (hull, p)
 
@@ -146,9 +146,9 @@ def test_point_distance_to_the_unit_square():
 
 
 def test_point_distance_to_degenerate_obstacles():
-    dot = Obstacle(((0.001, 0.002),))
+    dot = Polygon(((0.001, 0.002),))
     assert point_distance(dot, (0.004, 0.006)) == pytest.approx(0.005, abs=EPS)
-    stick = Obstacle(((0.0, 0.0), (0.01, 0.0)))
+    stick = Polygon(((0.0, 0.0), (0.01, 0.0)))
     assert point_distance(stick, (0.005, 0.003)) == pytest.approx(0.003, abs=EPS)
     assert point_distance(stick, (0.013, -0.004)) == pytest.approx(0.005, abs=EPS)
 
@@ -222,7 +222,7 @@ QUARTER_CW = (Pose2D(0.0, 0.01, 0.0), -100.0, 0.01 * math.pi / 2)  # the same ar
 
 @pytest.mark.parametrize("arc", [QUARTER, QUARTER_CW])
 def test_quarter_circle_to_a_square_beyond_its_start(arc):
-    obstacle = Obstacle(((0.02, -0.005), (0.03, -0.005), (0.03, 0.005), (0.02, 0.005)))
+    obstacle = Polygon(((0.02, -0.005), (0.03, -0.005), (0.03, 0.005), (0.02, 0.005)))
     assert piece_distance(obstacle, *arc) == pytest.approx(0.01, abs=EPS)
 
 
@@ -263,7 +263,7 @@ def test_full_circle_around_a_square():
 
 def test_arc_tangent_to_an_edge_from_outside():
     # The circle of radius 10 mm around (0, 0) passes 1 mm short of the edge x = 11 mm.
-    obstacle = Obstacle(((0.011, -0.003), (0.015, -0.003), (0.015, 0.003), (0.011, 0.003)))
+    obstacle = Polygon(((0.011, -0.003), (0.015, -0.003), (0.015, 0.003), (0.011, 0.003)))
     start = Pose2D(0.0, -0.01, 0.0)  # heading +x at the bottom: through (10, 0) mm
     assert piece_distance(obstacle, start, 100.0, 0.01 * math.pi) == pytest.approx(0.001, abs=EPS)
     # Only the first eighth of a turn: the end (7.07, -7.07) mm is closest to the corner.
@@ -304,7 +304,7 @@ def test_segment_along_a_diagonal_through_the_square_has_distance_zero():
     # From (-5, -2) mm to (10, 4) mm through the rectangle's corners (0, 0) and (5, 2) mm: the
     # segment crosses the interior (its midpoint (2.5, 1) mm is inside) but meets no edge
     # strictly, so it must come out 0, not the rounding residue of a point-segment distance.
-    rectangle = Obstacle(((0.0, 0.0), (0.005, 0.0), (0.005, 0.002), (0.0, 0.002)))
+    rectangle = Polygon(((0.0, 0.0), (0.005, 0.0), (0.005, 0.002), (0.0, 0.002)))
     a, b = (-0.005, -0.002), (0.01, 0.004)
     assert rectangle.contains((0.0025, 0.001))
     assert segment_distance(rectangle, a, b) == 0.0
@@ -320,7 +320,7 @@ def test_segment_distance_is_symmetric(obstacle, a, b):
 # offset_corners
 
 
-def offset_samples(obstacle: Obstacle, margin: float, directions: int = 64):
+def offset_samples(obstacle: Polygon, margin: float, directions: int = 64):
     """Points at exactly `margin` from the hull: around each vertex, and off each edge on both
     sides (the inner side is inside the offset too)."""
     out = []
@@ -348,7 +348,7 @@ def test_offset_corners_keep_the_margin_and_enclose_the_offset(obstacle, margin)
         d = point_distance(obstacle, c)
         assert d >= margin - EPS, (obstacle, margin, c, d)
         assert d <= margin / math.cos(math.pi / 8) + EPS, (obstacle, margin, c, d)
-    enclosure = Obstacle(tuple(convex_hull(corners)))
+    enclosure = Polygon(tuple(convex_hull(corners)))
     for q in offset_samples(obstacle, margin):
         assert point_distance(enclosure, q) <= 1e-9, (obstacle, margin, q)
 
@@ -356,7 +356,7 @@ def test_offset_corners_keep_the_margin_and_enclose_the_offset(obstacle, margin)
 def test_offset_corners_of_a_point_and_a_square():
     margin = 0.001
     reach = margin / math.cos(math.pi / 8)
-    corners = offset_corners(Obstacle(((0.0, 0.0),)), margin)
+    corners = offset_corners(Polygon(((0.0, 0.0),)), margin)
     assert len(corners) == 8
     assert all(math.hypot(*c) == pytest.approx(reach, abs=EPS) for c in corners)
     # A square turns 90 degrees at each corner: two corners each, at the 22.5 degree tangents.
@@ -370,7 +370,7 @@ def test_offset_corners_at_a_vertex_on_a_straight_edge():
     # (16, 9) mm lies on the edge from (10, 0) to (30, 30) mm in decimal, but its binary value
     # lies a hair outside, so the hull keeps it as a vertex turning left by ~1e-16 rad. The
     # corners there must still keep the margin: none may lie inside the obstacle.
-    obstacle = Obstacle(tuple(convex_hull([(0.01, 0.0), (0.03, 0.0), (0.03, 0.03),
+    obstacle = Polygon(tuple(convex_hull([(0.01, 0.0), (0.03, 0.0), (0.03, 0.03),
                                            (0.016, 0.009)])))
     assert len(obstacle.vertices) == 4
     margin = 0.001

@@ -7,13 +7,16 @@ from dataclasses import replace
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from needle_planner.collision.checker import PlanarChecker
 from needle_planner.geometry.frames import Frame, Pose2D, entry_frame
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
-from needle_planner.model.objective import CostWeights, pieces_cost
+from needle_planner.model.objective import Objective
 from needle_planner.model.plan import PlanRequest
+from needle_planner.search.context import PlanningContext
 from needle_planner.search.optimal import optimise
-from needle_planner.search.planner import curvature_bounds, plan_request
+from needle_planner.search.planner import plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())
@@ -21,8 +24,7 @@ MODEL = load_calibration(default_calibration_path())
 
 def cost(plan) -> float:
     """Work, curvature changes and twists (none in 2D) at the default weights."""
-    return (pieces_cost([(s.curvature, s.length) for s in plan.segments], MODEL, CostWeights())
-            + CostWeights().twist * plan.metrics.twists)
+    return Objective(MODEL).segments_cost(plan.segments)
 
 
 def loops(plan) -> bool:
@@ -103,8 +105,8 @@ def test_the_global_search_alone_threads_waypoints_a_few_millimetres_apart(steps
     request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0),
                           tuple((x, y, 0.0) for x, y in points), 0.03)
     bounds = curvature_bounds(request, MODEL)
-    groups = optimise(Pose2D(0.0, 0.0, 0.0), points, None, lambda leg: True, bounds, MODEL,
-                      CostWeights())
+    context = PlanningContext(bounds, Objective(MODEL), PlanarChecker([], 0.0))
+    groups = optimise(context, Pose2D(0.0, 0.0, 0.0), points, None, lambda leg: True)
     assert groups is not None
     legs = [leg for group in groups for leg in group]
     for leg, point in zip(legs, points, strict=True):

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from needle_planner.io.scenario import load_scenario, parse_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import ForceModel, load_calibration
 from needle_planner.model.plan import (
@@ -17,7 +18,7 @@ from needle_planner.model.plan import (
     InputError,
     PlanRequest,
 )
-from needle_planner.search.planner import curvature_bounds, plan_request
+from needle_planner.search.planner import plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())

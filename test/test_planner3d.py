@@ -7,22 +7,16 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from needle_planner.collision.polyhedron import plane_section, point_distance_3d, polyhedron_hull
-from needle_planner.geometry.frames import (
-    Frame,
-    entry_frame,
-    matmul,
-    quaternion_to_matrix,
-    rot_x,
-    sample_segment,
-    segment_end,
-)
+from needle_planner.collision.polyhedron import point_distance_3d, polyhedron_hull
+from needle_planner.geometry.frames import Frame, entry_frame, matmul, quaternion_to_matrix, rot_x
+from needle_planner.geometry.segments import sample_segment, segment_end
 from needle_planner.io.scenario import load_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import STATUS_INVALID_INPUT, PlanRequest
-from needle_planner.search import spatial as planner3d
-from needle_planner.search.planner import curvature_bounds, plan_request
+from needle_planner.search import spatial
+from needle_planner.search.planner import plan_request
 from needle_planner.verify import METRIC_TOLERANCE, verify_plan
 
 MODEL = load_calibration(default_calibration_path())
@@ -144,15 +138,15 @@ def test_keeping_the_margin_from_a_section_keeps_it_in_3d(centre, twist, point):
     plane = Frame.of((0.0, 0.0, 0.0), entry_frame((1.0, 0.2, 0.3))).twisted(twist)
     hull = polyhedron_hull(cube(centre, 0.002))
     margin = 0.001
-    section = plane_section(hull, plane, margin)
+    section = hull.section(plane, margin)
     world = tuple(plane.position[i] + plane.rotation[i][0] * point[0]
                   + plane.rotation[i][1] * point[1] for i in range(3))
     if not section:
         assert point_distance_3d(hull, world) > margin
         return
-    from needle_planner.collision.polygon import Obstacle, point_distance
+    from needle_planner.collision.polygon import point_distance
 
-    if point_distance(Obstacle(tuple(section)), point) >= margin:
+    if point_distance(section, point) >= margin:
         assert point_distance_3d(hull, world) >= margin * (1 - 1e-9)
 
 
@@ -222,7 +216,7 @@ def test_coplanar_waypoints_off_the_entry_plane_are_flown_in_their_plane(monkeyp
     plan = plan_request(request, MODEL)
     assert plan.ok, plan.reason
     assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
-    monkeypatch.setattr(planner3d, "plane_keeping_aim", lambda *args: None)
+    monkeypatch.setattr(spatial, "plane_keeping_aim", lambda *args: None)
     seed = plan_request(request, MODEL)
     assert seed.ok
     assert plan.metrics.twists <= 2 < seed.metrics.twists

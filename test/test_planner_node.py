@@ -18,10 +18,10 @@ import pytest
 from conftest import BIN_DIR, REPO_ROOT
 
 from needle_planner.io.scenario import load_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import Metrics, Plan, Segment
-from needle_planner.search.planner import curvature_bounds
 from needle_planner.verify import verify_plan
 
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"

@@ -7,10 +7,8 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from needle_planner.geometry.frames import Pose2D, wrap_angle
-from needle_planner.model.plan import CurvatureBounds
+from needle_planner.model.bounds import CurvatureBounds
 from needle_planner.primitives.closed_form import (
-    Leg,
-    NoSolution,
     arc_line_to_point,
     arc_through_points,
     arc_to_point,
@@ -18,6 +16,7 @@ from needle_planner.primitives.closed_form import (
     tangent_join,
     turn_away_and_back,
 )
+from needle_planner.primitives.legs import Leg, NoSolution
 
 R_MIN = 0.03
 BOUNDS = CurvatureBounds(0.0, 1.0 / R_MIN)

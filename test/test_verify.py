@@ -7,9 +7,10 @@ import pytest
 
 from needle_planner.geometry.frames import yaw_quaternion
 from needle_planner.io.scenario import load_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
-from needle_planner.search.planner import curvature_bounds, plan_request
+from needle_planner.search.planner import plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())

@@ -1,24 +1,21 @@
-"""Routing around convex obstacles (seed II.G, done properly): visibility graph + A*.
+"""Collision checking: does a path keep the margin from every obstacle? Exact, no sampling.
 
-The graph's nodes are the corners of every obstacle's offset polygon (`offset_corners`, at least
-the margin away), the leg's start and its goal; an edge is a straight segment that keeps the
-margin from every obstacle, tested exactly. A* (Euclidean heuristic) finds the cheapest corner
-route for the seed's cost, length plus a penalty per corner (each is a curvature change or two);
-Yen's algorithm yields the next-best routes in order, so when the curved path through one route
-collides the planner tries the next instead of giving up. Edges are tested lazily and cached,
-and every step is polynomial in the number of obstacles (the seed's permutations are factorial).
+`PlanarChecker` holds the polygons of one plane (a 2D request's, or the sections of a 3D
+request's shapes by a leg's bending plane) and answers for pieces (lines and arcs), straight
+segments and points, pruning far obstacles with boxes and enclosing circles; it also gives the
+offset corners the roadmap routes through. `SpatialChecker` holds a 3D request's shapes and
+makes the planar checker of any bending plane.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from needle_planner.collision.polygon import (
-    Obstacle,
     Point,
+    Polygon,
     offset_corners,
     piece_distance,
     point_distance,
@@ -26,8 +23,8 @@ from needle_planner.collision.polygon import (
     segment_meets_hull,
     segments_closer_than,
 )
-from needle_planner.geometry.frames import Pose2D
-from needle_planner.model.objective import CostWeights
+from needle_planner.collision.shape import Shape
+from needle_planner.geometry.frames import WORLD_PLANE, Frame, Pose2D
 
 # Corners sit this much further out than the margin (relative), so that straight edges between
 # them keep the margin despite rounding.
@@ -44,14 +41,20 @@ def keeps_margin(distance: float, margin: float) -> bool:
 
 
 @dataclass
-class ObstacleField:
-    """The obstacles of a request with the required margin (m), and cached visibility."""
+class PlanarChecker:
+    """The polygons of one plane with the required margin (m), and cached visibility."""
 
-    obstacles: list[Obstacle]
+    obstacles: list[Polygon]
     margin: float
     _boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
     _visible: dict[tuple[Point, Point], bool] = field(default_factory=dict)
     _corners: dict[float, list[tuple[int, Point, Point, Point]]] = field(default_factory=dict)
+
+    @staticmethod
+    def in_world(shapes: list[Shape], margin: float) -> PlanarChecker:
+        """The checker of a 2D request: its shapes' sections by the world's xy plane (a
+        polygon's is itself)."""
+        return PlanarChecker([shape.section(WORLD_PLANE, margin) for shape in shapes], margin)
 
     def __post_init__(self) -> None:
         m = self.margin
@@ -60,7 +63,7 @@ class ObstacleField:
             for x0, y0, x1, y1 in (o.bounding_box() for o in self.obstacles)
         ]
 
-    def _near(self, x0: float, y0: float, x1: float, y1: float) -> Iterator[int]:
+    def near(self, x0: float, y0: float, x1: float, y1: float) -> Iterator[int]:
         for i, (bx0, by0, bx1, by1) in enumerate(self._boxes):
             if x0 <= bx1 and bx0 <= x1 and y0 <= by1 and by0 <= y1:
                 yield i
@@ -72,14 +75,14 @@ class ObstacleField:
             box = (min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1]))
             self._visible[key] = all(
                 segment_keeps_margin(self.obstacles[i], a, b, self.margin)
-                for i in self._near(*box)
+                for i in self.near(*box)
             )
         return self._visible[key]
 
     def free(self, p: Point) -> bool:
         return all(
             keeps_margin(point_distance(self.obstacles[i], p), self.margin)
-            for i in self._near(p[0], p[1], p[0], p[1])
+            for i in self.near(p[0], p[1], p[0], p[1])
         )
 
     def corners(self, extra: float) -> list[tuple[int, Point, Point, Point]]:
@@ -112,7 +115,7 @@ class ObstacleField:
             box = (min(pose.x, end.x) - grow, min(pose.y, end.y) - grow,
                    max(pose.x, end.x) + grow, max(pose.y, end.y) + grow)
             bound = _piece_bound(pose, end, curvature, length)
-            for i in self._near(*box):
+            for i in self.near(*box):
                 obstacle = self.obstacles[i]
                 if bound(*obstacle.enclosing_circle) > limit:
                     continue
@@ -145,7 +148,7 @@ def _piece_bound(start: Pose2D, end: Pose2D, curvature: float, length: float):
     return bound
 
 
-def segment_keeps_margin(obstacle: Obstacle, a: Point, b: Point, margin: float) -> bool:
+def segment_keeps_margin(obstacle: Polygon, a: Point, b: Point, margin: float) -> bool:
     """segment_distance(obstacle, a, b) keeps the margin, stopping at the first edge too close."""
     limit = max(margin, TOUCHING)
     centre, radius = obstacle.enclosing_circle
@@ -156,117 +159,34 @@ def segment_keeps_margin(obstacle: Obstacle, a: Point, b: Point, margin: float) 
     return not any(segments_closer_than(a, b, c, d, limit) for c, d in obstacle.edges)
 
 
-def _route_cost(points: list[Point], weights: CostWeights) -> float:
-    length = sum(math.dist(a, b) for a, b in zip(points, points[1:], strict=False))
-    return weights.insertion_force * length + 2.0 * weights.curvature_change * (len(points) - 2)
+@dataclass(frozen=True)
+class SpatialChecker:
+    """The shapes of a 3D request with the required margin (m)."""
 
+    shapes: tuple[Shape, ...]
+    margin: float
 
-class VisibilityGraph:
-    """Corner nodes of all obstacles around a leg from `start` to `goal`."""
+    def section(self, plane: Frame, shapes=None) -> PlanarChecker:
+        """The planar checker of a bending plane: the sections of the shapes (all of them, or
+        those given) that come within the margin of it, in its x-y coordinates."""
+        polygons = []
+        for shape in self.shapes if shapes is None else shapes:
+            centre, radius = shape.bounding_sphere
+            if abs(plane.to_local(centre)[2]) > radius + self.margin:
+                continue  # the whole shape is further from the plane than the margin
+            section = shape.section(plane, self.margin)
+            if section is not None:
+                polygons.append(section)
+        return PlanarChecker(polygons, self.margin)
 
-    def __init__(self, obstacle_field: ObstacleField, start: Point, goal: Point,
-                 extra: float = 0.0, reach: float = math.inf) -> None:
-        """Nodes: start, goal and the corners of the obstacles within `reach` (m) of the box
-        around start and goal (all obstacles by default)."""
-        self.field = obstacle_field
-        x0, y0 = min(start[0], goal[0]) - reach, min(start[1], goal[1]) - reach
-        x1, y1 = max(start[0], goal[0]) + reach, max(start[1], goal[1]) + reach
-        near = set(obstacle_field._near(x0, y0, x1, y1))
-        corners = [c for c in obstacle_field.corners(extra) if c[0] in near]
-        self.nodes: list[Point] = [start, goal] + [c for _, c, _, _ in corners]
-        self._neighbours: list[tuple[Point, Point] | None] = [None, None] + [
-            (before, after) for _, _, before, after in corners
-        ]
-        self._adjacent: dict[int, list[tuple[int, float]]] = {}
-
-    def _tangent(self, u: int, v: int) -> bool:
-        """The line u - v is tangent to the offset polygon at each end that is a corner (both of
-        its neighbours on one side): a shortest route bends only where it wraps an obstacle."""
-        a, b = self.nodes[u], self.nodes[v]
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        for around in (self._neighbours[u], self._neighbours[v]):
-            if around is not None:
-                (px, py), (qx, qy) = around
-                first = dx * (py - a[1]) - dy * (px - a[0])
-                if first * (dx * (qy - a[1]) - dy * (qx - a[0])) < 0.0:
-                    return False
-        return True
-
-    def _steps(self, u: int) -> list[tuple[int, float]]:
-        """(v, distance) of the tangent lines from u, computed once per node."""
-        if u not in self._adjacent:
-            a = self.nodes[u]
-            self._adjacent[u] = [
-                (v, math.dist(a, b))
-                for v, b in enumerate(self.nodes)
-                if v != u and self._tangent(u, v)
-            ]
-        return self._adjacent[u]
-
-    def edge(self, u: int, v: int) -> bool:
-        """True when the graph has the edge u - v: a tangent line (`_tangent`) whose segment
-        keeps the margin."""
-        return self._tangent(u, v) and self.field.visible(self.nodes[u], self.nodes[v])
-
-    def shortest(
-        self, weights: CostWeights, banned_edges: set[tuple[int, int]], banned_nodes: set[int],
-        source: int = 0, prefix_cost: float = 0.0,
-    ) -> list[int] | None:
-        """A* from `source` to node 1 (the goal) for the route cost; None when unreachable."""
-        nodes, goal = self.nodes, self.nodes[1]
-        corner_cost = 2.0 * weights.curvature_change
-        force = weights.insertion_force
-
-        def heuristic(i: int) -> float:
-            return force * math.dist(nodes[i], goal)
-
-        best = {source: prefix_cost}
-        parent: dict[int, int] = {}
-        queue = [(prefix_cost + heuristic(source), prefix_cost, source)]
-        while queue:
-            _, cost, u = heapq.heappop(queue)
-            if u == 1:
-                path = [u]
-                while path[-1] != source:
-                    path.append(parent[path[-1]])
-                return path[::-1]
-            if cost > best.get(u, math.inf):
-                continue
-            for v, distance in self._steps(u):
-                if v in banned_nodes or (u, v) in banned_edges or v == source:
-                    continue
-                total = cost + force * distance + (corner_cost if v != 1 else 0.0)
-                if total < best.get(v, math.inf) and self.field.visible(nodes[u], nodes[v]):
-                    best[v] = total
-                    parent[v] = u
-                    heapq.heappush(queue, (total + heuristic(v), total, v))
-        return None
-
-    def routes(self, weights: CostWeights, count: int) -> Iterator[list[Point]]:
-        """Up to `count` loopless corner routes from start to goal, cheapest first (Yen)."""
-        first = self.shortest(weights, set(), set())
-        if first is None:
-            return
-        found = [first]
-        candidates: list[tuple[float, list[int]]] = []
-        yield [self.nodes[i] for i in first]
-        while len(found) < count:
-            last = found[-1]
-            for j in range(len(last) - 1):
-                root = last[: j + 1]
-                banned_edges = {
-                    (p[j], p[j + 1]) for p in found if len(p) > j + 1 and p[: j + 1] == root
-                }
-                banned_nodes = set(root[:-1])
-                root_cost = _route_cost([self.nodes[i] for i in root], weights)
-                spur = self.shortest(weights, banned_edges, banned_nodes, root[-1], root_cost)
-                if spur is not None:
-                    path = root[:-1] + spur
-                    if path not in found and all(path != c for _, c in candidates):
-                        cost = _route_cost([self.nodes[i] for i in path], weights)
-                        heapq.heappush(candidates, (cost, path))
-            if not candidates:
-                return
-            _, path = heapq.heappop(candidates)
-            found.append(path)
-            yield [self.nodes[i] for i in path]
+    def near_leg(self, start, end, length: float) -> list[Shape]:
+        """The shapes that may come within the margin of a leg of `length` (m) from `start` to
+        `end` (positions): those meeting the ellipsoid with the leg's ends as foci that holds
+        every point of it, grown by the margin."""
+        near = []
+        for shape in self.shapes:
+            centre, radius = shape.bounding_sphere
+            if math.dist(centre, start) + math.dist(centre, end) \
+                    <= length + 2.0 * (radius + self.margin):
+                near.append(shape)
+        return near

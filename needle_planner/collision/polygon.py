@@ -1,9 +1,11 @@
-"""Convex obstacles in the plane: hulls, exact distances to lines and arcs, offset corners.
+"""Convex polygons: the planar search's obstacles (a 2D request's own, or a 3D obstacle's section
+by a bending plane). Hulls, exact distances to lines and arcs, offset corners for routing.
 
-An obstacle is the convex hull of its vertices. Clearance is the exact Euclidean distance
-between a path piece (line segment or circular arc) and the hull, no sampling: the margin
-inflates an obstacle to its true offset (the hull grown by a disk of radius margin, with
-rounded corners), and a piece keeps the margin exactly when its distance is >= margin.
+A polygon is the convex hull of its vertices. Clearance is the exact Euclidean distance between
+a path piece (line segment or circular arc) and the hull, no sampling: the margin inflates a
+polygon to its true offset (the hull grown by a disk of radius margin, with rounded corners), and
+a piece keeps the margin exactly when its distance is >= margin. A polygon is also a `Shape`
+(collision.shape) of a 2D request: it lies in the world's xy plane.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
-from needle_planner.geometry.frames import TAU, Pose2D
+from needle_planner.geometry.frames import TAU, WORLD_PLANE, Frame, Pose2D
 
 Point = tuple[float, float]
 
@@ -44,8 +46,8 @@ def convex_hull(points: list[Point]) -> list[Point]:
 
 
 @dataclass(frozen=True)
-class Obstacle:
-    """A convex obstacle: hull vertices counter-clockwise (m), 1 to n points."""
+class Polygon:
+    """A convex polygon: hull vertices counter-clockwise (m), 1 to n points."""
 
     vertices: tuple[Point, ...]
 
@@ -82,6 +84,31 @@ class Obstacle:
         ys = [p[1] for p in self.vertices]
         return min(xs), min(ys), max(xs), max(ys)
 
+    @staticmethod
+    def from_vertices(vertices) -> tuple[Polygon, int]:
+        """The hull of (x, y[, z]) vertices (z dropped: a 2D request's lie in z = 0), and how
+        many distinct vertices lie inside it rather than on it."""
+        points = sorted({(v[0], v[1]) for v in vertices})
+        hull = convex_hull(points)
+        return Polygon(tuple(hull)), len(points) - len(hull)
+
+    # --- the Shape protocol (collision.shape), for a polygon of a 2D request -----------------
+    def distance(self, point) -> float:
+        """Exact distance (m) from a point (x, y[, z = 0]) of the plane, 0 inside."""
+        return point_distance(self, (point[0], point[1]))
+
+    @cached_property
+    def bounding_sphere(self) -> tuple[tuple[float, float, float], float]:
+        (cx, cy), radius = self.enclosing_circle
+        return (cx, cy, 0.0), radius
+
+    def section(self, plane: Frame, margin: float) -> Polygon | None:
+        """In the world's own xy plane (a 2D request's), the polygon itself; in another plane
+        the conservative section of the flat polygon (slab_section)."""
+        if plane == WORLD_PLANE:
+            return self
+        return slab_section([(x, y, 0.0) for x, y in self.vertices], plane, margin)
+
 
 def point_segment_distance(p: Point, a: Point, b: Point) -> float:
     dx, dy = b[0] - a[0], b[1] - a[1]
@@ -115,14 +142,14 @@ def segments_closer_than(a: Point, b: Point, c: Point, d: Point, limit: float) -
             or point_segment_distance(c, a, b) < limit or point_segment_distance(d, a, b) < limit)
 
 
-def point_distance(obstacle: Obstacle, p: Point) -> float:
+def point_distance(obstacle: Polygon, p: Point) -> float:
     """Distance (m) from a point to the obstacle, 0 inside."""
     if obstacle.contains(p):
         return 0.0
     return min(point_segment_distance(p, a, b) for a, b in obstacle.edges)
 
 
-def segment_meets_hull(obstacle: Obstacle, a: Point, b: Point) -> bool:
+def segment_meets_hull(obstacle: Polygon, a: Point, b: Point) -> bool:
     """True when the segment a-b has a point inside or on the hull (Cyrus-Beck clipping
     against every edge's half-plane: robust where the segment runs through corners)."""
     low, high = 0.0, 1.0
@@ -143,7 +170,7 @@ def segment_meets_hull(obstacle: Obstacle, a: Point, b: Point) -> bool:
     return True
 
 
-def segment_distance(obstacle: Obstacle, a: Point, b: Point) -> float:
+def segment_distance(obstacle: Polygon, a: Point, b: Point) -> float:
     """Exact distance (m) between the segment a-b and the obstacle, 0 when they meet."""
     if len(obstacle.vertices) >= 3 and segment_meets_hull(obstacle, a, b):
         return 0.0
@@ -213,7 +240,7 @@ def _arc_segment_distance(circle: _Circle, a: Point, b: Point) -> float:
     return min(candidates)
 
 
-def piece_distance(obstacle: Obstacle, start: Pose2D, curvature: float, length: float) -> float:
+def piece_distance(obstacle: Polygon, start: Pose2D, curvature: float, length: float) -> float:
     """Exact distance (m) between a path piece (line or arc) and the obstacle, 0 when they meet."""
     end = start.advance(curvature, length)
     if curvature == 0.0:
@@ -224,7 +251,7 @@ def piece_distance(obstacle: Obstacle, start: Pose2D, curvature: float, length: 
     return min(_arc_segment_distance(circle, c, d) for c, d in obstacle.edges)
 
 
-def offset_corners(obstacle: Obstacle, margin: float) -> list[Point]:
+def offset_corners(obstacle: Polygon, margin: float) -> list[Point]:
     """Corners of a polygon that encloses the obstacle's margin offset, each at least `margin`
     from the obstacle: a corner turning by more than 45 degrees is circumscribed with several.
 
@@ -260,3 +287,26 @@ def offset_corners(obstacle: Obstacle, margin: float) -> list[Point]:
             angle = out_in + step * (j + 0.5)
             corners.append((p[0] + reach * math.cos(angle), p[1] + reach * math.sin(angle)))
     return corners
+
+
+def slab_section(vertices, plane: Frame, margin: float) -> Polygon | None:
+    """The convex polygon (in the plane's x-y coordinates, m) onto which every point of the
+    convex hull of the 3D `vertices` within `margin` of the plane projects; None when no point
+    is that close.
+
+    The part of the hull in the slab |z| <= margin is the hull of its vertices inside the slab
+    and of the points where the segments between vertices cross the slab's faces (every vertex
+    of the clipped solid is one of those), so its projection is their 2D hull. Keeping the
+    margin from this polygon in the plane keeps it from the solid in 3D (a point of the solid
+    within the margin of a point of the plane lies in the slab and projects within the margin
+    of it): the section is conservative, never optimistic.
+    """
+    local = [plane.to_local(v) for v in vertices]
+    points = [(x, y) for x, y, z in local if -margin <= z <= margin]
+    for i, (xa, ya, za) in enumerate(local):
+        for xb, yb, zb in local[i + 1:]:
+            for level in (-margin, margin):
+                if (za - level) * (zb - level) < 0.0:
+                    s = (level - za) / (zb - za)
+                    points.append((xa + s * (xb - xa), ya + s * (yb - ya)))
+    return Polygon(tuple(convex_hull(points))) if points else None

@@ -1,12 +1,11 @@
-"""Convex polyhedra in 3D: hulls, exact point distances, and sections by a bending plane.
+"""Convex polyhedra: a 3D request's obstacles (a `Shape`, collision.shape). Hulls, exact point
+distances, and sections by a bending plane.
 
 A 3D obstacle is the convex hull of its vertices (scipy's Qhull gives the triangle facets). Its
 distance to a point is exact: zero inside (every facet's half-space), else the least distance to
-a facet triangle, in closed form. A leg lies in one bending plane, where the 2D avoidance runs on
-`plane_section`: the polygon that every point of the polyhedron within the margin of the plane
-projects into. Keeping the margin from that polygon in the plane keeps it from the polyhedron in
-3D (a polyhedron point within the margin of a plane point lies in the slab and projects within
-the margin of it), so the section is conservative, never optimistic.
+a facet triangle, in closed form. A leg lies in one bending plane, where the planar search runs
+on the polyhedron's section (polygon.slab_section): the polygon that every point of the
+polyhedron within the margin of the plane projects into, conservative, never optimistic.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from needle_planner.collision.polygon import Point, convex_hull
+from needle_planner.collision.polygon import Polygon, slab_section
 from needle_planner.geometry.frames import Frame, cross, dot, sub
 
 Vector3 = tuple[float, float, float]
@@ -35,6 +34,19 @@ class Polyhedron:
 
     def contains(self, p: Vector3) -> bool:
         return all(a * p[0] + b * p[1] + c * p[2] + d <= 0.0 for a, b, c, d in self.planes)
+
+    # --- the Shape protocol -----------------------------------------------------------------
+    def distance(self, point: Vector3) -> float:
+        """Exact distance (m) from a point to the polyhedron, 0 inside."""
+        return point_distance_3d(self, point)
+
+    @property
+    def bounding_sphere(self) -> tuple[Vector3, float]:
+        return self.centre, self.radius
+
+    def section(self, plane: Frame, margin: float) -> Polygon | None:
+        """The conservative section by the plane, within `margin` of it (slab_section)."""
+        return slab_section(self.vertices, plane, margin)
 
 
 def polyhedron_hull(vertices) -> Polyhedron:
@@ -89,22 +101,3 @@ def point_distance_3d(polyhedron: Polyhedron, p: Vector3) -> float:
         return 0.0
     v = polyhedron.vertices
     return min(point_triangle_distance(p, v[i], v[j], v[k]) for i, j, k in polyhedron.triangles)
-
-
-def plane_section(polyhedron: Polyhedron, frame: Frame, margin: float) -> list[Point]:
-    """The convex polygon (in the frame's x-y coordinates, m) onto which every point of the
-    polyhedron within `margin` of the frame's x-y plane projects; empty when none is.
-
-    The part of the polyhedron in the slab |z| <= margin is the hull of its vertices inside the
-    slab and of the points where the segments between vertices cross the slab's faces (every
-    vertex of the clipped solid is one of those), so its projection is their 2D hull.
-    """
-    local = [frame.to_local(v) for v in polyhedron.vertices]
-    points = [(x, y) for x, y, z in local if -margin <= z <= margin]
-    for i, (xa, ya, za) in enumerate(local):
-        for xb, yb, zb in local[i + 1:]:
-            for level in (-margin, margin):
-                if (za - level) * (zb - level) < 0.0:
-                    t = (level - za) / (zb - za)
-                    points.append((xa + t * (xb - xa), ya + t * (yb - ya)))
-    return convex_hull(points) if points else []

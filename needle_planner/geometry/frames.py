@@ -1,6 +1,8 @@
-"""Poses, frames and constant-curvature segments (SI units: m, rad, 1/m).
+"""Poses and frames of the needle tip (SI units: m, rad, 1/m): planar poses, 3D frames,
+quaternions, rotation matrices and 3-vectors.
 
-A segment of curvature k and length L starting at pose (p0, R0) is, per ARCHITECTURE.md,
+A tip frame has x along the tangent, y toward the side positive curvature bends to, z = x × y
+(ARCHITECTURE.md). Advancing along a constant-curvature piece of curvature k and length L is
 
     p(s) = p0 + R0 · [sin(k s)/k, (1 - cos(k s))/k, 0],   R(s) = R0 · Rz(k s),   0 <= s <= L
 
@@ -102,39 +104,6 @@ def rotate(m: Matrix, v: tuple[float, float, float]) -> tuple[float, float, floa
     return tuple(m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] for i in range(3))
 
 
-def segment_point(segment, s: float) -> tuple[float, float, float]:
-    """Position (m) at arc length s (m) along a segment (plan.Segment), straight from the
-    formula of ARCHITECTURE.md; the verifier relies on it sharing nothing with Pose2D.advance."""
-    k = segment.curvature
-    local = (s, 0.0, 0.0) if k == 0.0 else (math.sin(k * s) / k, (1.0 - math.cos(k * s)) / k, 0.0)
-    offset = rotate(quaternion_to_matrix(segment.orientation), local)
-    return tuple(p + o for p, o in zip(segment.position, offset, strict=True))
-
-
-def segment_end(segment) -> tuple[tuple[float, float, float], Matrix]:
-    """Position (m) and rotation matrix at the end of the segment."""
-    rotation = matmul(
-        quaternion_to_matrix(segment.orientation), rot_z(segment.curvature * segment.length)
-    )
-    return segment_point(segment, segment.length), rotation
-
-
-def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float], tuple]]:
-    """(position m, orientation quaternion) at most `step` (m) apart along a segment, both ends
-    included."""
-    count = max(1, math.ceil(segment.length / step))
-    samples = []
-    for i in range(count + 1):
-        s = segment.length * i / count
-        samples.append(
-            (
-                segment_point(segment, s),
-                quaternion_multiply(segment.orientation, yaw_quaternion(segment.curvature * s)),
-            )
-        )
-    return samples
-
-
 def sub(a, b) -> tuple[float, float, float]:
     """a - b for 3-vectors."""
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
@@ -218,3 +187,7 @@ class Frame:
         """A world point (m) in this frame's coordinates."""
         rel = [p - q for p, q in zip(point, self.position, strict=True)]
         return tuple(sum(self.rotation[r][i] * rel[r] for r in range(3)) for i in range(3))
+
+
+# The world's own frame: a 2D request's plane.
+WORLD_PLANE = Frame((0.0, 0.0, 0.0), ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))

@@ -18,19 +18,6 @@ class InputError(ValueError):
 
 
 @dataclass(frozen=True)
-class CurvatureBounds:
-    """Curvatures an arc may have: arc_min <= |k| <= arc_max (1/m); k = 0 (a line) always."""
-
-    arc_min: float
-    arc_max: float
-
-    def allows(self, curvature: float) -> bool:
-        k = abs(curvature)
-        slack = 1e-12 * self.arc_max
-        return k == 0.0 or self.arc_min - slack <= k <= self.arc_max + slack
-
-
-@dataclass(frozen=True)
 class PlanRequest:
     """What to plan: entry pose, ordered waypoints, obstacles, needle bound (SI units).
 

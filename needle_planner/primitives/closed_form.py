@@ -3,83 +3,26 @@
 Every construction starts at a pose and returns either a `Leg` (consecutive constant-curvature
 pieces) or a `NoSolution` with the reason. Arcs turn toward +y of the pose for positive curvature.
 Internally each construction works in the pose's frame, mirrored so the target lies on the left
-(y >= 0); `_unmirror` maps the pieces back.
+(y >= 0); `legs.mirrored_leg` maps the pieces back.
 
 Names used in docstrings: k = curvature (1/m), r = 1/k radius (m), phi = heading change (rad).
 """
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass
 
-from needle_planner.geometry.frames import TAU, Pose2D
-from needle_planner.model.plan import CurvatureBounds
-
-# Relative tolerance of the closed-form constructions: far above the 1e-16 rounding of the
-# formulas, far below any length that matters (1e-12 of a 10 cm path is 0.1 pm).
-EPS = 1e-12
-MAX_RADIUS_RATIO = 1e6
-# Pieces shorter than this (m) are rounding left-overs (0.001 um): dropped, not planned.
-MIN_PIECE = 1e-9
-
-
-@dataclass(frozen=True)
-class Leg:
-    """Pieces (curvature 1/m, length m) that take the tip from `start` to `end`."""
-
-    start: Pose2D
-    pieces: tuple[tuple[float, float], ...]
-
-    @functools.cached_property
-    def end(self) -> Pose2D:
-        pose = self.start
-        for curvature, length in self.pieces:
-            pose = pose.advance(curvature, length)
-        return pose
-
-    @property
-    def length(self) -> float:
-        return sum(length for _, length in self.pieces)
-
-
-@dataclass(frozen=True)
-class NoSolution:
-    """Why a primitive has no solution."""
-
-    reason: str
-
-
-def _leg(start: Pose2D, side: int, pieces: list[tuple[float, float]]) -> Leg:
-    """A leg from mirrored pieces: drop empty pieces, restore the turning side."""
-    shortest = max(MIN_PIECE, EPS * max((length for _, length in pieces), default=0.0))
-    kept = tuple(
-        (side * curvature if curvature else 0.0, length)
-        for curvature, length in pieces
-        if length > shortest
-    )
-    return Leg(start, kept)
-
-
-def _mirrored_local(
-    pose: Pose2D, point: tuple[float, float], side: int | None = None
-) -> tuple[float, float, int]:
-    """The point in the pose's frame mirrored so that `side` is +y, and that side.
-
-    `side` is +1 (turn left) or -1 (turn right); by default the point's own side (left when the
-    point lies on the tangent line). With a forced side the mirrored y may be negative.
-    """
-    px, py = pose.to_local(point[0], point[1])
-    if side is None:
-        side = -1 if py < 0.0 else 1
-    return px, side * py, side
-
-
-def _turn_angle(phi: float) -> float:
-    """Heading change wrapped to [0, 2 pi); within EPS of 0 or 2 pi it is taken as 0."""
-    phi %= TAU
-    return 0.0 if phi < EPS or phi > TAU - EPS else phi
+from needle_planner.geometry.frames import Pose2D
+from needle_planner.model.bounds import CurvatureBounds
+from needle_planner.primitives.legs import (
+    EPS,
+    MAX_RADIUS_RATIO,
+    Leg,
+    NoSolution,
+    mirrored_leg,
+    mirrored_local,
+    turn_angle,
+)
 
 
 def chord_curvature(px: float, py: float) -> float:
@@ -95,13 +38,13 @@ def arc_to_point(
     The centre lies on the pose's normal and on the perpendicular bisector of the chord, so
     k = 2 sin(alpha) / d, length = d alpha / sin(alpha), alpha the chord's angle to the tangent.
     """
-    px, py, side = _mirrored_local(pose, point)
+    px, py, side = mirrored_local(pose, point)
     d = math.hypot(px, py)
     if d == 0.0:
         return NoSolution("the point is at the pose")
     if py <= EPS * d:
         if px > 0.0:
-            return _leg(pose, side, [(0.0, px)])
+            return mirrored_leg(pose, side, [(0.0, px)])
         return NoSolution("the point lies straight behind the pose")
     k = chord_curvature(px, py)
     if px < 0.0 and k * d * MAX_RADIUS_RATIO < 1.0:
@@ -109,7 +52,7 @@ def arc_to_point(
     if not bounds.allows(k):
         return NoSolution(f"the single arc needs |curvature| {k:.6g} 1/m, outside the bounds")
     alpha = math.atan2(py, px)
-    return _leg(pose, side, [(k, 2.0 * alpha / k)])
+    return mirrored_leg(pose, side, [(k, 2.0 * alpha / k)])
 
 
 def arc_line_turn(px: float, py: float, k: float) -> tuple[float, float] | None:
@@ -125,7 +68,7 @@ def arc_line_turn(px: float, py: float, k: float) -> tuple[float, float] | None:
     if excess < -EPS * (px * px + py * py):
         return None
     line = math.sqrt(max(excess, 0.0))
-    return _turn_angle(math.atan2(px, r - py) - math.atan2(line, r)), line
+    return turn_angle(math.atan2(px, r - py) - math.atan2(line, r)), line
 
 
 def arc_line_to_point(
@@ -137,29 +80,30 @@ def arc_line_to_point(
     is sqrt(d^2 - r^2) long. With the largest allowed curvature this is the modified MP II.
     `side` forces the turning direction (+1 left, -1 right); by default the point's side.
     """
-    px, py, side = _mirrored_local(pose, point, side)
+    px, py, side = mirrored_local(pose, point, side)
     if math.hypot(px, py) == 0.0:
         return NoSolution("the point is at the pose")
     k = abs(curvature)
     if k == 0.0:
         if abs(py) <= EPS * px and px > 0.0:
-            return _leg(pose, side, [(0.0, px)])
+            return mirrored_leg(pose, side, [(0.0, px)])
         return NoSolution("a straight line does not reach the point")
     solved = arc_line_turn(px, py, k)
     if solved is None:
         return NoSolution(f"the point lies inside the turning circle of radius {1 / k:.6g} m")
     phi, line = solved
-    return _leg(pose, side, [(k, phi / k), (0.0, line)])
+    return mirrored_leg(pose, side, [(k, phi / k), (0.0, line)])
 
 
 def line_arc_to_point(
-    pose: Pose2D, point: tuple[float, float], curvature: float
+    pose: Pose2D, point: tuple[float, float], curvature: float, side: int | None = None
 ) -> Leg | NoSolution:
     """A line then an arc of the given |curvature| (1/m) that ends at the point, turning < pi.
 
-    The arc turns by phi with 1 - cos(phi) = k y, the line is x - y cot(phi / 2) long.
+    The arc turns by phi with 1 - cos(phi) = k y, the line is x - y cot(phi / 2) long. `side`
+    forces the turning direction (+1 left, -1 right); by default the point's side.
     """
-    px, py, side = _mirrored_local(pose, point)
+    px, py, side = mirrored_local(pose, point, side)
     k = abs(curvature)
     # A point on the tangent line (to within EPS of its distance, as for the other primitives)
     # is reached by the line alone: no arc after it.
@@ -171,7 +115,7 @@ def line_arc_to_point(
     line = px - py / math.tan(phi / 2.0)
     if line < -EPS * math.hypot(px, py):
         return NoSolution("the arc would have to start behind the pose")
-    return _leg(pose, side, [(0.0, max(line, 0.0)), (k, phi / k)])
+    return mirrored_leg(pose, side, [(0.0, max(line, 0.0)), (k, phi / k)])
 
 
 def tangent_join(
@@ -189,14 +133,14 @@ def tangent_join(
     1/r within the bounds; at most one of the two orders has one. `side` forces the turning
     direction (+1 left, -1 right); by default the point's side.
     """
-    px, py, side = _mirrored_local(pose, point, side)
+    px, py, side = mirrored_local(pose, point, side)
     scale = math.hypot(px, py)
     if scale == 0.0:
         return NoSolution("the point is at the pose")
-    phi = _turn_angle(side * (heading - pose.heading))
+    phi = turn_angle(side * (heading - pose.heading))
     if phi == 0.0:
         if abs(py) <= EPS * scale and px > 0.0:
-            return _leg(pose, side, [(0.0, px)])
+            return mirrored_leg(pose, side, [(0.0, px)])
         return NoSolution("a heading parallel to the pose needs the point straight ahead")
     # Radii beyond MAX_RADIUS_RATIO times the distance are loops of no use whose rounding
     # (1e-16 of the radius) would show at the point.
@@ -204,9 +148,9 @@ def tangent_join(
     r1, line1, r2, line2 = tangent_join_solutions(
         px, py, math.sin(phi), math.cos(phi), 2.0 * math.sin(phi / 2.0) ** 2)
     if 0.0 < r1 < largest and line1 >= -EPS * scale and bounds.allows(1.0 / r1):
-        return _leg(pose, side, [(1.0 / r1, phi * r1), (0.0, max(line1, 0.0))])
+        return mirrored_leg(pose, side, [(1.0 / r1, phi * r1), (0.0, max(line1, 0.0))])
     if 0.0 < r2 < largest and line2 >= -EPS * scale and bounds.allows(1.0 / r2):
-        return _leg(pose, side, [(0.0, max(line2, 0.0)), (1.0 / r2, phi * r2)])
+        return mirrored_leg(pose, side, [(0.0, max(line2, 0.0)), (1.0 / r2, phi * r2)])
     return NoSolution("no arc within the curvature bounds joins the two tangents")
 
 
@@ -231,7 +175,7 @@ def turn_away_and_back(
     without a loop. The second circle's centre is r from the point and 2r from the first
     circle's centre (a circle-circle intersection); the shorter of the two is returned.
     """
-    px, py, side = _mirrored_local(pose, point)
+    px, py, side = mirrored_local(pose, point)
     k = abs(curvature)
     if k == 0.0:
         return NoSolution("two arcs need a non-zero curvature")
@@ -249,11 +193,11 @@ def turn_away_and_back(
         c2x = cx + (along * vx - sign * across * vy) / d
         c2y = cy + (along * vy + sign * across * vx) / d
         tx, ty = (cx + c2x) / 2.0, (cy + c2y) / 2.0
-        first = _turn_angle(math.pi / 2.0 - math.atan2(ty - cy, tx - cx))
-        second = _turn_angle(math.atan2(py - c2y, px - c2x) - math.atan2(ty - c2y, tx - c2x))
+        first = turn_angle(math.pi / 2.0 - math.atan2(ty - cy, tx - cx))
+        second = turn_angle(math.atan2(py - c2y, px - c2x) - math.atan2(ty - c2y, tx - c2x))
         turns.append((first + second, first, second))
     _, first, second = min(turns)
-    return _leg(pose, side, [(-k, first * r), (k, second * r)])
+    return mirrored_leg(pose, side, [(-k, first * r), (k, second * r)])
 
 
 def arc_through_points(

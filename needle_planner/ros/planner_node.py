@@ -23,7 +23,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from needle_planner.collision.polygon import convex_hull
 from needle_planner.collision.polyhedron import polyhedron_hull
-from needle_planner.geometry.frames import sample_segment
+from needle_planner.geometry.segments import sample_segment
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import CalibrationError, load_calibration
 from needle_planner.model.objective import CostWeights

@@ -1,114 +1,68 @@
-"""3D legs, plane by plane (seed II.H): each leg lies in one bending plane, planned there in 2D.
+"""A 3D plan, plane by plane (seed II.H): each leg lies in one bending plane, planned there in 2D.
 
-The plane of a leg is spanned by the tangent and the waypoint, so reaching it takes one twist
-(a rotation of the ribbon about the tangent, ARCHITECTURE.md frames) at the leg's first segment,
-by at most a quarter turn either way: the ribbon bends to both sides, so the curvature's sign
-covers the other half. A waypoint already in the current plane needs no twist; one straight
-ahead leaves the plane free, and the plane toward the waypoint after it is taken. Inside the
-plane the 2D search runs unchanged (look-ahead toward the next waypoint's projection onto the
-plane, the cone and S-bend alternatives, corner routes around obstacles, backtracking), with each
-polyhedron replaced by its conservative section (`polyhedra.plane_section`). The verifier then
-checks the assembled plan in 3D, clearance from the polyhedra included.
+Each leg twists onto the plane of the tangent and its waypoint (search.planes.bending_twist).
+Inside the plane the 2D search runs unchanged (search.candidates: the look-ahead toward the next
+waypoint's projection onto the plane, the cone and S-bend alternatives, corner routes around
+obstacles, backtracking), with each shape replaced by its conservative section by the plane
+(collision.checker.SpatialChecker.section). The verifier then checks the assembled plan in 3D,
+clearance from the shapes included. Optimal mode improves the plan by rollout (search.rollout).
 """
 
 from __future__ import annotations
 
-import math
-
-from needle_planner.collision.checker import ObstacleField
-from needle_planner.collision.polygon import Obstacle
-from needle_planner.collision.polyhedron import Polyhedron, plane_section
-from needle_planner.geometry.frames import Frame, Pose2D, cross, dot, matrix_to_quaternion, sub
+from needle_planner.geometry.frames import Frame, Pose2D, matrix_to_quaternion
 from needle_planner.model.plan import Segment
-
-# A waypoint whose bending plane is within this angle (rad) of the current one needs no twist:
-# over a 10 cm leg it is 0.1 nm out of plane, far below the plan's position tolerance.
-PLANE_TOLERANCE = 1e-9
-
-
-def bending_twist(frame: Frame, goal, following=None) -> float:
-    """The twist (rad, in (-pi/2, pi/2]) that turns the frame's bending plane onto `goal`.
-
-    A goal straight ahead (or behind) lies in every plane: the plane toward `following` is
-    taken when there is one, else the current plane is kept."""
-    for target in (goal, following):
-        if target is None:
-            return 0.0
-        _, by, bz = frame.to_local(target)
-        lateral = math.hypot(by, bz)
-        if lateral > PLANE_TOLERANCE * math.dist(target, frame.position):
-            twist = math.atan2(bz, by)
-            if twist > math.pi / 2.0:
-                twist -= math.pi
-            elif twist <= -math.pi / 2.0:
-                twist += math.pi
-            return 0.0 if abs(twist) <= PLANE_TOLERANCE else twist
-    return 0.0
+from needle_planner.primitives.legs import Leg, NoSolution
+from needle_planner.search.candidates import leg_candidates, plan_legs
+from needle_planner.search.context import PlanningContext
+from needle_planner.search.lookahead import window_cost
+from needle_planner.search.planes import bending_twist, plane_keeping_aim
+from needle_planner.search.rollout import optimise_3d
 
 
-def plane_obstacles(polyhedra: list[Polyhedron], plane: Frame, margin: float) -> ObstacleField:
-    """The polyhedra near the plane as 2D obstacles in its coordinates (conservative sections)."""
-    sections = []
-    for polyhedron in polyhedra:
-        if abs(plane.to_local(polyhedron.centre)[2]) > polyhedron.radius + margin:
-            continue  # the whole polyhedron is further from the plane than the margin
-        section = plane_section(polyhedron, plane, margin)
-        if section:
-            sections.append(Obstacle(tuple(section)))
-    return ObstacleField(sections, margin)
+def plan_3d(context: PlanningContext, entry: Frame, previous_curvature: float | None, waypoints,
+            mode: str) -> list[Segment] | NoSolution:
+    """The segments from the `entry` frame (after a piece of curvature `previous_curvature`,
+    None at the entry) through the waypoints in order, or NoSolution naming the one not
+    reached. The context's checker is the request's SpatialChecker."""
+    points = list(waypoints)
+
+    def options(i: int, state, reasons: list[str]):
+        frame, previous = state or (entry, previous_curvature)
+        following = points[i + 1] if i + 1 < len(points) else None
+        after = points[i + 2] if i + 2 < len(points) else None
+        return leg_options(context, frame, previous, points[i], following, after, reasons)
+
+    legs = plan_legs(len(points), options)
+    if isinstance(legs, NoSolution):
+        return legs
+    if mode == "optimal":
+        legs = optimise_3d(context, entry, previous_curvature, points, legs,
+                           lambda i, state: options(i, state, []))
+    return segments_3d(entry, legs)
 
 
-def plane_keeping_aim(plane: Frame, goal, following, after):
-    """Where in `plane`'s x-y coordinates to aim the exit at `goal` so that the next leg's
-    bending plane also holds `after`: along the line where this plane meets the plane through
-    goal, following and after. None when there is no such line (the three points collinear,
-    or their plane is this one) or it points away from `following`.
-
-    The next leg then reaches `following` in the plane of the three, and the leg after it
-    needs no twist: a run of coplanar waypoints is flown in its own plane after one twist,
-    where aiming at each projection twists at every one."""
-    if following is None or after is None:
-        return None
-    ahead = sub(following, goal)
-    normal = cross(ahead, sub(after, goal))
-    scale = dot(ahead, ahead)
-    if dot(normal, normal) <= (PLANE_TOLERANCE * scale) ** 2:
-        return None
-    line = cross(plane.axis(2), normal)
-    norm = math.sqrt(dot(line, line))
-    if norm <= PLANE_TOLERANCE * math.sqrt(dot(normal, normal)):
-        return None  # the three points' plane is this plane already
-    if dot(line, ahead) < 0.0:
-        line = tuple(-c for c in line)
-    if dot(line, ahead) <= PLANE_TOLERANCE * norm * math.sqrt(scale):
-        return None
-    reach = math.sqrt(scale) / norm
-    gx, gy, _ = plane.to_local(goal)
-    return (gx + reach * dot(line, plane.axis(0)), gy + reach * dot(line, plane.axis(1)))
-
-
-def leg_options_3d(frame: Frame, previous, goal, following, after, polyhedra, margin,
-                   leg_options, window_cost):
+def leg_options(context: PlanningContext, frame: Frame, previous, goal, following, after,
+                reasons: list[str]):
     """Options (twist, pieces) of the leg from `frame` to `goal`, each with its end state
-    (frame, last curvature), best first.
+    (frame, last curvature), best first; appends to `reasons` why, when there is none.
 
-    `leg_options(pose, goal, aim, field, previous)` is the 2D search in the leg's plane, its exit
-    aimed at `aim`. Two aims compete: the seed's, the projection of `following` onto the plane,
-    and `plane_keeping_aim`. `window_cost(twist, pieces, end frame, previous)` judges their
-    first options over the window (this leg, the next, the twists of both), and the cheaper
-    aim's options come first."""
+    The 2D search runs in the leg's plane with its exit aimed at one of two points: the seed's,
+    the projection of `following` onto the plane, and `plane_keeping_aim`. Their first options
+    are judged over the window (`window_cost_3d`: this leg, the next, the twists of both), and
+    the cheaper aim's options come first."""
     twist = bending_twist(frame, goal, following)
     plane = frame.twisted(twist) if twist else frame
     gx, gy, _ = plane.to_local(goal)
-    field = plane_obstacles(polyhedra, plane, margin)
+    in_plane = context.in_plane(context.checker.section(plane))
     aims = [None if following is None else plane.to_local(following)[:2]]
     keeping = plane_keeping_aim(plane, goal, following, after)
     if keeping is not None:
         aims.append(keeping)
 
     def options(aim):
-        for legs in leg_options(Pose2D(0.0, 0.0, 0.0), (gx, gy), aim, field,
-                                previous if twist == 0.0 else None):
+        for legs in leg_candidates(in_plane, Pose2D(0.0, 0.0, 0.0), (gx, gy), aim,
+                                   previous if twist == 0.0 else None, reasons):
             pieces = [piece for leg in legs for piece in leg.pieces]
             end = plane
             for curvature, length in pieces:
@@ -121,10 +75,33 @@ def leg_options_3d(frame: Frame, previous, goal, following, after, polyhedra, ma
         first = next(stream, None)
         if first is not None:
             (_, pieces), (end, _) = first
-            streams.append((window_cost(twist, pieces, end, previous), first, stream))
+            cost = window_cost_3d(context, twist, pieces, end, previous, following, after)
+            streams.append((cost, first, stream))
     for _, first, stream in sorted(streams, key=lambda item: item[0]):
         yield first
         yield from stream
+
+
+def window_cost_3d(context: PlanningContext, twist: float, pieces, end: Frame, previous,
+                   following, after) -> float:
+    """Cost of a leg (its `twist` and `pieces`, ending in `end`) over the window: the leg, the
+    closed-form estimate of the next leg (to `following`) in that leg's own plane, and the
+    twists both need. A twisted joint starts afresh: the estimate counts no curvature change
+    there (the plan's metrics do)."""
+    objective = context.objective
+    total = objective.pieces_cost(pieces, previous if twist == 0.0 else None)
+    total += objective.twist_cost(twist)
+    if following is None:
+        return total
+    turn = bending_twist(end, following, after)
+    plane = end.twisted(turn) if turn else end
+    fx, fy, _ = plane.to_local(following)
+    last = pieces[-1][0] if turn == 0.0 else None
+    total += window_cost(context, Leg(Pose2D(0.0, 0.0, 0.0), ()), (fx, fy), last)
+    total += objective.twist_cost(turn)
+    if after is not None and bending_twist(plane, after) != 0.0:
+        total += objective.weights.twist  # the leg after it must twist as well
+    return total
 
 
 def segments_3d(entry: Frame, legs) -> list[Segment]:

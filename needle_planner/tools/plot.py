@@ -10,12 +10,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
+from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 
-from needle_planner.collision.polygon import Obstacle, convex_hull, offset_corners  # noqa: E402
+from needle_planner.collision.polygon import Polygon, convex_hull, offset_corners  # noqa: E402
 from needle_planner.collision.polyhedron import polyhedron_hull  # noqa: E402
-from needle_planner.geometry.frames import sample_segment  # noqa: E402
+from needle_planner.geometry.segments import sample_segment  # noqa: E402
 from needle_planner.model.plan import Plan, PlanRequest  # noqa: E402
 
 SAMPLE_STEP = 0.0002  # m between drawn points
@@ -48,11 +48,11 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
             figure.colorbar(collection, ax=axis, label="curvature (1/m)")
         for j, vertices in enumerate(request.obstacles):
             hull = convex_hull(sorted({(v[0] * 1e3, v[1] * 1e3) for v in vertices}))
-            axis.add_patch(Polygon(hull, closed=True, facecolor="0.55", edgecolor="0.25",
+            axis.add_patch(PolygonPatch(hull, closed=True, facecolor="0.55", edgecolor="0.25",
                                    alpha=0.8, label="obstacles" if j == 0 else None))
             if request.margin > 0.0:
-                ring = convex_hull(offset_corners(Obstacle(tuple(hull)), request.margin * 1e3))
-                axis.add_patch(Polygon(ring, closed=True, fill=False, edgecolor="0.4",
+                ring = convex_hull(offset_corners(Polygon(tuple(hull)), request.margin * 1e3))
+                axis.add_patch(PolygonPatch(ring, closed=True, fill=False, edgecolor="0.4",
                                        linestyle=":", linewidth=0.8))
         (ex, ey, _), (dx, dy, _) = request.entry_position, request.entry_direction
         norm = math.hypot(dx, dy) or 1.0

@@ -1,0 +1,24 @@
+"""What every step of a search needs, bundled once per request (OMPL's SpaceInformation)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from needle_planner.collision.checker import PlanarChecker, SpatialChecker
+from needle_planner.model.bounds import CurvatureBounds
+from needle_planner.model.objective import Objective
+
+
+@dataclass(frozen=True)
+class PlanningContext:
+    """The curvature bounds (1/m), the objective (the plan cost) and the collision checker:
+    a PlanarChecker in the plane being searched (a 2D request's, or a 3D leg's bending plane),
+    a SpatialChecker for a 3D request as a whole."""
+
+    bounds: CurvatureBounds
+    objective: Objective
+    checker: PlanarChecker | SpatialChecker
+
+    def in_plane(self, checker: PlanarChecker) -> PlanningContext:
+        """The same context searching one plane, with that plane's checker."""
+        return replace(self, checker=checker)

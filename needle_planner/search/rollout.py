@@ -1,0 +1,108 @@
+"""`mode: optimal` in 3D: rollout of the look-ahead (Bertsekas); never worse than the
+look-ahead plan.
+
+In 3D a leg's bending plane holds the tangent it starts with and its waypoint, so every exit
+heading moves the planes of all the legs after it, and no program over independent heading
+grids applies (as 2D's, search.optimal). Optimal mode improves on the look-ahead by rollout
+instead: at each waypoint in turn, every candidate for its leg is completed by the look-ahead
+itself through the remaining waypoints, and the candidate whose completed plan costs least
+(objective.chain_cost: work, curvature changes, twists) is kept. The candidates are the
+look-ahead's own first ROLLOUT_OPTIONS options and the cheapest join-family leg with the exit
+heading moved by each of ROLLOUT_OFFSETS; the plan in hand is always one of them, so no step
+makes it costlier. Passes repeat with the offsets ROLLOUT_SHRINK times smaller while one
+improves the plan.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+from needle_planner.geometry.frames import Frame
+from needle_planner.primitives.families import JoinFamilies
+from needle_planner.search.context import PlanningContext
+from needle_planner.search.spatial import bending_twist
+
+ROLLOUT_OPTIONS = 3
+ROLLOUT_OFFSETS = (-0.5, -0.25, -0.1, 0.1, 0.25, 0.5)  # rad
+ROLLOUT_SHRINK = 5.0
+ROLLOUT_PASSES = 2  # a third pass gained 0.5 % of cost on bench_3d's scenarios for 40 % time
+
+
+def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, options):
+    """The (twist, pieces) legs of the cheapest plan the rollout (above) finds from the
+    look-ahead's `legs`; `legs` when nothing is cheaper. `options(i, state)` yields the
+    look-ahead's options ((twist, pieces), end state) for the leg to points[i] from state
+    (frame, curvature before it), best first; `entry` is the start frame, `previous` the
+    curvature before it (None at the entry). The context's checker is the request's
+    SpatialChecker."""
+    family = JoinFamilies(context.bounds, context.objective)
+    objective, checker = context.objective, context.checker
+
+    def complete(j, state):
+        """The look-ahead's legs j.. from state, or None where it finds none."""
+        tail = []
+        for m in range(j, len(points)):
+            option = next(options(m, state), None)
+            if option is None:
+                return None
+            tail.append(option[0])
+            state = option[1]
+        return tail
+
+    def end_of(frame, twist, pieces):
+        frame = frame.twisted(twist) if twist else frame
+        for k, s in pieces:
+            frame = frame.advance(k, s)
+        return frame
+
+    def moved(frame, j, heading):
+        """The family's leg to points[j] from frame, its exit `heading` in the leg's plane:
+        ((twist, pieces), end state), or None (no leg, or one breaking the margin)."""
+        following = points[j + 1] if j + 1 < len(points) else None
+        twist = bending_twist(frame, points[j], following)
+        plane = frame.twisted(twist) if twist else frame
+        gx, gy, _ = plane.to_local(points[j])
+        leg = family.cheapest((gx, gy), heading)
+        if leg is None:
+            return None
+        end = end_of(plane, 0.0, leg.pieces)
+        near = checker.near_leg(plane.position, end.position, leg.length)
+        if near and not checker.section(plane, near).keeps_margin_along(leg.start,
+                                                                        list(leg.pieces)):
+            return None
+        return (twist, leg.pieces), (end, leg.pieces[-1][0])
+
+    chosen, total = list(legs), objective.chain_cost(legs, previous)
+    remaining = [0.0] * (len(points) + 1)  # polyline length from points[j - 1] to the last
+    for j in range(len(points) - 1, 0, -1):
+        remaining[j] = remaining[j + 1] + math.dist(points[j - 1], points[j])
+    scale = 1.0
+    for _ in range(ROLLOUT_PASSES):
+        improved = False
+        frame, before, spent = entry, previous, 0.0
+        for j in range(len(points)):
+            heading = sum(k * s for k, s in chosen[j][1])
+            candidates = list(itertools.islice(options(j, (frame, before)), ROLLOUT_OPTIONS))
+            candidates += [c for offset in ROLLOUT_OFFSETS
+                           if (c := moved(frame, j, heading + scale * offset)) is not None]
+            for leg, state in candidates:
+                if leg[0] == chosen[j][0] and tuple(leg[1]) == tuple(chosen[j][1]):
+                    continue  # the plan in hand: its completion is the plan
+                # Any completion is at least as long as the polyline through what is left.
+                floor = objective.line_cost(remaining[j + 1])
+                if spent + objective.chain_cost([leg], before) + floor >= total:
+                    continue
+                tail = complete(j + 1, state)
+                if tail is None:
+                    continue
+                trial = spent + objective.chain_cost([leg, *tail], before)
+                if trial < total * (1.0 - 1e-12):
+                    chosen[j:], total, improved = [leg, *tail], trial, True
+            spent += objective.chain_cost([chosen[j]], before)
+            frame = end_of(frame, *chosen[j])
+            before = chosen[j][1][-1][0]
+        if not improved:
+            break
+        scale /= ROLLOUT_SHRINK
+    return chosen
