@@ -4,14 +4,20 @@ import math
 from dataclasses import replace
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from needle_planner.geometry.frames import yaw_quaternion
+from needle_planner.collision.polygon import Polygon, piece_distance
+from needle_planner.collision.polyhedron import polyhedron_hull
+from needle_planner.geometry.frames import Pose2D, yaw_quaternion
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
+from needle_planner.model.plan import PlanRequest, Segment
 from needle_planner.search.planner import plan_request
-from needle_planner.verify import verify_plan
+from needle_planner.verify import plan_clearance, verify_plan
+from needle_planner.verify.clearance import _solids
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "both_ways.yaml")
@@ -73,3 +79,37 @@ def test_curvature_outside_the_calibrated_range_is_rejected():
     narrow = replace(BOUNDS, arc_max=20.0)
     found = verify_plan(PLAN.segments, REQUEST, narrow)
     assert any("outside the calibrated range" in p for p in found), found
+
+
+# The verifier's clearance is written apart from the planner's collision code; the two must
+# agree on the same pieces and shapes (each would hide the other's defect otherwise).
+
+# Coordinates on a 1 nm grid: no 1e-300 m edges whose products underflow in either code.
+near = st.floats(-0.02, 0.02, allow_nan=False, allow_infinity=False).map(lambda c: round(c, 9))
+vertex_sets = st.lists(st.tuples(near, near), min_size=1, max_size=7)
+
+
+@given(vertex_sets, near, near, st.floats(-math.pi, math.pi),
+       st.one_of(st.just(0.0), st.floats(-100.0, -5.0), st.floats(5.0, 100.0)),
+       st.floats(1e-4, 0.05))
+@settings(max_examples=300, deadline=None)
+def test_the_2d_clearance_agrees_with_the_planners_exact_distance(vertices, x, y, heading,
+                                                                  curvature, length):
+    polygon, _ = Polygon.from_vertices(vertices)
+    segment = Segment((x, y, 0.0), yaw_quaternion(heading), curvature, length)
+    request = PlanRequest((x, y, 0.0), (1.0, 0.0, 0.0), ((x + 1.0, y, 0.0),), 0.03, 0.0,
+                          (tuple((vx, vy, 0.0) for vx, vy in vertices),))
+    planners = piece_distance(polygon, Pose2D(x, y, heading), curvature, length)
+    assert plan_clearance([segment], request) == pytest.approx(planners, abs=1e-12)
+
+
+@given(st.lists(st.tuples(near, near, near), min_size=4, max_size=8),
+       st.tuples(near, near, near))
+@settings(max_examples=300, deadline=None)
+def test_the_3d_point_distance_agrees_with_the_planners(vertices, point):
+    try:
+        polyhedron = polyhedron_hull(vertices)
+    except ValueError:
+        return  # flat: no solid
+    assert _solids((tuple(vertices),), 3)[0].distance(point) == pytest.approx(
+        polyhedron.distance(point), abs=1e-12)

@@ -1,0 +1,289 @@
+"""The verifier's own clearance: how far a plan's segments stay from the request's obstacles.
+
+Written apart from the planner's collision code (needle_planner.collision), which it must not
+share: a defect there has to show here, not repeat. Hulls come from Qhull (scipy) directly;
+distances are computed in their own way:
+
+- 2D, exact: each segment as complex numbers (a line a -> b, or an arc about a centre), against
+  the edges of each obstacle's hull. The least distance between an arc and an edge lies at an
+  end of one of them, or where the radius toward the edge's line is perpendicular to it (only
+  when that line misses the circle); crossing the hull is distance 0.
+- 3D, proven bounds: the exact distance from a point to a polyhedron (0 inside every facet's
+  half-space, else the nearest facet triangle by the barycentric regions of its closest point),
+  minimised along each segment by branch and bound: a distance along a unit-speed path is
+  1-Lipschitz, so an interval's value at its middle less its half-length bounds it below.
+
+Units: m.
+"""
+
+from __future__ import annotations
+
+import cmath
+import functools
+import heapq
+import math
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from needle_planner.geometry.segments import segment_point
+from needle_planner.model.plan import PlanRequest
+from needle_planner.verify.nearest import closest_arc_length
+
+# Branch and bound gives up refining a segment's clearance after this many evaluations.
+MAX_EVALUATIONS = 20000
+# Tolerance (m) of the plan's 3D clearance metric: the least distance found, at most this above
+# the true least distance (proven by the bound).
+METRIC_TOLERANCE = 1e-5
+
+
+def plan_clearance(segments, request: PlanRequest) -> float | None:
+    """The plan's least distance (m) from any obstacle (within METRIC_TOLERANCE in 3D); None
+    without obstacles."""
+    if not request.obstacles:
+        return None
+    best = [math.inf]
+    for _, _, distance in _near_pairs(segments, request, lambda: best[0]):
+        best[0] = min(best[0], distance(METRIC_TOLERANCE, best[0])[1])
+    return best[0]
+
+
+def clearance_problems(segments, request: PlanRequest) -> list[str]:
+    """Every segment that comes closer than the margin to an obstacle (or whose clearance the
+    bound cannot prove), as messages naming both."""
+    limit = request.margin * (1.0 - 1e-9)
+    problems = []
+    for i, j, distance in _near_pairs(segments, request, lambda: 2.0 * request.margin + 1e-9):
+        # Bounded up to the margin only: below it is what matters.
+        lower, upper = distance(0.0, limit)
+        if lower > 0.0 and lower >= limit:
+            continue
+        problems.append(
+            f"segment {i}: collides with obstacles[{j}]" if upper <= 0.0 else
+            f"segment {i}: {upper * 1e3:.4f} mm from obstacles[{j}], inside the margin of "
+            f"{request.margin * 1e3:.4f} mm" if upper < limit else
+            f"segment {i}: clearance from obstacles[{j}] not proven to keep the margin of "
+            f"{request.margin * 1e3:.4f} mm (at least {lower * 1e3:.6f} mm)"
+        )
+    return problems
+
+
+def _near_pairs(segments, request: PlanRequest, cutoff):
+    """(segment index, obstacle index, distance function) of every pair that may be closer than
+    `cutoff(best so far)` (m). The function gives (lower, upper) bounds of the pair's distance
+    within a tolerance (m): exact in 2D (equal bounds); in 3D certified by branch and bound.
+
+    Every point of an obstacle lies within its spread of its vertices' mean, so a segment whose
+    nearest point to the mean is further than the spread plus the cutoff is skipped."""
+    key = tuple(tuple(tuple(v) for v in vertices) for vertices in request.obstacles)
+    solids = _solids(key, request.dimensions)
+    for i, seg in enumerate(segments):
+        for j, solid in enumerate(solids):
+            if closest_arc_length(seg, solid.mean)[0] - solid.spread > cutoff():
+                continue  # the segment's nearest point to the mean is further than the cutoff
+            if request.dimensions == 2:
+                d = _segment_polygon_distance(seg, solid.vertices)
+                yield i, j, lambda tol, ceiling, d=d: (d, d)
+            else:
+                yield i, j, lambda tol, ceiling, seg=seg, solid=solid: _certified_min(
+                    lambda s: solid.distance(segment_point(seg, s)), seg.length, tol, ceiling)
+
+
+class _Solid:
+    """An obstacle's hull: vertices (2D counter-clockwise, or 3D), their mean and spread, and
+    in 3D the facet triangles and half-spaces."""
+
+    def __init__(self, vertices, dimensions: int) -> None:
+        points = np.array(sorted({tuple(float(c) for c in v[:dimensions]) for v in vertices}))
+        try:
+            hull = ConvexHull(points)
+        except (QhullError, ValueError):
+            hull = None  # too few points, or flat: no facets
+        if dimensions == 2:
+            self.vertices = ([tuple(points[i]) for i in hull.vertices] if hull is not None
+                             else _extremes(points))
+        else:
+            self.vertices = [tuple(points[i]) for i in hull.vertices]
+            self.triangles = [[points[i] for i in simplex] for simplex in hull.simplices]
+            self.halfspaces = hull.equations
+        three = [(*v, 0.0)[:3] for v in self.vertices]
+        self.mean = tuple(sum(p[i] for p in three) / len(three) for i in range(3))
+        self.spread = max(math.dist(self.mean, p) for p in three)
+
+    def distance(self, point) -> float:
+        """3D: exact distance from a point, 0 inside."""
+        p = np.asarray(point, dtype=float)
+        if np.all(self.halfspaces[:, :3] @ p + self.halfspaces[:, 3] <= 0.0):
+            return 0.0
+        return min(_point_triangle_distance(p, *triangle) for triangle in self.triangles)
+
+
+@functools.lru_cache(maxsize=8)
+def _solids(obstacles, dimensions: int) -> list[_Solid]:
+    """The hulls of a request's obstacles, kept for the few latest requests (verifying a plan
+    and measuring its clearance both need them)."""
+    return [_Solid(vertices, dimensions) for vertices in obstacles]
+
+
+def _extremes(points) -> list[tuple[float, float]]:
+    """A flat 2D point set's hull: its two farthest-apart points (one, when all coincide)."""
+    if len(points) == 1:
+        return [tuple(points[0])]
+    pairs = [(math.dist(a, b), tuple(a), tuple(b)) for a in points for b in points]
+    _, a, b = max(pairs)
+    return [a] if a == b else [a, b]
+
+
+# --- 2D: exact, in complex numbers -------------------------------------------------------------
+
+def _cross(u: complex, v: complex) -> float:
+    return u.real * v.imag - u.imag * v.real
+
+
+def _inside(p: complex, ring: list[complex]) -> bool:
+    """p in the counter-clockwise convex polygon `ring` (3 or more vertices), boundary too."""
+    return all(_cross(b - a, p - a) >= 0.0 for a, b in zip(ring, ring[1:] + ring[:1],
+                                                             strict=True))
+
+
+def _to_segment(p: complex, a: complex, b: complex) -> float:
+    """Distance from p to the segment a-b."""
+    ab = b - a
+    length2 = ab.real * ab.real + ab.imag * ab.imag
+    if length2 == 0.0:
+        return abs(p - a)
+    t = min(1.0, max(0.0, ((p - a) * ab.conjugate()).real / length2))
+    return abs(p - (a + t * ab))
+
+
+def _segments_meet(a: complex, b: complex, c: complex, d: complex) -> bool:
+    """Segments a-b and c-d share a point (touching counts)."""
+    d1, d2 = _cross(b - a, c - a), _cross(b - a, d - a)
+    d3, d4 = _cross(d - c, a - c), _cross(d - c, b - c)
+    if d1 * d2 < 0.0 and d3 * d4 < 0.0:
+        return True
+    return min(_to_segment(c, a, b), _to_segment(d, a, b), _to_segment(a, c, d),
+               _to_segment(b, c, d)) == 0.0
+
+
+class _Arc:
+    """An arc about `centre` of radius r from angle `start` through the signed `sweep` (rad)."""
+
+    def __init__(self, centre: complex, r: float, start: float, sweep: float) -> None:
+        self.centre, self.r, self.start, self.sweep = centre, r, start, sweep
+
+    def holds(self, angle: float) -> bool:
+        """The direction `angle` (rad) from the centre lies within the arc."""
+        turned = (angle - self.start) % math.tau if self.sweep >= 0.0 else \
+            (self.start - angle) % math.tau
+        return turned <= abs(self.sweep)
+
+    def to_point(self, p: complex, ends: tuple[complex, complex]) -> float:
+        """Distance from p to the arc: radial where p's direction lies on it, else to an end."""
+        nearest = min(abs(p - ends[0]), abs(p - ends[1]))
+        if p != self.centre and self.holds(cmath.phase(p - self.centre)):
+            nearest = min(nearest, abs(abs(p - self.centre) - self.r))
+        return nearest
+
+    def to_segment(self, a: complex, b: complex, ends: tuple[complex, complex]) -> float:
+        """Distance from the arc to the segment a-b (0 where they cross)."""
+        ab = b - a
+        candidates = [self.to_point(a, ends), self.to_point(b, ends),
+                      _to_segment(ends[0], a, b), _to_segment(ends[1], a, b)]
+        if ab != 0:
+            unit = ab / abs(ab)
+            t = ((self.centre - a) * unit.conjugate()).real  # the centre's foot along a-b
+            foot = a + t * unit
+            h = abs(self.centre - foot)
+            if h <= self.r:  # the line meets the circle: does the segment meet the arc?
+                half = math.sqrt(self.r * self.r - h * h)
+                for s in (t - half, t + half):
+                    q = a + s * unit
+                    if 0.0 <= s <= abs(ab) and self.holds(cmath.phase(q - self.centre)):
+                        return 0.0
+            elif 0.0 <= t <= abs(ab) and self.holds(cmath.phase(foot - self.centre)):
+                candidates.append(h - self.r)  # the radius toward the line, perpendicular to it
+        return min(candidates)
+
+
+def _segment_polygon_distance(seg, vertices) -> float:
+    """Exact distance between a 2D plan segment and the convex polygon of `vertices` (counter-
+    clockwise, 1 or more), 0 when they meet."""
+    ring = [complex(x, y) for x, y in vertices]
+    start = complex(seg.position[0], seg.position[1])
+    end_point = segment_point(seg, seg.length)
+    end = complex(end_point[0], end_point[1])
+    if len(ring) >= 3 and (_inside(start, ring) or _inside(end, ring)):
+        return 0.0
+    edges = list(zip(ring, ring[1:] + ring[:1], strict=True)) if len(ring) >= 3 else \
+        [(ring[0], ring[-1])]
+    if seg.curvature == 0.0:
+        if any(_segments_meet(start, end, a, b) for a, b in edges):
+            return 0.0
+        return min(min(_to_segment(a, start, end), _to_segment(b, start, end),
+                       _to_segment(start, a, b), _to_segment(end, a, b)) for a, b in edges)
+    _, _, z, w = seg.orientation
+    heading = cmath.exp(2j * math.atan2(z, w))  # a 2D segment turns about z only
+    centre = start + 1j * heading / seg.curvature
+    arc = _Arc(centre, abs(1.0 / seg.curvature), cmath.phase(start - centre),
+               seg.curvature * seg.length)
+    return min(arc.to_segment(a, b, (start, end)) for a, b in edges)
+
+
+# --- 3D: exact point distances, bounded along a segment ---------------------------------------
+
+def _point_triangle_distance(p, a, b, c) -> float:
+    """Distance from p to the triangle abc: its closest point by the Voronoi region of p
+    (vertex, edge or face; Ericson, Real-Time Collision Detection, 5.1.5)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = ab @ ap, ac @ ap
+    if d1 <= 0.0 and d2 <= 0.0:
+        return float(np.linalg.norm(ap))
+    bp = p - b
+    d3, d4 = ab @ bp, ac @ bp
+    if d3 >= 0.0 and d4 <= d3:
+        return float(np.linalg.norm(bp))
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        return float(np.linalg.norm(ap - d1 / (d1 - d3) * ab))
+    cp = p - c
+    d5, d6 = ab @ cp, ac @ cp
+    if d6 >= 0.0 and d5 <= d6:
+        return float(np.linalg.norm(cp))
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        return float(np.linalg.norm(ap - d2 / (d2 - d6) * ac))
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return float(np.linalg.norm(bp - t * (c - b)))
+    scale = 1.0 / (va + vb + vc)
+    v, w = vb * scale, vc * scale
+    return float(np.linalg.norm(ap - v * ab - w * ac))
+
+
+def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float, float]:
+    """(lower, upper) bounds of min(least value of f on [0, length], ceiling), upper - lower
+    <= tol (m), for f 1-Lipschitz in the arc length (a distance along a unit-speed path): branch
+    and bound, an interval's value at its middle less its half-length being a lower bound on it.
+    Intervals that cannot go below `ceiling` are dropped, so a ceiling proves a bound fast."""
+    best = min(f(0.0), f(length), f(length / 2.0))
+    heap = [(best - length / 2.0, 0.0, length)] if length > 0.0 else []
+    lower, evaluations = math.inf, 0
+    while heap:
+        bound, a, b = heapq.heappop(heap)
+        if bound >= min(best, ceiling) - tol:
+            lower = min(lower, bound)
+            break
+        m = (a + b) / 2.0
+        for lo, hi in ((a, m), (m, b)):
+            value = f((lo + hi) / 2.0)
+            evaluations += 1
+            best = min(best, value)
+            child = value - (hi - lo) / 2.0
+            if child < min(best, ceiling) - tol and evaluations < MAX_EVALUATIONS:
+                heapq.heappush(heap, (child, lo, hi))
+            else:
+                lower = min(lower, child)
+    lower = min([lower, best] + [bound for bound, _, _ in heap])
+    return max(0.0, min(lower, ceiling)), best
