@@ -43,22 +43,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 import can  # noqa: E402
 
-from needle_driver.bus import ActuatorSimulator, TappedBus  # noqa: E402
-from needle_driver.driver import (  # noqa: E402
-    ARMED,
-    DONE,
-    EXECUTING,
-    FAULT,
-    IDLE,
-    PAUSED,
-    STATE_NAMES,
-    CommandLoop,
-    Driver,
-    DriverConfig,
-)
-from needle_driver.protocol import MODE_INSERT, Protocol  # noqa: E402
+from needle_driver.bus import TappedBus  # noqa: E402
+from needle_driver.codes import CommandMode  # noqa: E402
+from needle_driver.config import DriverConfig  # noqa: E402
+from needle_driver.driver import Driver  # noqa: E402
+from needle_driver.loop import CommandLoop  # noqa: E402
+from needle_driver.protocol import Protocol  # noqa: E402
+from needle_driver.simulator import ActuatorSimulator  # noqa: E402
 from needle_planner.io.scenario import load_scenario  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
+from needle_planner.model.driver_state import DriverState  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
 from needle_planner.search.planner import plan_request  # noqa: E402
 
@@ -101,7 +95,7 @@ class Listener:
 
     def first_insert_after(self, start_index: int, t0: float) -> float | None:
         for t, _, mode in self.frames[start_index:]:
-            if mode == MODE_INSERT and t > t0:
+            if mode == CommandMode.INSERT and t > t0:
                 return t
         return None
 
@@ -197,9 +191,9 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
     first_frame = len(listener.frames)
     while time.perf_counter() - begin < seconds:
         state = driver.snapshot()
-        if state.state == FAULT:
+        if state.state == DriverState.FAULT:
             faults.append(state.fault)
-        if state.state in (IDLE, DONE, FAULT):
+        if state.state in (DriverState.IDLE, DriverState.DONE, DriverState.FAULT):
             driver.stop()
             retract()
             arrive()
@@ -216,7 +210,8 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
         time.sleep(rng.uniform(0.5, 1.5) * period)
         arrive()
         collect(1.0)
-        if driver.snapshot().state not in (EXECUTING, PAUSED, DONE, ARMED):
+        if driver.snapshot().state not in (DriverState.EXECUTING, DriverState.PAUSED,
+                                           DriverState.DONE, DriverState.ARMED):
             faults.append(driver.snapshot().fault)
     cpu = time.process_time() - cpu
     loop.stop()
@@ -232,7 +227,7 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
         arrivals=[t - s for (s, _, _), (t, _, _) in zip(timed_frames, timed_frames[1:],
                                                          strict=False)],
         modes_checked=check_modes(protocol, channel),
-        final_state=STATE_NAMES[driver.snapshot().state],
+        final_state=driver.snapshot().state.name,
     )
     return stats
 

@@ -2,7 +2,8 @@
 
 Every frame ends in an alive counter (4 bits) and a checksum byte: CRC-8/SAE-J1850 (poly 0x1D,
 init 0xFF, final xor 0xFF) over the frame ID (2 bytes, little endian) and every byte before the
-checksum. Encoding is strict: a value outside the DBC's range is an error, never clipped.
+checksum. Encoding is strict: a value outside the DBC's range is an error, never clipped. The
+values of the mode, state, fault and stop-reason signals are needle_driver.codes' enums.
 """
 
 from __future__ import annotations
@@ -21,9 +22,6 @@ STATUS = "ActuatorStatus"
 EMERGENCY_STOP = "EmergencyStop"
 HEARTBEAT = "DriverHeartbeat"
 
-MODE_IDLE, MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = 0, 1, 2, 3
-STOP_OPERATOR, STOP_FAULT = 1, 2
-ACTUATOR_IDLE, ACTUATOR_MOVING, ACTUATOR_HOLDING, ACTUATOR_STOPPED, ACTUATOR_FAULT = 0, 1, 2, 3, 15
 
 
 class ProtocolError(ValueError):

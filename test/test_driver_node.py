@@ -1,11 +1,6 @@
 """The driver node across processes over real DDS: the installed `planner` and `driver`
-executables, and a client (CLIENT below, run with the venv's python) that plays the operator,
-each test on a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
-
-The client runs a list of steps (publish a scenario's waypoints, wait for a driver state or a
-progress, call a Trigger service, spin, mark), records every tendon_command and driver_status it
-receives, and prints one JSON line at the end: the events of the steps (with how many commands
-and statuses had arrived by then), the commands, the statuses and the last plan it saw.
+executables, and a client (operator_client.py, run with the venv's python) that plays the
+operator, each test on a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
 
 The driver runs on a python-can virtual channel with its simulated actuator (config/driver.yaml)
 and, with `can_log`, writes all CAN traffic as a candump .log, which is decoded here with cantools
@@ -27,7 +22,9 @@ import cantools
 import pytest
 from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
 
+from needle_driver.codes import CommandMode
 from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
 
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
@@ -46,102 +43,10 @@ FAST = 0.02
 COMMAND_RATE_HZ = 100.0  # config/driver.yaml
 CLIENT_TIMEOUT = 45.0  # s for a whole client run (its steps bound themselves well below this)
 
-# needle_msgs constants, spelled out so the test does not depend on the messages' Python modules.
-IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = range(6)
-MODE_IDLE, MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = range(4)
+IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = DriverState
+MODE_IDLE, MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = CommandMode
 
-CLIENT = r'''
-"""Operator stand-in: python client.py STEPS.json"""
-import json, sys, time
-
-import rclpy
-from needle_msgs.msg import DriverStatus, TendonCommand, WaypointList
-from needle_msgs.msg import Plan as PlanMsg
-from std_srvs.srv import Trigger
-
-from needle_planner.model.plan import plan_to_dict
-from needle_planner.ros.planner_node import LATCHED
-from needle_planner.ros.convert import plan_from_msg, waypoint_list_msg
-from needle_planner.io.scenario import load_scenario
-
-STATES = {"IDLE": 0, "ARMED": 1, "EXECUTING": 2, "PAUSED": 3, "DONE": 4, "FAULT": 5}
-steps = json.load(open(sys.argv[1]))
-rclpy.init()
-node = rclpy.create_node("test_operator")
-commands, statuses, plans, events = [], [], [], []
-node.create_subscription(TendonCommand, "tendon_command", commands.append, 2000)
-node.create_subscription(DriverStatus, "driver_status", statuses.append, 200)
-node.create_subscription(PlanMsg, "plan", plans.append, LATCHED)
-waypoints_pub = node.create_publisher(WaypointList, "waypoints", LATCHED)
-services = {}
-
-
-def spin_until(done, seconds):
-    deadline = time.monotonic() + seconds
-    while not done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.02)
-    return done()
-
-
-def event(kind, **fields):
-    events.append({"step": kind, "commands": len(commands), "statuses": len(statuses), **fields})
-
-
-def report(code, error=""):
-    print(json.dumps({
-        "error": error,
-        "events": events,
-        "commands": [[c.mode, c.insertion_depth, c.tendon_force, c.segment_index, c.plan_id,
-                      c.counter] for c in commands],
-        "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
-                      s.measured_depth] for s in statuses],
-        "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
-                 if plans else None),
-        "plans": [[p.plan_id, p.status, p.continues_plan_id, p.splice_depth,
-                   sum(s.length for s in p.segments)] for p in plans],
-    }), flush=True)
-    node.destroy_node()
-    rclpy.try_shutdown()
-    sys.exit(code)
-
-
-for step in steps:
-    timeout = float(step.get("timeout", 15.0))
-    if "publish" in step:
-        msg = waypoint_list_msg(load_scenario(step["publish"]).request)
-        msg.header.frame_id = "world"
-        msg.header.stamp = node.get_clock().now().to_msg()
-        waypoints_pub.publish(msg)
-        event("publish")
-    elif "wait_state" in step:
-        want = STATES[step["wait_state"]]
-        if not spin_until(lambda: statuses and statuses[-1].state == want, timeout):
-            last = statuses[-1].state if statuses else None
-            report(3, f"no {step['wait_state']} within {timeout} s (last state {last})")
-        event("wait_state", state=want)
-    elif "wait_progress" in step:
-        least = float(step["wait_progress"])
-        if not spin_until(lambda: statuses and statuses[-1].progress >= least, timeout):
-            report(3, f"no progress {least} within {timeout} s")
-        event("wait_progress")
-    elif "call" in step:
-        name = step["call"]
-        client = services.setdefault(name, node.create_client(Trigger, name))
-        if not spin_until(client.service_is_ready, timeout):
-            report(3, f"service {name} not available within {timeout} s")
-        future = client.call_async(Trigger.Request())
-        if not spin_until(future.done, timeout):
-            report(3, f"service {name} did not answer within {timeout} s")
-        answer = future.result()
-        event("call", name=name, success=answer.success, message=answer.message)
-    elif "spin" in step:
-        spin_until(lambda: False, float(step["spin"]))
-        event("spin")
-    elif "mark" in step:
-        event("mark", name=step["mark"])
-spin_until(lambda: False, 0.2)  # what is still on its way
-report(0)
-'''
+CLIENT = Path(__file__).resolve().parent / "operator_client.py"
 
 
 # --- helpers -----------------------------------------------------------------------------------
@@ -179,9 +84,7 @@ def run_client(processes, env, tmp_path, steps, nodes) -> dict:
     """Run the client's `steps`; return its report (asserting it ran them all)."""
     steps_file = tmp_path / "steps.json"
     steps_file.write_text(json.dumps(steps))
-    script = tmp_path / "client.py"
-    script.write_text(CLIENT)
-    client = processes.start([sys.executable, script, steps_file], env=env, name="client")
+    client = processes.start([sys.executable, CLIENT, steps_file], env=env, name="client")
     context = lambda: "\n".join(p.describe() for p in (client, *nodes))  # noqa: E731
     try:
         code = client.wait(CLIENT_TIMEOUT)

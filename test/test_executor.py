@@ -16,22 +16,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from needle_driver.bus import TappedBus
-from needle_driver.driver import (
-    ARMED,
-    DONE,
-    EXECUTING,
-    FAULT,
-    IDLE,
-    PAUSED,
-    Driver,
-    DriverConfig,
-    PlanRefused,
-    drive_profile,
-)
+from needle_driver.codes import CommandMode
+from needle_driver.config import DriverConfig
+from needle_driver.driver import Driver
 from needle_driver.protocol import AliveCounter, Protocol
+from needle_driver.simulator import SendFaults
+from needle_driver.stream import CommandStream, PlanRefused, drive_profile
 from needle_planner.geometry.segments import segment_end
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path, default_dbc_path
+from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import ForceModel, load_calibration
 from needle_planner.model.plan import PlanRequest
 from needle_planner.search.planner import plan_continuation, plan_request
@@ -40,11 +34,15 @@ MODEL = load_calibration(default_calibration_path())
 DBC = cantools.database.load_file(str(default_dbc_path()))
 SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "gentle.yaml")
 PLAN = plan_request(SCENARIO.request, MODEL)
-CONFIG = DriverConfig(command_rate_hz=100.0, insertion_speed=0.05)
+CONFIG = DriverConfig(command_rate_hz=100.0, insertion_speed=0.02)
 PERIOD = 1.0 / CONFIG.command_rate_hz
 _channels = itertools.count()
 
-MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = 1, 2, 3
+ARMED, DONE, EXECUTING, FAULT, IDLE, PAUSED = (
+    DriverState.ARMED, DriverState.DONE, DriverState.EXECUTING, DriverState.FAULT,
+    DriverState.IDLE, DriverState.PAUSED)
+MODE_INSERT, MODE_HOLD, MODE_SAFE_STOP = (CommandMode.INSERT, CommandMode.HOLD,
+                                          CommandMode.SAFE_STOP)
 
 
 def decode(frame):
@@ -57,7 +55,8 @@ class Rig:
     def __init__(self, config=CONFIG, model=MODEL, listeners=()):
         channel = f"test-executor-{next(_channels)}"
         self.peer = can.Bus(interface="virtual", channel=channel)
-        self.bus = TappedBus(can.Bus(interface="virtual", channel=channel), list(listeners))
+        self.faults = SendFaults(can.Bus(interface="virtual", channel=channel))
+        self.bus = TappedBus(self.faults, list(listeners))
         self.time = 0.0
         self.driver = Driver(self.bus, model, config, Protocol(), clock=lambda: self.time)
         self.protocol = Protocol()
@@ -126,7 +125,7 @@ def test_executed_forces_equal_f_of_k_at_every_depth_in_the_can_log(rig, tmp_pat
     r.driver.load_plan(PLAN, SCENARIO.request, plan_id=7)
     assert r.driver.status.state == ARMED
     r.tick(3)
-    assert r.driver.start() == "executing"
+    assert r.driver.start() == (True, "executing")
     r.run_until(DONE)
     r.shutdown()
 
@@ -242,7 +241,7 @@ def test_pause_holds_depth_and_resume_continues(rig):
     r.driver.load_plan(PLAN, SCENARIO.request)
     r.driver.start()
     r.tick(60)
-    assert r.driver.pause() == "paused" and r.driver.status.state == PAUSED
+    assert r.driver.pause() == (True, "paused") and r.driver.status.state == PAUSED
     before = len(r.commands())
     r.tick(20)
     held = r.commands()[before:]
@@ -321,10 +320,10 @@ def test_a_can_error_frame_is_a_fault(rig):
 def test_refused_sends_are_a_fault_and_the_safe_stop_follows_when_the_bus_returns(rig):
     r = rig()
     start_midway(r)
-    r.bus.refuse = True
+    r.faults.refuse = True
     r.tick()
     assert r.driver.status.state == FAULT and "send failed" in r.driver.status.fault
-    r.bus.refuse = False
+    r.faults.refuse = False
     before = len(r.commands())
     r.tick()
     last = r.commands()[before:][-1]
@@ -341,8 +340,8 @@ def test_emergency_stop_reaches_fault_before_the_next_period(rig):
     assert any(f.arbitration_id == 0x80 for f in r.frames)
     last = r.commands()[before:][-1]
     assert last["Mode"] == MODE_SAFE_STOP and last["TendonForce"] == 0.0
-    assert r.driver.start().startswith("cannot start")
-    assert r.driver.stop() == "idle" and r.driver.status.state == IDLE
+    assert r.driver.start()[1].startswith("cannot start")
+    assert r.driver.stop() == (True, "idle") and r.driver.status.state == IDLE
 
 
 def tampered(index, **changes):
@@ -369,7 +368,7 @@ def test_refused_plans_never_produce_a_motion_frame(rig, plan, model, reason):
     with pytest.raises(PlanRefused, match=reason):
         r.driver.load_plan(plan, SCENARIO.request)
     assert r.driver.status.state == FAULT
-    assert r.driver.start().startswith("cannot start")
+    assert r.driver.start()[1].startswith("cannot start")
     r.tick(50)
     assert all(c["Mode"] not in (MODE_INSERT, MODE_HOLD) for c in r.commands())
     assert all(c["TendonForce"] == 0.0 for c in r.commands())
@@ -396,7 +395,10 @@ def test_no_frame_ever_carries_a_non_finite_or_excessive_force(rig, path, min_ra
     plan = plan_request(request, WIDE)
     if plan.ok and bad is not None:
         plan = tampered_plan(plan, where % len(plan.segments), bad)
-    r = rig(config=replace(CONFIG, insertion_speed=0.5))
+    # 5 mm a tick (the top speed at 4 Hz), so 400 ticks cover long plans; forces ramp by up
+    # to 5 N a tick, so force tracking, which this test is not about, is relaxed.
+    r = rig(config=replace(CONFIG, command_rate_hz=4.0, force_tolerance=10.0,
+                           force_tolerance_time=10.0))
     try:
         r.driver.load_plan(plan, request)
         r.driver.start()
@@ -423,7 +425,6 @@ def tampered_plan(plan, index, value):
 def test_a_3d_plans_twists_are_commanded_turning_the_short_way():
     # Twists of +80 deg each: the absolute twist passes 180 deg and wraps to -160 deg; the
     # command must keep turning the same way, never swing back through 320 deg.
-    from needle_driver.driver import CommandStream, drive_profile
     from needle_planner.model.plan import Metrics, Plan, Segment
 
     step = math.radians(80.0)
@@ -499,7 +500,7 @@ def test_a_continuation_after_done_pauses_until_resumed(rig):
     r.driver.load_plan(plan, extended, plan_id=2, continues=1)
     assert r.driver.status.state == PAUSED
     r.tick(5)
-    assert r.driver.resume() == "executing"
+    assert r.driver.resume() == (True, "executing")
     r.run_until(DONE)
     assert math.isclose(r.commands()[-1]["InsertionDepth"], plan.metrics.length, abs_tol=2e-5)
 

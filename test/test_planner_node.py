@@ -1,11 +1,6 @@
 """The planner node across processes over real DDS: the installed `planner` executable in one
-process, a console stand-in (CLIENT below, run with the venv's python) in another, each test on
-a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
-
-The client publishes WaypointLists one at a time (latched QoS, as planner_node.LATCHED), pairs
-each Plan with its request by the echoed header stamp (as needle_planner.tools.console does), and
-prints one JSON line per plan, then one summary line of what it saw on diagnostics, plan_path
-and plan_markers.
+process, a console stand-in (console_client.py, run with the venv's python) in another, each
+test on a ROS domain of its own (conftest's ros_env) with loopback-only DDS.
 """
 
 from __future__ import annotations
@@ -13,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import BIN_DIR, REPO_ROOT
@@ -31,126 +27,7 @@ STARTUP_TIMEOUT = 15.0  # s for the planner to log that it is ready
 REQUEST_TIMEOUT = 8.0  # s for one plan to come back
 CLIENT_TIMEOUT = 45.0  # s for the whole client run (it bounds itself well below this)
 
-CLIENT = r'''
-"""Console stand-in: python client.py REQUESTS.json REQUEST_TIMEOUT_S"""
-import json, sys, time
-
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from nav_msgs.msg import Path
-from needle_msgs.msg import Obstacle, ObstacleArray, WaypointList
-from needle_msgs.msg import Plan as PlanMsg
-from visualization_msgs.msg import MarkerArray
-
-from needle_planner.model.plan import plan_to_dict
-from needle_planner.ros.planner_node import LATCHED
-from needle_planner.ros.convert import plan_from_msg, point_msg, waypoint_list_msg
-from needle_planner.io.scenario import load_scenario
-
-
-def emit(obj):
-    print(json.dumps(obj), flush=True)
-
-
-def build(spec):
-    """A WaypointList from a scenario file, with the spec's fields overridden."""
-    msg = waypoint_list_msg(load_scenario(spec["scenario"]).request)
-    if "points" in spec:
-        msg.points = [point_msg(p) for p in spec["points"]]
-    if "orientation" in spec:
-        o = msg.entry.orientation
-        o.x, o.y, o.z, o.w = (float(c) for c in spec["orientation"])
-    if "min_radius" in spec:
-        msg.min_radius = float(spec["min_radius"])
-    msg.header.frame_id = "world"
-    return msg
-
-
-requests = json.load(open(sys.argv[1]))
-timeout = float(sys.argv[2])
-rclpy.init()
-node = rclpy.create_node("test_console")
-waypoints_pub = node.create_publisher(WaypointList, "waypoints", LATCHED)
-obstacles_pub = node.create_publisher(ObstacleArray, "obstacles", LATCHED)
-plans, diagnostics, paths, markers = [], [], [], []
-node.create_subscription(PlanMsg, "plan", plans.append, LATCHED)
-node.create_subscription(DiagnosticArray, "diagnostics", diagnostics.append, 50)
-node.create_subscription(Path, "plan_path", paths.append, LATCHED)
-node.create_subscription(MarkerArray, "plan_markers", markers.append, LATCHED)
-
-
-def spin_until(done, seconds):
-    deadline = time.monotonic() + seconds
-    while not done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return done()
-
-
-# Discovery: the planner's waypoints subscription matched, its diagnostics publisher seen.
-if not spin_until(
-    lambda: waypoints_pub.get_subscription_count() > 0
-    and obstacles_pub.get_subscription_count() > 0
-    and node.count_publishers("diagnostics") > 0,
-    timeout,
-):
-    emit({"error": "the planner was not discovered"})
-    sys.exit(3)
-
-for index, spec in enumerate(requests):
-    answer = []
-    if "obstacles" in spec:
-        # An obstacles update: the planner replans the latest waypoints; take the next plan.
-        seen = len(plans)
-        obstacles_pub.publish(ObstacleArray(obstacles=[
-            Obstacle(vertices=[point_msg((*v, 0.0)) for v in hull]) for hull in spec["obstacles"]
-        ]))
-
-        def paired():
-            answer[:] = plans[seen:]
-            return bool(answer)
-    else:
-        msg = build(spec)
-        # A stamp of its own per request (pairs the answer, as needle_planner.tools.console does).
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + index, 12345
-        waypoints_pub.publish(msg)
-
-        def paired():
-            answer[:] = [p for p in plans if p.header.stamp == msg.header.stamp]
-            return bool(answer)
-
-    if not spin_until(paired, timeout):
-        emit({"error": f"no plan for request {index} within {timeout} s", "plans": len(plans)})
-        sys.exit(4)
-    plan = answer[0]
-    emit({"index": index, "plan_id": plan.plan_id, "frame_id": plan.header.frame_id,
-          "stamp": [plan.header.stamp.sec, plan.header.stamp.nanosec],
-          **plan_to_dict(plan_from_msg(plan))})
-
-# Wait for one diagnostics status per plan and for the views of the last plan.
-final_ok = plan.status == PlanMsg.STATUS_OK
-spin_until(
-    lambda: len(diagnostics) >= len(requests)
-    and (not final_ok or any(p.poses for p in paths))
-    and (not final_ok or any(len(m.markers) > 1 for m in markers)),
-    timeout,
-)
-emit({
-    "diagnostics": [
-        {"level": s.level[0], "warn": s.level == DiagnosticStatus.WARN,
-         "ok": s.level == DiagnosticStatus.OK, "message": s.message,
-         "values": {kv.key: kv.value for kv in s.values}}
-        for array in diagnostics for s in array.status
-    ],
-    "paths": [{"poses": len(p.poses), "frame_id": p.header.frame_id} for p in paths],
-    "markers": [
-        [{"ns": m.ns, "id": m.id, "type": m.type, "action": m.action, "points": len(m.points)}
-         for m in array.markers]
-        for array in markers
-    ],
-})
-node.destroy_node()
-rclpy.try_shutdown()
-'''
+CLIENT = Path(__file__).resolve().parent / "console_client.py"
 
 
 def run_planner_session(processes, ros_env, tmp_path, requests):
@@ -165,10 +42,8 @@ def run_planner_session(processes, ros_env, tmp_path, requests):
     )
     spec_file = tmp_path / "requests.json"
     spec_file.write_text(json.dumps(requests))
-    script = tmp_path / "client.py"
-    script.write_text(CLIENT)
     client = processes.start(
-        [sys.executable, script, spec_file, REQUEST_TIMEOUT], env=env, name="client"
+        [sys.executable, CLIENT, spec_file, REQUEST_TIMEOUT], env=env, name="client"
     )
     try:
         code = client.wait(CLIENT_TIMEOUT)

@@ -5,8 +5,8 @@ import math
 import can
 import pytest
 
+from needle_driver.codes import CommandMode
 from needle_driver.protocol import (
-    MODE_INSERT,
     AliveCounter,
     Protocol,
     ProtocolError,
@@ -23,13 +23,13 @@ def test_crc8_is_sae_j1850():
 
 
 def test_command_round_trip_within_resolution():
-    frame = PROTOCOL.command(-7.4321, 0.08123, 1.2345, MODE_INSERT, 9)
+    frame = PROTOCOL.command(-7.4321, 0.08123, 1.2345, CommandMode.INSERT, 9)
     assert frame.arbitration_id == 0x100 and len(frame.data) == 8
     command = PROTOCOL.decode_command(frame)
     assert command.tendon_force == pytest.approx(-7.4321, abs=0.0005)
     assert command.insertion_depth == pytest.approx(0.08123, abs=0.5e-5)
     assert command.twist == pytest.approx(1.2345, abs=0.5e-4)
-    assert (command.mode, command.counter) == (MODE_INSERT, 9)
+    assert (command.mode, command.counter) == (CommandMode.INSERT, 9)
 
 
 def test_status_round_trip_within_resolution():
@@ -55,7 +55,7 @@ def test_status_round_trip_within_resolution():
 )
 def test_out_of_range_values_are_errors_not_clipped(values, named):
     with pytest.raises(ProtocolError, match=named):
-        PROTOCOL.command(*values, MODE_INSERT, 0)
+        PROTOCOL.command(*values, CommandMode.INSERT, 0)
 
 
 def test_corrupted_frames_are_rejected():
@@ -66,13 +66,13 @@ def test_corrupted_frames_are_rejected():
     short = can.Message(arbitration_id=0x101, data=bytes(7), is_extended_id=False)
     with pytest.raises(ProtocolError, match="7 bytes"):
         PROTOCOL.decode_status(short)
-    command = PROTOCOL.command(1.0, 0.01, 0.0, MODE_INSERT, 3)
+    command = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
     with pytest.raises(ProtocolError, match="is not ActuatorStatus"):
         PROTOCOL.decode_status(command)
 
 
 def test_checksum_covers_the_frame_id():
-    frame = PROTOCOL.command(1.0, 0.01, 0.0, MODE_INSERT, 3)
+    frame = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
     data = bytes(frame.data)
     assert data[-1] == frame_checksum(0x100, data)
     assert frame_checksum(0x101, data) != data[-1]

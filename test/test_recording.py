@@ -32,8 +32,8 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.ros.convert import obstacle_msgs, waypoint_list_msg
+from needle_planner.ros.topics import TOPICS
 from needle_planner.search.planner import plan_request
-from needle_planner.tools.record import KNOWN_TOPICS
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIO = REPO_ROOT / "config" / "scenarios" / "obstacles.yaml"
@@ -50,7 +50,7 @@ def write_session(path, count=3):
     _, waypoints, obstacles = scenario_messages()
     writer = RecordingWriter(path)
     for topic in ("waypoints", "obstacles"):
-        writer.add_topic(topic, *KNOWN_TOPICS[topic])
+        writer.add_topic(topic, TOPICS[topic].type_name, TOPICS[topic].qos)
     for i in range(count):
         waypoints.header.stamp.sec = i
         writer.write("obstacles", serialize_message(obstacles), 1_000_000_000 * i)
@@ -80,7 +80,8 @@ def test_a_recording_reads_back_with_mcap_ros2_and_rosbags(tmp_path):
 def test_channels_carry_their_qos_and_the_file_its_rosbag2_metadata(tmp_path):
     path = tmp_path / "session.mcap"
     writer, _, _ = write_session(path)
-    writer.add_topic("tendon_command", *KNOWN_TOPICS["tendon_command"])
+    writer.add_topic("tendon_command", TOPICS["tendon_command"].type_name,
+                     TOPICS["tendon_command"].qos)
     writer.close()
     with path.open("rb") as stream:
         reader = make_reader(stream)

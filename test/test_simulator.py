@@ -6,11 +6,15 @@ import time
 import can
 import pytest
 
-from needle_driver.bus import ActuatorSimulator, BusError, TappedBus, open_bus
-from needle_driver.driver import DONE, EXECUTING, FAULT, CommandLoop, Driver, DriverConfig
-from needle_driver.protocol import MODE_SAFE_STOP
+from needle_driver.bus import BusError, TappedBus, open_bus
+from needle_driver.codes import CommandMode
+from needle_driver.config import DriverConfig
+from needle_driver.driver import Driver
+from needle_driver.loop import CommandLoop
+from needle_driver.simulator import ActuatorSimulator, SendFaults
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
 from needle_planner.search.planner import plan_request
 
@@ -27,7 +31,8 @@ def running():
     channel = f"test-sim-{next(_channels)}"
     simulator = ActuatorSimulator(channel).start()
     sent = []
-    bus = TappedBus(can.Bus(interface="virtual", channel=channel), [sent.append])
+    faults = SendFaults(can.Bus(interface="virtual", channel=channel))
+    bus = TappedBus(faults, [sent.append])
     driver = Driver(bus, MODEL, CONFIG)
     loop = CommandLoop(driver).start()
     time.sleep(0.05)
@@ -36,8 +41,8 @@ def running():
     deadline = time.monotonic() + 5.0
     while abs(driver.snapshot().commanded_force) < 1.0 and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert driver.snapshot().state == EXECUTING
-    yield simulator, bus, driver, sent
+    assert driver.snapshot().state == DriverState.EXECUTING
+    yield simulator, faults, driver, sent
     loop.stop()
     bus.shutdown()
     simulator.stop()
@@ -45,7 +50,7 @@ def running():
 
 def wait_for_fault(driver, seconds=2.0):
     deadline = time.monotonic() + seconds
-    while driver.snapshot().state != FAULT and time.monotonic() < deadline:
+    while driver.snapshot().state != DriverState.FAULT and time.monotonic() < deadline:
         time.sleep(0.002)
     return driver.snapshot()
 
@@ -53,30 +58,30 @@ def wait_for_fault(driver, seconds=2.0):
 @pytest.mark.parametrize(
     "inject, reason",
     [
-        (lambda sim, bus: setattr(sim.faults, "drop_status", True), "no valid actuator status"),
-        (lambda sim, bus: setattr(sim.faults, "bad_checksum", True), "bad checksum"),
-        (lambda sim, bus: setattr(sim.faults, "stall_counter", True), "stale alive counter"),
-        (lambda sim, bus: setattr(sim.faults, "force_offset", 3.0), "measured force"),
-        (lambda sim, bus: setattr(bus, "refuse", True), "send failed"),
+        (lambda sim, faults: setattr(sim.faults, "drop_status", True), "no valid actuator status"),
+        (lambda sim, faults: setattr(sim.faults, "bad_checksum", True), "bad checksum"),
+        (lambda sim, faults: setattr(sim.faults, "stall_counter", True), "stale alive counter"),
+        (lambda sim, faults: setattr(sim.faults, "force_offset", 3.0), "measured force"),
+        (lambda sim, faults: setattr(faults, "refuse", True), "send failed"),
     ],
     ids=["dropped-status", "bad-checksum", "stalled-counter", "force-off", "refused-sends"],
 )
 def test_every_injected_fault_ends_in_fault_with_zero_force(running, inject, reason):
-    simulator, bus, driver, sent = running
-    inject(simulator, bus)
+    simulator, faults, driver, sent = running
+    inject(simulator, faults)
     status = wait_for_fault(driver)
-    assert status.state == FAULT and reason in status.fault
-    bus.refuse = False
+    assert status.state == DriverState.FAULT and reason in status.fault
+    faults.refuse = False
     time.sleep(3 / CONFIG.command_rate_hz)
     last = driver.protocol.decode_command([f for f in sent if f.arbitration_id == 0x100][-1])
-    assert last.mode == MODE_SAFE_STOP and last.tendon_force == 0.0
+    assert last.mode == CommandMode.SAFE_STOP and last.tendon_force == 0.0
     time.sleep(0.2)
     assert abs(simulator.force) < 0.01  # the actuator let go of the tendon
 
 
 def test_the_simulator_lets_go_when_commands_stop(running):
-    simulator, bus, driver, _ = running
-    bus.refuse = True  # the driver goes silent on the bus
+    simulator, faults, driver, _ = running
+    faults.refuse = True  # the driver goes silent on the bus
     time.sleep(simulator.command_timeout + 0.1)
     assert simulator.stopped and simulator.force == 0.0
 
@@ -92,10 +97,11 @@ def test_a_plan_runs_to_done_on_the_simulator():
         driver.load_plan(PLAN, SCENARIO.request)
         driver.start()
         deadline = time.monotonic() + 30.0
-        while driver.snapshot().state not in (DONE, FAULT) and time.monotonic() < deadline:
+        while driver.snapshot().state not in (DriverState.DONE, DriverState.FAULT) \
+                and time.monotonic() < deadline:
             time.sleep(0.01)
         status = driver.snapshot()
-        assert status.state == DONE, status.fault
+        assert status.state == DriverState.DONE, status.fault
         # The simulator moves at 10 mm/s, slower than commanded: the driver waited for it.
         assert simulator.depth == pytest.approx(PLAN.metrics.length, abs=CONFIG.depth_tolerance)
     finally:

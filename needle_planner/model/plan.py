@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 STATUS_OK = "ok"
 STATUS_INVALID_INPUT = "invalid_input"
 STATUS_INFEASIBLE = "infeasible"
+MODES = ("lookahead", "optimal")  # PlanRequest.mode: the look-ahead, or optimal mode
 
 Vector3 = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]  # x, y, z, w

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 from geometry_msgs.msg import Point, Pose
 from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
@@ -20,9 +19,7 @@ from needle_planner.model.plan import (
     Plan,
     PlanRequest,
     Segment,
-    failed,
 )
-from needle_planner.search.planner import plan_continuation, plan_request
 
 STATUS_TO_MSG = {
     STATUS_OK: PlanMsg.STATUS_OK,
@@ -83,7 +80,7 @@ def _request(entry: Pose, points, min_radius: float, margin: float, obstacles) -
     orientation = _quaternion(entry.orientation)
     direction = entry_direction(orientation)
     waypoints = tuple(_xyz(p) for p in points)
-    hulls = tuple(tuple(_xyz(v) for v in obstacle.vertices) for obstacle in obstacles)
+    hulls = obstacle_vertices(obstacles)
     planar = (
         all(p[2] == 0.0 for p in (position, *waypoints))
         and abs(orientation[0]) < 1e-12
@@ -100,6 +97,11 @@ def _request(entry: Pose, points, min_radius: float, margin: float, obstacles) -
         obstacles=hulls,
         dimensions=2 if planar else 3,
     )
+
+
+def obstacle_vertices(obstacles) -> tuple[tuple[tuple[float, float, float], ...], ...]:
+    """The vertex sets of needle_msgs/Obstacle messages, as a PlanRequest holds them."""
+    return tuple(tuple(_xyz(v) for v in obstacle.vertices) for obstacle in obstacles)
 
 
 def waypoint_list_msg(request: PlanRequest) -> WaypointList:
@@ -197,19 +199,3 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
         ),
         splice_depth=msg.splice_depth,
     )
-
-
-def plan_waypoint_list(msg: WaypointList, obstacles: list[Obstacle], model, weights,
-                       mode: str = "lookahead", executing=None) -> Plan:
-    """Plan a WaypointList among obstacle messages as the planner node does, in `mode`; bad
-    input becomes an invalid_input plan naming the field. During an insertion, `executing` is
-    (the plan being executed, the waypoints it was made for, the depth to take over at): the
-    plan is then a continuation of it (planner.plan_continuation)."""
-    try:
-        request = replace(request_from_msg(msg, obstacles), mode=mode)
-    except InputError as error:
-        return failed(STATUS_INVALID_INPUT, str(error))
-    if executing is None:
-        return plan_request(request, model, weights)
-    plan, waypoints, depth = executing
-    return plan_continuation(plan.segments, waypoints, depth, request, model, weights)

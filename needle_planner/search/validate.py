@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 from needle_planner.collision.checker import keeps_margin
-from needle_planner.model.plan import InputError, PlanRequest
+from needle_planner.model.plan import MODES, InputError, PlanRequest
 
-MODES = ("lookahead", "optimal")
 # Two waypoints closer than this (m) are taken as the same point: 1 um is far below the
 # needle's positioning accuracy and far above rounding.
 COINCIDENT = 1e-6

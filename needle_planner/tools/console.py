@@ -23,7 +23,7 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.io.tables import plan_table
 from needle_planner.model.plan import InputError
 from needle_planner.ros.convert import obstacle_msgs, plan_from_msg, waypoint_list_msg
-from needle_planner.ros.planner_node import LATCHED
+from needle_planner.ros.topics import OBSTACLES, PLAN, WAYPOINTS, profile
 
 WATCH_PERIOD = 0.25  # s between looks at the scenario file's modification time
 
@@ -33,9 +33,11 @@ class ConsoleNode(Node):
 
     def __init__(self) -> None:
         super().__init__("console")
-        self.waypoints_pub = self.create_publisher(WaypointList, "waypoints", LATCHED)
-        self.obstacles_pub = self.create_publisher(ObstacleArray, "obstacles", LATCHED)
-        self.create_subscription(PlanMsg, "plan", self.on_plan, LATCHED)
+        self.waypoints_pub = self.create_publisher(WaypointList, WAYPOINTS.name,
+                                                   profile(WAYPOINTS.qos))
+        self.obstacles_pub = self.create_publisher(ObstacleArray, OBSTACLES.name,
+                                                   profile(OBSTACLES.qos))
+        self.create_subscription(PlanMsg, PLAN.name, self.on_plan, profile(PLAN.qos))
         self.request: WaypointList | None = None
         self.answer: PlanMsg | None = None
 

@@ -25,13 +25,11 @@ from pathlib import Path
 from needle_planner.io.recording import RecordingError, summary_line
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.driver_state import DriverState
 from needle_planner.model.plan import InputError
 from needle_planner.tools.progress import ProgressBar
 
 CONFIG = default_calibration_path().parent
-# needle_msgs/DriverStatus states and needle_msgs/TendonCommand modes (as in the .msg files).
-STATE_NAMES = ("IDLE", "ARMED", "EXECUTING", "PAUSED", "DONE", "FAULT")
-IDLE, ARMED, EXECUTING, PAUSED, DONE, FAULT = range(6)
 SPEED_RANGE = (1e-5, 0.02)  # m/s, the driver's insertion_speed parameter range
 
 
@@ -50,6 +48,13 @@ def _speed(text: str) -> float:
             f"must lie in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}] m/s, got {text}"
         )
     return value
+
+
+def _state_name(state: int) -> str:
+    try:
+        return DriverState(state).name
+    except ValueError:
+        return str(state)
 
 
 class Demo(Exception):
@@ -125,7 +130,13 @@ class Operator:
         from rclpy.signals import SignalHandlerOptions
         from std_srvs.srv import Trigger
 
-        from needle_planner.ros.planner_node import LATCHED
+        from needle_planner.ros.topics import (
+            DRIVER_STATUS,
+            PLAN,
+            TENDON_COMMAND,
+            WAYPOINTS,
+            profile,
+        )
 
         self.rclpy, self.Trigger = rclpy, Trigger
         # The demo handles SIGINT and SIGTERM itself, so its children are always stopped.
@@ -136,13 +147,16 @@ class Operator:
         self.fault = ""
         self.commands = 0
         self.max_force = 0.0
-        self.node.create_subscription(DriverStatus, "driver_status", self._on_status, 50)
-        self.node.create_subscription(TendonCommand, "tendon_command", self._on_command, 1000)
-        self.node.create_subscription(PlanMsg, "plan", self._on_plan, LATCHED)
+        self.node.create_subscription(DriverStatus, DRIVER_STATUS.name, self._on_status,
+                                      profile(DRIVER_STATUS.qos, depth=50))
+        self.node.create_subscription(TendonCommand, TENDON_COMMAND.name, self._on_command,
+                                      profile(TENDON_COMMAND.qos, depth=1000))
+        self.node.create_subscription(PlanMsg, PLAN.name, self._on_plan, profile(PLAN.qos))
         self.start_client = self.node.create_client(Trigger, "start")
         from needle_msgs.msg import WaypointList
 
-        self.waypoints_pub = self.node.create_publisher(WaypointList, "waypoints", LATCHED)
+        self.waypoints_pub = self.node.create_publisher(WaypointList, WAYPOINTS.name,
+                                                        profile(WAYPOINTS.qos))
 
     def publish_waypoints(self, request) -> None:
         """Publish a request's waypoints as the console does."""
@@ -155,7 +169,7 @@ class Operator:
 
     def _on_status(self, msg) -> None:
         self.status = msg
-        if msg.state == FAULT and not self.fault:
+        if msg.state == DriverState.FAULT and not self.fault:
             self.fault = msg.fault or f"fault code {msg.fault_code}"
 
     def _on_command(self, msg) -> None:
@@ -200,11 +214,12 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
         op.spin(0.05)
     if console.returncode != 0:
         raise Demo(f"the console got no executable plan (needle-console exit {console.returncode})")
-    if not op.spin_until(lambda: op.status is not None and op.status.state in (ARMED, FAULT),
+    if not op.spin_until(lambda: op.status is not None
+                         and op.status.state in (DriverState.ARMED, DriverState.FAULT),
                          15.0, children):
-        state = "no status" if op.status is None else STATE_NAMES[op.status.state]
+        state = "no status" if op.status is None else _state_name(op.status.state)
         raise Demo(f"the driver did not arm the plan within 15 s ({state})")
-    if op.status.state == FAULT:
+    if op.status.state == DriverState.FAULT:
         raise Demo(f"the driver is in FAULT: {op.status.fault}")
     op.spin_until(lambda: op.plan is not None, 2.0, children)  # for the length and segments
     print(f"driver armed plan {op.status.plan_id}; start: {op.call_start(children)}", flush=True)
@@ -225,8 +240,8 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
                      f"{status.commanded_depth * 1e3:6.1f}"
                      + (f" / {total * 1e3:.1f}" if total else "") + " mm"
                      + (f"  segment {status.segment_index + 1}/{segments}" if segments else "")
-                     + f"  {STATE_NAMES[state] if state < len(STATE_NAMES) else state}", state)
-            if status.state in (DONE, FAULT, IDLE):
+                     + f"  {_state_name(state)}", state)
+            if status.state in (DriverState.DONE, DriverState.FAULT, DriverState.IDLE):
                 break
             if move is not None and status.progress >= move[0]:
                 bar.close()
@@ -242,7 +257,7 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
                         deadline = time.monotonic() + total / speed * 1.5 + 10.0
     bar.close()
     op.spin_until(lambda: False, 0.2, children)  # the last commands on their way
-    if last is None or last.state not in (DONE, FAULT, IDLE):
+    if last is None or last.state not in (DriverState.DONE, DriverState.FAULT, DriverState.IDLE):
         raise Demo(f"the plan did not finish within {budget:.0f} s")
 
 
@@ -379,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     status = op.status if op is not None else None
     unclean = [f"{name} exit {c}" for name, c in exits.items()
                if name != "console" and c not in (0, None)]
-    done = status is not None and status.state == DONE and not op.fault
+    done = status is not None and status.state == DriverState.DONE and not op.fault
     sys.stdout.flush()
     print("\nsummary")
     if op is not None and op.plan is not None and op.plan.status != op.plan.STATUS_OK:
@@ -387,14 +402,14 @@ def main(argv: list[str] | None = None) -> int:
     elif op is not None and op.plan is not None:
         segments = len(op.plan.segments)
         executed = 0 if status is None else min(
-            segments, status.segment_index + (1 if status.state == DONE else 0))
+            segments, status.segment_index + (1 if status.state == DriverState.DONE else 0))
         after = (f" (continues plan {op.plan.continues_plan_id} from "
                  f"{op.plan.splice_depth * 1e3:.1f} mm)" if op.plan.continues_plan_id else "")
         print(f"  plan:              {op.plan.plan_id}{after}, {segments} segments, "
               f"{op.plan.metrics.length * 1e3:.1f} mm")
         print(f"  segments executed: {executed} of {segments}")
     if status is not None:
-        print(f"  driver state:      {STATE_NAMES[status.state]} on plan {status.plan_id}, "
+        print(f"  driver state:      {_state_name(status.state)} on plan {status.plan_id}, "
               "insertion "
               f"{status.commanded_depth * 1e3:.1f} mm commanded, "
               f"{status.measured_depth * 1e3:.1f} mm measured")

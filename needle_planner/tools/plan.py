@@ -17,11 +17,12 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from needle_planner.io.scenario import MODES, load_scenario
+from needle_planner.io.scenario import load_scenario
 from needle_planner.io.tables import plan_table
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import CalibrationError, load_calibration
 from needle_planner.model.plan import (
+    MODES,
     STATUS_INVALID_INPUT,
     InputError,
     Plan,
@@ -95,16 +96,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def replan_recording(source: str, target: str, calibration: Path | None) -> int:
-    """Replan a recording's requests as the planner node would (each WaypointList, and the
-    latest one again when the obstacles change); write the requests, the obstacles and the
-    plans (topic `plan`, latched) to `target`."""
+    """Replan a recording's requests as the planner node would (its ReplanningSession: each
+    WaypointList, and the latest one again when the obstacles change), with the default
+    settings; write the requests, the obstacles and the plans (topic `plan`, latched) to
+    `target`."""
     from needle_msgs.msg import ObstacleArray, WaypointList
     from rclpy.serialization import deserialize_message, serialize_message
 
     from needle_planner.io.recording import RecordingError, RecordingWriter, read_recording
-    from needle_planner.model.objective import CostWeights
-    from needle_planner.ros.convert import plan_msg, plan_waypoint_list
-    from needle_planner.tools.record import KNOWN_TOPICS, topic_qos
+    from needle_planner.replanning import PlannerSettings, ReplanningSession
+    from needle_planner.ros.convert import obstacle_vertices, plan_msg, request_from_msg
+    from needle_planner.ros.topics import PLAN, recorded_qos
 
     try:
         model = load_calibration(calibration or default_calibration_path())
@@ -115,14 +117,15 @@ def replan_recording(source: str, target: str, calibration: Path | None) -> int:
     kinds = {"needle_msgs/msg/WaypointList": WaypointList,
              "needle_msgs/msg/ObstacleArray": ObstacleArray}
     writer = RecordingWriter(target)
-    obstacles, waypoints, plans, ok = [], None, 0, 0
+    session, settings = ReplanningSession(model), PlannerSettings()
+    obstacles, waypoints, ok = [], None, 0
     try:
         for message in read_recording(source, None, problems):
             kind = kinds.get(message.type_name)
             if kind is None:
                 continue
             writer.add_topic(message.topic, message.type_name,
-                             topic_qos(message.topic, message.qos))
+                             recorded_qos(message.topic, message.qos))
             writer.write(message.topic, message.data, message.log_time_ns)
             try:
                 decoded = deserialize_message(message.data, kind)
@@ -131,18 +134,20 @@ def replan_recording(source: str, target: str, calibration: Path | None) -> int:
                                 f"as {message.type_name} ({error}); skipped")
                 continue
             if kind is ObstacleArray:
-                changed = list(decoded.obstacles) != obstacles
                 obstacles = list(decoded.obstacles)
-                if not changed or waypoints is None:
-                    continue  # as the node: new obstacles replan the latest request
+                if not session.receive_obstacles(obstacle_vertices(obstacles)):
+                    continue
             else:
                 waypoints = decoded
-            plan = plan_waypoint_list(waypoints, obstacles, model, CostWeights())
-            plans += 1
-            ok += plan.ok
-            writer.add_topic("plan", *KNOWN_TOPICS["plan"])
-            writer.write("plan", serialize_message(plan_msg(plan, plans, waypoints, obstacles)),
-                         message.log_time_ns)
+            try:
+                request = request_from_msg(waypoints, obstacles)
+            except InputError as error:
+                request = error
+            published = session.plan(request, message.log_time_ns * 1e-9, settings)
+            ok += published.plan.ok
+            writer.add_topic(PLAN.name, PLAN.type_name, PLAN.qos)
+            writer.write(PLAN.name, serialize_message(plan_msg(
+                published.plan, published.plan_id, waypoints, obstacles)), message.log_time_ns)
     except RecordingError as error:
         writer.close()
         Path(target).unlink(missing_ok=True)  # no half-written output
@@ -151,6 +156,7 @@ def replan_recording(source: str, target: str, calibration: Path | None) -> int:
     writer.close()
     for problem in problems:
         print(f"needle-plan: {problem}", file=sys.stderr)
+    plans = session.plan_id
     print(f"needle-plan: {plans} requests replanned ({ok} ok) from {source} into {target}")
     return 0 if ok == plans else 1
 

@@ -18,46 +18,13 @@ from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from needle_planner.io.recording import Qos, RecordingWriter, summary_line
 from needle_planner.ros.spin import stop_on_signals
+from needle_planner.ros.topics import RECORDED, TOPICS, message_class, profile
 
-# The suite's topics and their types and QoS (ARCHITECTURE.md), recorded by default.
-KNOWN_TOPICS = {
-    "waypoints": ("needle_msgs/msg/WaypointList", Qos(1, True, True)),
-    "obstacles": ("needle_msgs/msg/ObstacleArray", Qos(1, True, True)),
-    "plan": ("needle_msgs/msg/Plan", Qos(1, True, True)),
-    "tendon_command": ("needle_msgs/msg/TendonCommand", Qos(100, True, False)),
-    "driver_status": ("needle_msgs/msg/DriverStatus", Qos(10, True, False)),
-    "diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", Qos(10, True, False)),
-}
 DISCOVERY_WAIT = 2.0  # s to find the type of a topic the suite does not define
-
-
-def topic_qos(topic: str, recorded: Qos | None) -> Qos:
-    """The QoS a topic was recorded with; where the file has none, the suite's for its own
-    topics (latched ones stay latched), else reliable and volatile."""
-    return recorded or KNOWN_TOPICS.get(topic, (None, Qos()))[1]
-
-
-def message_class(type_name: str):
-    """The Python class of `pkg/msg/Type`; ValueError naming it when not installed."""
-    package, _, name = type_name.partition("/msg/")
-    try:
-        module = __import__(f"{package}.msg", fromlist=[name])
-        return getattr(module, name)
-    except (ImportError, AttributeError):
-        raise ValueError(f"message type {type_name} is not installed") from None
-
-
-def ros_qos(qos: Qos) -> QoSProfile:
-    return QoSProfile(
-        depth=qos.depth,
-        reliability=ReliabilityPolicy.RELIABLE if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
-        else DurabilityPolicy.VOLATILE,
-    )
 
 
 class RecorderNode(Node):
@@ -93,7 +60,7 @@ class RecorderNode(Node):
         def on_message(data: bytes, topic: str = topic) -> None:
             self.writer.write(topic, data, self.get_clock().now().nanoseconds)
 
-        self.create_subscription(message_class(type_name), topic, on_message, ros_qos(qos),
+        self.create_subscription(message_class(type_name), topic, on_message, profile(qos),
                                  raw=True)
 
 
@@ -101,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="needle-record", description=__doc__.split("\n\n")[0])
     parser.add_argument("--output", "-o", metavar="FILE.mcap",
                         help="default: out/session_<date>_<time>.mcap")
-    parser.add_argument("--topics", nargs="+", default=list(KNOWN_TOPICS), metavar="TOPIC")
+    parser.add_argument("--topics", nargs="+", default=[t.name for t in RECORDED],
+                        metavar="TOPIC")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     args, ros_args = parser.parse_known_args(argv)
     output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}.mcap")
@@ -112,8 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     try:
         for topic in args.topics:
-            type_name, fallback = KNOWN_TOPICS.get(topic, (None, Qos()))
-            type_name = type_name or node.discover(topic)
+            known = TOPICS.get(topic)
+            type_name = known.type_name if known is not None else node.discover(topic)
+            fallback = known.qos if known is not None else Qos()
             if type_name is None:
                 print(f"needle-record: topic {topic}: no publisher says its type within "
                       f"{DISCOVERY_WAIT:g} s; give a topic that is being published",

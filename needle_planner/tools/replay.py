@@ -20,8 +20,8 @@ from rclpy.node import Node
 
 from needle_planner.io.recording import RecordingError, read_recording
 from needle_planner.ros.spin import stop_on_signals
+from needle_planner.ros.topics import message_class, profile, recorded_qos
 from needle_planner.tools.progress import ProgressBar
-from needle_planner.tools.record import message_class, ros_qos, topic_qos
 
 HOLD = 1.0  # s the publishers stay up after the last message, for late latched subscribers
 
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
             publishers[message.topic] = None
             continue
         publishers[message.topic] = node.create_publisher(
-            kind, message.topic, ros_qos(topic_qos(message.topic, message.qos)))
+            kind, message.topic, profile(recorded_qos(message.topic, message.qos)))
     # Volatile messages sent before a subscriber is matched are lost: wait a little for one.
     waited = time.monotonic() + args.wait
     while time.monotonic() < waited and not stopping and not all(

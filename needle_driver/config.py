@@ -1,0 +1,65 @@
+"""The driver's settings, each with its unit and range: the node's ROS parameters are declared
+from these fields (all read-only: fixed once the driver has started), and the dataclasses check
+their values against the same ranges (needle_planner.model.settings)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from needle_planner.model.settings import check_settings, setting
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Execution and safety settings of the driver (SI units)."""
+
+    command_rate_hz: float = setting(100.0, "Command frames per second", low=1.0, high=2000.0,
+                                     read_only=True)
+    insertion_speed: float = setting(0.002, "Insertion speed (m/s)", low=1e-5, high=0.02,
+                                     read_only=True)
+    max_force_rate: float = setting(20.0, "Largest change of tendon force (N/s); insertion "
+                                    "holds while the force ramps", low=0.1, high=200.0,
+                                    read_only=True)
+    max_twist_rate: float = setting(1.0, "Largest change of ribbon twist (rad/s)", low=0.01,
+                                    high=10.0, read_only=True)
+    status_timeout: float = setting(0.1, "Actuator status silence that is a fault (s)",
+                                    low=0.005, high=5.0, read_only=True)
+    bad_frame_limit: int = setting(3, "Consecutive bad-checksum or stale-counter status frames "
+                                   "that are a fault", low=1, high=100, read_only=True)
+    force_tolerance: float = setting(1.0, "Allowed |measured - commanded| force (N) ...",
+                                     low=0.01, high=10.0, read_only=True)
+    force_tolerance_time: float = setting(0.25, "... for at most this long (s)", low=0.001,
+                                          high=10.0, read_only=True)
+    heartbeat_hz: float = setting(10.0, "DriverHeartbeat frames per second", low=1.0,
+                                  high=100.0, read_only=True)
+    max_depth_lead: float = setting(0.0005, "How far the command may run ahead of the "
+                                    "measured depth (m)", low=1e-5, high=0.01, read_only=True)
+    depth_tolerance: float = setting(0.0001, "Needle-to-end distance that counts as done (m)",
+                                     low=1e-5, high=0.005, read_only=True)
+    depth_stall_time: float = setting(1.0, "How long the needle may stay further behind the "
+                                      "command (s)", low=0.01, high=60.0, read_only=True)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+@dataclass(frozen=True)
+class DriverSetup:
+    """What the driver node opens and publishes with."""
+
+    interface: str = setting("virtual", "python-can interface: socketcan on hardware, virtual "
+                             "for simulation", read_only=True)
+    channel: str = setting("can0", "CAN channel, e.g. can0", read_only=True)
+    simulate_actuator: bool = setting(True, "Run the actuator simulator when the interface is "
+                                      "virtual (ignored on a real bus)", read_only=True)
+    calibration_file: str = setting("", "Calibration YAML; empty: the bundled file",
+                                    read_only=True)
+    dbc_file: str = setting("", "CAN database; empty: the bundled config/needle_can.dbc",
+                            read_only=True)
+    can_log: str = setting("", "Write all CAN traffic to this file (.log candump, .asc); "
+                           "empty: none", read_only=True)
+    status_rate_hz: float = setting(20.0, "driver_status messages per second", low=1.0,
+                                    high=200.0, read_only=True)
+
+    def __post_init__(self) -> None:
+        check_settings(self)

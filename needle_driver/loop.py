@@ -1,0 +1,72 @@
+"""Loops on threads of their own: the base (`Worker`), and the driver's command loop on absolute
+deadlines (`CommandLoop`)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+
+class Worker:
+    """Subclasses implement `_run`, which loops while `self._running` is set."""
+
+    thread_name = "worker"
+
+    def __init__(self) -> None:
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self):
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+
+@dataclass
+class LoopStats:
+    periods: int = 0
+    missed: int = 0
+    periods_s: list[float] = field(default_factory=list)
+
+
+class CommandLoop(Worker):
+    """Runs `driver.tick` every 1/command_rate_hz on its own thread, on absolute deadlines (a
+    driver.Driver, or anything with `tick(dt)` and `config.command_rate_hz`)."""
+
+    thread_name = "command-loop"
+
+    def __init__(self, driver, record_periods: bool = False) -> None:
+        super().__init__()
+        self.driver = driver
+        self.stats = LoopStats()
+        self.record_periods = record_periods
+
+    def _run(self) -> None:
+        period = 1.0 / self.driver.config.command_rate_hz
+        deadline = time.perf_counter()
+        last = deadline
+        while self._running.is_set():
+            now = time.perf_counter()
+            self.driver.tick(period)
+            if self.record_periods:
+                self.stats.periods_s.append(now - last)
+            last = now
+            self.stats.periods += 1
+            deadline += period
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif -delay > period:
+                missed = int(-delay / period)
+                self.stats.missed += missed
+                deadline += missed * period

@@ -1,0 +1,102 @@
+"""Plan -> command stream: each segment's depth span, tendon force and twist, and the
+time-parametrised stream the driver commands (no bus, no state machine).
+
+Insertion advances at `insertion_speed`; inside segment i the tendon force is F(k_i) (its sign
+picks the side) and the twist is the sum of the twists so far. Where force or twist must change,
+insertion holds while they ramp at their rate limits, so every depth inside a segment is driven
+with that segment's force.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from needle_driver.config import DriverConfig
+from needle_planner.model.force_model import ForceModel
+from needle_planner.model.plan import Plan
+from needle_planner.verify import POSITION_TOLERANCE
+
+
+class PlanRefused(ValueError):
+    """A plan the driver will not execute; the message says why."""
+
+
+@dataclass(frozen=True)
+class SegmentDrive:
+    """What one segment needs: where it ends (m of insertion), force (N, signed), twist (rad)."""
+
+    start_depth: float
+    end_depth: float
+    force: float
+    twist: float
+
+
+def drive_profile(plan: Plan, model: ForceModel) -> list[SegmentDrive]:
+    """Each segment's depth span, signed tendon force F(k) and absolute twist."""
+    drives, depth, twist = [], 0.0, 0.0
+    for segment in plan.segments:
+        twist += segment.twist
+        force = math.copysign(model.tendon_force(segment.curvature), segment.curvature)
+        drives.append(SegmentDrive(depth, depth + segment.length, force if segment.curvature else
+                                   0.0, math.remainder(twist, math.tau)))
+        depth += segment.length
+    return drives
+
+
+def check_same_prefix(old: list[SegmentDrive], new: list[SegmentDrive], splice: float) -> None:
+    """PlanRefused unless the profiles drive the same force and twist at every depth up to
+    `splice` (m), with the same segments (so a stream's segment index means the same in both);
+    the segment the splice falls in may end there in the new one."""
+    for i, drive in enumerate(old):
+        if drive.start_depth >= splice - POSITION_TOLERANCE:
+            return  # past the splice (at once for a splice at the entry: nothing to repeat)
+        other = new[i] if i < len(new) else None
+        end = min(drive.end_depth, splice)
+        if other is None or abs(other.start_depth - drive.start_depth) > POSITION_TOLERANCE \
+                or other.end_depth < end - POSITION_TOLERANCE \
+                or not math.isclose(other.force, drive.force, rel_tol=1e-9, abs_tol=1e-9) \
+                or abs(math.remainder(other.twist - drive.twist, math.tau)) > 1e-9:
+            raise PlanRefused(
+                f"it does not repeat the executing plan up to its splice depth "
+                f"{splice * 1e3:.3f} mm (segment {i} differs)")
+        if drive.end_depth >= splice - POSITION_TOLERANCE:
+            return
+
+
+@dataclass
+class CommandStream:
+    """The time-parametrised command stream of a profile; `step(dt)` advances it."""
+
+    profile: list[SegmentDrive]
+    config: DriverConfig
+    depth: float = 0.0
+    force: float = 0.0
+    twist: float = 0.0
+    index: int = 0
+    driven: int = 0  # the segment whose force and twist the latest step commanded
+
+    @property
+    def done(self) -> bool:
+        last = self.profile[-1]
+        return self.index == len(self.profile) - 1 and self.depth >= last.end_depth \
+            and self.force == last.force and self.twist == last.twist
+
+    def step(self, dt: float) -> None:
+        drive = self.profile[self.index]
+        self.driven = self.index
+        if self.force != drive.force or self.twist != drive.twist:
+            # Hold insertion while the tendon force and the twist reach this segment's values.
+            df = self.config.max_force_rate * dt
+            self.force = drive.force if abs(drive.force - self.force) <= df else \
+                self.force + math.copysign(df, drive.force - self.force)
+            # Twists are angles in [-pi, pi]: turn the short way (a plan's twist is at most a
+            # quarter turn), never back through the long way round where the angle wraps.
+            dt_twist = self.config.max_twist_rate * dt
+            turn = math.remainder(drive.twist - self.twist, math.tau)
+            self.twist = drive.twist if abs(turn) <= dt_twist else \
+                math.remainder(self.twist + math.copysign(dt_twist, turn), math.tau)
+            return
+        self.depth = min(self.depth + self.config.insertion_speed * dt, drive.end_depth)
+        if self.depth >= drive.end_depth and self.index + 1 < len(self.profile):
+            self.index += 1

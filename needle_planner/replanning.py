@@ -1,0 +1,178 @@
+"""The planner's side of a session: its settings, what the driver last reported, the plans it
+published, and the rules that decide what to plan next (no ROS).
+
+A new request gets a plan from the entry, unless the driver has the needle inserted along one
+of this planner's recent plans (EXECUTING, PAUSED or DONE, a status younger than
+`driver_status_timeout`): then a *continuation*, which repeats the executing plan up to the
+take-over depth (the driver's commanded depth, plus `replan_lead` while it inserts) and goes on
+from there through the waypoints not yet passed (search.planner.plan_continuation). New
+obstacles replan the latest request when they differ from the ones before.
+"""
+
+from __future__ import annotations
+
+import traceback
+from dataclasses import dataclass, replace
+
+from needle_planner.model.driver_state import INSERTED, DriverState
+from needle_planner.model.force_model import ForceModel
+from needle_planner.model.objective import CostWeights
+from needle_planner.model.plan import (
+    MODES,
+    STATUS_INVALID_INPUT,
+    InputError,
+    Plan,
+    PlanRequest,
+    failed,
+)
+from needle_planner.model.settings import check_settings, setting
+from needle_planner.search.planner import plan_continuation, plan_request
+
+RECENT_PLANS = 16  # ok plans kept by id, for continuing the one the driver executes
+_DEFAULTS = CostWeights()
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """The planner node's parameters (SI units)."""
+
+    calibration_file: str = setting(
+        "", "Calibration YAML of the curvature-force model; empty: the bundled file",
+        read_only=True)
+    insertion_force: float = setting(
+        _DEFAULTS.insertion_force, "Force to advance the needle through tissue (N), for the "
+        "work cost", low=0.0, high=100.0)
+    curvature_change_cost: float = setting(
+        _DEFAULTS.curvature_change, "Cost of one curvature change (J) when choosing between "
+        "paths", low=0.0, high=100.0)
+    twist_cost: float = setting(
+        _DEFAULTS.twist, "Cost of one twist of the ribbon (J) when choosing between paths",
+        low=0.0, high=100.0)
+    path_step: float = setting(0.0005, "Spacing of the poses in plan_path (m)", low=1e-5,
+                               high=0.01)
+    mode: str = setting("lookahead", "Planning mode: lookahead (greedy, fast) or optimal "
+                        "(every exit heading chosen for the whole plan's cost)", choices=MODES)
+    replan_lead: float = setting(
+        0.001, "Insertion (m) the driver makes, while executing, before a plan made during the "
+        "insertion reaches it: the new plan takes over this far ahead of the driver's commanded "
+        "depth", low=0.0, high=0.05)
+    driver_status_timeout: float = setting(
+        1.0, "Age (s) after which the latest driver_status no longer counts: plans then start "
+        "at the entry", low=0.05, high=60.0)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+    def weights(self) -> CostWeights:
+        return CostWeights(self.insertion_force, self.curvature_change_cost, self.twist_cost)
+
+
+@dataclass(frozen=True)
+class DriverReport:
+    """What the driver last said of itself, and when it was heard (s, the session's clock)."""
+
+    state: int
+    plan_id: int
+    commanded_depth: float  # m
+    heard_at: float
+
+
+@dataclass(frozen=True)
+class TakeOver:
+    """The plan the driver executes and where a new plan takes it over (m of insertion)."""
+
+    plan_id: int
+    plan: Plan
+    waypoints: tuple
+    depth: float
+
+
+@dataclass(frozen=True)
+class Published:
+    """A plan to publish: its id, the plan, the id of the plan it continues (0: from the
+    entry), and the traceback of a planner defect it stands in for ('' normally)."""
+
+    plan_id: int
+    plan: Plan
+    continues: int = 0
+    defect: str = ""
+
+
+class ReplanningSession:
+    """The planner's session state; `model` is None when the calibration could not be loaded
+    (`calibration_error` says why), and then every plan says so."""
+
+    def __init__(self, model: ForceModel | None, calibration_error: str = "") -> None:
+        self.model, self.calibration_error = model, calibration_error
+        self.plan_id = 0
+        self.published: dict[int, tuple[Plan, tuple]] = {}  # ok plans and their waypoints
+        self.driver: DriverReport | None = None
+        self.obstacles: tuple = ()
+        self.requests = 0
+
+    def driver_status(self, state: int, plan_id: int, commanded_depth: float,
+                      now: float) -> None:
+        self.driver = DriverReport(state, plan_id, commanded_depth, now)
+
+    def receive_obstacles(self, obstacles: tuple) -> bool:
+        """Note the latest obstacles (vertex tuples); True when they differ from the ones before
+        and a request was planned already: the latest request is to be planned again."""
+        changed = obstacles != self.obstacles
+        self.obstacles = obstacles
+        return changed and self.requests > 0
+
+    def take_over(self, now: float, settings: PlannerSettings) -> TakeOver | None:
+        """The plan along which the driver has the needle inserted, from its latest fresh
+        status, and the depth to take over at; None when it has none of this planner's."""
+        status = self.driver
+        if status is None or status.state not in INSERTED or status.commanded_depth <= 0.0:
+            return None
+        if now - status.heard_at > settings.driver_status_timeout:
+            return None
+        if status.plan_id not in self.published:
+            return None  # not one of this planner's plans (or long gone): the driver decides
+        plan, waypoints = self.published[status.plan_id]
+        depth = status.commanded_depth
+        if status.state == DriverState.EXECUTING:
+            depth += settings.replan_lead
+        # The needle stops at the plan's end: a take-over cannot lie beyond it.
+        return TakeOver(status.plan_id, plan, waypoints, min(depth, plan.metrics.length))
+
+    def plan(self, request: PlanRequest | InputError, now: float,
+             settings: PlannerSettings) -> Published:
+        """Plan the latest request (or answer the InputError its message gave) in the settings'
+        mode: from the entry, or as a continuation of the executing plan. Never raises: a
+        planner defect answers invalid_input and carries its traceback."""
+        self.requests += 1
+        take_over = self.take_over(now, settings)
+        defect = ""
+        try:
+            plan = self._plan(request, take_over, settings)
+        except Exception:  # a defect must not take the planner down; say so loudly instead
+            defect = traceback.format_exc()
+            plan = failed(STATUS_INVALID_INPUT, "internal planner error (see the planner log)")
+        self.plan_id += 1
+        continues = take_over.plan_id if take_over is not None and plan.ok else 0
+        if plan.ok:
+            self.published[self.plan_id] = (plan, request.waypoints)
+            for old in sorted(self.published)[:-RECENT_PLANS]:
+                del self.published[old]
+        return Published(self.plan_id, plan, continues, defect)
+
+    def refuse(self, reason: str) -> Published:
+        """Answer the latest request with invalid_input and `reason` (a parameter that cannot
+        be used, say), as a plan of its own id."""
+        self.requests += 1
+        self.plan_id += 1
+        return Published(self.plan_id, failed(STATUS_INVALID_INPUT, reason))
+
+    def _plan(self, request, take_over: TakeOver | None, settings: PlannerSettings) -> Plan:
+        if self.model is None:
+            return failed(STATUS_INVALID_INPUT, self.calibration_error)
+        if isinstance(request, InputError):
+            return failed(STATUS_INVALID_INPUT, str(request))
+        request = replace(request, mode=settings.mode)
+        if take_over is None:
+            return plan_request(request, self.model, settings.weights())
+        return plan_continuation(take_over.plan.segments, take_over.waypoints, take_over.depth,
+                                 request, self.model, settings.weights())

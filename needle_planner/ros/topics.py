@@ -1,0 +1,72 @@
+"""The suite's topics and services: one table of names, types and QoS (ARCHITECTURE.md), which
+the nodes, the tools and the recorder all read. Names are relative, so namespaces work.
+
+The QoS is what a topic's publishers offer; a subscriber may keep a longer history (`profile`'s
+depth). Latched topics (reliable, transient local, depth 1) reach late subscribers: a driver
+started after the planner still gets the plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from needle_planner.io.recording import Qos
+
+LATCHED = Qos(depth=1, reliable=True, transient_local=True)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic: its relative name, its type (`pkg/msg/Type`) and its publishers' QoS."""
+
+    name: str
+    type_name: str
+    qos: Qos
+
+
+WAYPOINTS = Topic("waypoints", "needle_msgs/msg/WaypointList", LATCHED)
+OBSTACLES = Topic("obstacles", "needle_msgs/msg/ObstacleArray", LATCHED)
+PLAN = Topic("plan", "needle_msgs/msg/Plan", LATCHED)
+PLAN_PATH = Topic("plan_path", "nav_msgs/msg/Path", LATCHED)
+PLAN_MARKERS = Topic("plan_markers", "visualization_msgs/msg/MarkerArray", LATCHED)
+TENDON_COMMAND = Topic("tendon_command", "needle_msgs/msg/TendonCommand", Qos(100, True, False))
+DRIVER_STATUS = Topic("driver_status", "needle_msgs/msg/DriverStatus", Qos(10, True, False))
+DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, True, False))
+
+TOPICS = {topic.name: topic for topic in (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH, PLAN_MARKERS,
+                                          TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)}
+# What needle-record records by default.
+RECORDED = (WAYPOINTS, OBSTACLES, PLAN, TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)
+# The driver's std_srvs/Trigger services, by the Driver method each calls.
+DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
+
+
+def profile(qos: Qos, depth: int | None = None) -> QoSProfile:
+    """The rclpy QoS profile of `qos` (keep last, `depth` or its own)."""
+    return QoSProfile(
+        depth=qos.depth if depth is None else depth,
+        reliability=ReliabilityPolicy.RELIABLE if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
+        else DurabilityPolicy.VOLATILE,
+    )
+
+
+def recorded_qos(topic: str, recorded: Qos | None) -> Qos:
+    """The QoS a topic was recorded with; where the file has none, the suite's for its own
+    topics (latched ones stay latched), else reliable and volatile."""
+    if recorded is not None:
+        return recorded
+    known = TOPICS.get(topic)
+    return known.qos if known is not None else Qos()
+
+
+def message_class(type_name: str):
+    """The Python class of `pkg/msg/Type`; ValueError naming it when not installed."""
+    package, _, name = type_name.partition("/msg/")
+    try:
+        module = __import__(f"{package}.msg", fromlist=[name])
+        return getattr(module, name)
+    except (ImportError, AttributeError):
+        raise ValueError(f"message type {type_name} is not installed") from None

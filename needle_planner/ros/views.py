@@ -1,0 +1,82 @@
+"""What RViz and Foxglove show of a plan: nav_msgs/Path poses along it and a MarkerArray of the
+waypoints, the obstacles and the segments coloured by curvature."""
+
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from needle_planner.collision.polygon import Polygon
+from needle_planner.collision.polyhedron import polyhedron_hull
+from needle_planner.geometry.segments import sample_segment
+from needle_planner.model.plan import Plan
+from needle_planner.ros.convert import point_msg, pose_msg
+
+
+def curvature_colour(curvature: float, limit: float) -> ColorRGBA:
+    """Blue for the most negative curvature, grey for straight, red for the most positive."""
+    t = max(-1.0, min(1.0, curvature / limit)) if limit > 0.0 else 0.0
+    if t >= 0.0:
+        return ColorRGBA(r=0.7 + 0.3 * t, g=0.7 * (1.0 - t), b=0.7 * (1.0 - t), a=1.0)
+    return ColorRGBA(r=0.7 * (1.0 + t), g=0.7 * (1.0 + t), b=0.7 - 0.3 * t, a=1.0)
+
+
+def path_msg(plan: Plan, header: Header, step: float) -> Path:
+    """The plan's poses at most `step` (m) apart."""
+    path = Path(header=header)
+    for segment in plan.segments:
+        for position, orientation in sample_segment(segment, step):
+            path.poses.append(PoseStamped(header=header, pose=pose_msg(position, orientation)))
+    return path
+
+
+def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> MarkerArray:
+    """Markers replacing the previous ones: the waypoints (geometry_msgs/Point), the obstacles
+    (needle_msgs/Obstacle) and the segments coloured by curvature, sampled every `step` (m)."""
+    markers = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
+    waypoints = Marker(header=header, ns="waypoints", id=0, type=Marker.SPHERE_LIST)
+    waypoints.scale.x = waypoints.scale.y = waypoints.scale.z = 0.0015
+    waypoints.color = ColorRGBA(r=0.2, g=0.8, b=0.2, a=1.0)
+    waypoints.points = [p for p in points if all(map(math.isfinite, (p.x, p.y, p.z)))]
+    waypoints.pose.orientation.w = 1.0
+    markers.markers.append(waypoints)
+    for j, obstacle in enumerate(obstacles):
+        markers.markers.append(obstacle_marker(header, j, obstacle))
+    limit = plan.metrics.max_curvature
+    for i, segment in enumerate(plan.segments):
+        line = Marker(header=header, ns="segments", id=i, type=Marker.LINE_STRIP)
+        line.scale.x = 0.0005
+        line.pose.orientation.w = 1.0
+        line.color = curvature_colour(segment.curvature, limit)
+        line.points = [point_msg(p) for p, _ in sample_segment(segment, step)]
+        markers.markers.append(line)
+    return markers
+
+
+def obstacle_marker(header: Header, j: int, obstacle) -> Marker:
+    """A polyhedron's hull as triangles (3D), else a polygon's hull outline in its plane."""
+    vertices = [(v.x, v.y, v.z) for v in obstacle.vertices]
+    if any(z != 0.0 for _, _, z in vertices):
+        try:
+            solid = polyhedron_hull(vertices)
+        except ValueError:
+            solid = None
+        if solid is not None:
+            marker = Marker(header=header, ns="obstacles", id=j, type=Marker.TRIANGLE_LIST)
+            marker.scale.x = marker.scale.y = marker.scale.z = 1.0
+            marker.pose.orientation.w = 1.0
+            marker.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=0.6)
+            marker.points = [point_msg(solid.vertices[i]) for tri in solid.triangles for i in tri]
+            return marker
+    outline = Marker(header=header, ns="obstacles", id=j, type=Marker.LINE_STRIP)
+    outline.scale.x = 0.0003
+    outline.pose.orientation.w = 1.0
+    outline.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0)
+    polygon, _ = Polygon.from_vertices(vertices)
+    ring = list(polygon.vertices)
+    outline.points = [point_msg((x, y, 0.0)) for x, y in ring + ring[:1]]
+    return outline

@@ -1,0 +1,101 @@
+"""An operator stand-in for test_driver_node: python operator_client.py STEPS.json
+
+Runs a list of steps (publish a scenario's waypoints, wait for a driver state or a progress,
+call a Trigger service, spin, mark), records every tendon_command and driver_status it
+receives, and prints one JSON line at the end: the events of the steps (with how many commands
+and statuses had arrived by then), the commands, the statuses and the last plan it saw.
+"""
+import json
+import sys
+import time
+
+import rclpy
+from needle_msgs.msg import DriverStatus, TendonCommand, WaypointList
+from needle_msgs.msg import Plan as PlanMsg
+from std_srvs.srv import Trigger
+
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.driver_state import DriverState
+from needle_planner.model.plan import plan_to_dict
+from needle_planner.ros.convert import plan_from_msg, waypoint_list_msg
+from needle_planner.ros.topics import DRIVER_STATUS, PLAN, TENDON_COMMAND, WAYPOINTS, profile
+
+steps = json.load(open(sys.argv[1]))
+rclpy.init()
+node = rclpy.create_node("test_operator")
+commands, statuses, plans, events = [], [], [], []
+node.create_subscription(TendonCommand, TENDON_COMMAND.name, commands.append,
+                         profile(TENDON_COMMAND.qos, depth=2000))
+node.create_subscription(DriverStatus, DRIVER_STATUS.name, statuses.append,
+                         profile(DRIVER_STATUS.qos, depth=200))
+node.create_subscription(PlanMsg, PLAN.name, plans.append, profile(PLAN.qos))
+waypoints_pub = node.create_publisher(WaypointList, WAYPOINTS.name, profile(WAYPOINTS.qos))
+services = {}
+
+
+def spin_until(done, seconds):
+    deadline = time.monotonic() + seconds
+    while not done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return done()
+
+
+def event(kind, **fields):
+    events.append({"step": kind, "commands": len(commands), "statuses": len(statuses), **fields})
+
+
+def report(code, error=""):
+    print(json.dumps({
+        "error": error,
+        "events": events,
+        "commands": [[c.mode, c.insertion_depth, c.tendon_force, c.segment_index, c.plan_id,
+                      c.counter] for c in commands],
+        "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
+                      s.measured_depth] for s in statuses],
+        "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
+                 if plans else None),
+        "plans": [[p.plan_id, p.status, p.continues_plan_id, p.splice_depth,
+                   sum(s.length for s in p.segments)] for p in plans],
+    }), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    sys.exit(code)
+
+
+for step in steps:
+    timeout = float(step.get("timeout", 15.0))
+    if "publish" in step:
+        msg = waypoint_list_msg(load_scenario(step["publish"]).request)
+        msg.header.frame_id = "world"
+        msg.header.stamp = node.get_clock().now().to_msg()
+        waypoints_pub.publish(msg)
+        event("publish")
+    elif "wait_state" in step:
+        want = DriverState[step["wait_state"]]
+        if not spin_until(lambda want=want: statuses and statuses[-1].state == want, timeout):
+            last = statuses[-1].state if statuses else None
+            report(3, f"no {step['wait_state']} within {timeout} s (last state {last})")
+        event("wait_state", state=want)
+    elif "wait_progress" in step:
+        least = float(step["wait_progress"])
+        if not spin_until(lambda least=least: statuses and statuses[-1].progress >= least,
+                          timeout):
+            report(3, f"no progress {least} within {timeout} s")
+        event("wait_progress")
+    elif "call" in step:
+        name = step["call"]
+        client = services.setdefault(name, node.create_client(Trigger, name))
+        if not spin_until(client.service_is_ready, timeout):
+            report(3, f"service {name} not available within {timeout} s")
+        future = client.call_async(Trigger.Request())
+        if not spin_until(future.done, timeout):
+            report(3, f"service {name} did not answer within {timeout} s")
+        answer = future.result()
+        event("call", name=name, success=answer.success, message=answer.message)
+    elif "spin" in step:
+        spin_until(lambda: False, float(step["spin"]))
+        event("spin")
+    elif "mark" in step:
+        event("mark", name=step["mark"])
+spin_until(lambda: False, 0.2)  # what is still on its way
+report(0)
