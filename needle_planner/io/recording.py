@@ -207,9 +207,10 @@ class RecordingWriter:
 
 
 def _sections(definition: str, package: str) -> dict[str, tuple[str, ...]]:
-    """A ros2msg schema's sections (main one under ""), each as its field and constant lines in
-    one form: no comments, blank lines or spacing differences, field types qualified with their
-    package, field defaults dropped (they do not reach the wire): what decoding depends on."""
+    """A ros2msg schema's sections (main one under ""), each as its field lines in one form: no
+    comments, blank lines or spacing differences, field types qualified with their package;
+    constants and field defaults dropped (they do not reach the wire): what decoding depends
+    on."""
     sections, name, here = {"": []}, "", package
     for raw in definition.splitlines():
         if raw.startswith("====="):
@@ -222,9 +223,7 @@ def _sections(definition: str, package: str) -> dict[str, tuple[str, ...]]:
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
-        if "=" in line:  # a constant: type NAME=value
-            field_type, rest = line.split(None, 1)
-            sections[name].append(f"{field_type} {''.join(rest.split())}")
+        if "=" in line:  # a constant (type NAME=value): not on the wire
             continue
         field_type, field = line.split()[:2]
         base = _base_type(field_type)
