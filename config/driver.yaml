@@ -20,4 +20,5 @@ driver:
     max_depth_lead: 0.0005        # m the command may run ahead of the measured depth
     depth_tolerance: 0.0001       # m between the needle and the plan's end that counts as done
     depth_stall_time: 1.0         # s the needle may stay further behind: fault
+    heartbeat_hz: 10.0            # DriverHeartbeat frames per second
     status_rate_hz: 20.0          # driver_status messages per second

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from conftest import REPO_ROOT
 
-from needle_planner.io.yaml_files import load_yaml
 from needle_planner.model.force_model import CalibrationError, load_calibration
+from needle_planner.model.yaml_files import load_yaml
 from needle_planner.tools.calibrate import (
     FitRefused,
     check_fit,

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import yaml
 
-from needle_planner.io.yaml_files import load_yaml
 from needle_planner.model.objective import CostWeights
 from needle_planner.model.plan import MODES, InputError, PlanRequest, Vector3
+from needle_planner.model.yaml_files import load_yaml
 
 TOP_KEYS = {"needle", "entry", "waypoints", "obstacles", "margin", "calibration", "cost", "mode"}
 REQUIRED_TOP_KEYS = ("needle", "entry", "waypoints")

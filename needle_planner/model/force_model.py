@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from needle_planner.io.yaml_files import load_yaml
+from needle_planner.model.yaml_files import load_yaml
 
 REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
 OPTIONAL_KEYS = ("example", "fit")

@@ -1,0 +1,87 @@
+"""The layers' import arrows point one way (ARCHITECTURE.md): an ast walk over every module.
+
+Core (no ROS): the planner's model, geometry, primitives, collision, search, verify, io and the
+replanning session, and the driver but its ros/. The verifier shares nothing with collision/,
+primitives/ or search/; the driver uses only the planner's model and verifier (its node, also
+the planner's ROS helpers); nothing in the planner uses the driver.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+from conftest import REPO_ROOT
+
+ROS = {"rclpy", "rcl_interfaces", "needle_msgs", "std_msgs", "std_srvs", "geometry_msgs",
+       "nav_msgs", "visualization_msgs", "diagnostic_msgs", "builtin_interfaces", "launch",
+       "launch_ros"}
+# What each part of the planner may import from the planner (itself always).
+PLANNER = {
+    "model": {"model"},
+    "geometry": {"geometry"},
+    "primitives": {"primitives", "geometry", "model"},
+    "collision": {"collision", "geometry", "model"},
+    "verify": {"verify", "geometry", "model"},
+    "search": {"search", "collision", "primitives", "geometry", "model", "verify"},
+    "io": {"io", "model"},
+    "replanning": {"model", "search"},
+    "ros": {"ros", "replanning", "search", "collision", "primitives", "geometry", "model",
+            "verify", "io"},
+    "tools": None,  # anything of the planner
+}
+CORE_PARTS = {"model", "geometry", "primitives", "collision", "verify", "search", "io",
+              "replanning"}
+
+
+def modules(package: str):
+    for path in sorted((REPO_ROOT / package).rglob("*.py")):
+        yield path, [name for node in ast.walk(ast.parse(path.read_text()))
+                     for name in _imported(node)]
+
+
+def _imported(node) -> list[str]:
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names]
+    if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+        return [node.module]
+    return []
+
+
+def part_of(path: Path, package: str) -> str:
+    parts = path.relative_to(REPO_ROOT / package).parts
+    return parts[0].removesuffix(".py") if len(parts) > 1 or parts[0] != "__init__.py" else ""
+
+
+@pytest.mark.parametrize("path, imported", list(modules("needle_planner")),
+                         ids=lambda value: str(value).rsplit("needle_planner/", 1)[-1]
+                         if isinstance(value, Path) else "")
+def test_planner_imports_point_down(path, imported):
+    part = part_of(path, "needle_planner")
+    allowed = PLANNER.get(part)
+    for name in imported:
+        top = name.split(".")[0]
+        assert top != "needle_driver", f"{path}: imports {name}: the planner never uses the driver"
+        if part in CORE_PARTS:
+            assert top not in ROS, f"{path}: imports {name}: the core has no ROS"
+        if top == "needle_planner" and allowed is not None and "." in name:
+            used = name.split(".")[1]
+            assert used in allowed, f"{path} ({part}): imports {name}, not one of {allowed}"
+
+
+@pytest.mark.parametrize("path, imported", list(modules("needle_driver")),
+                         ids=lambda value: str(value).rsplit("needle_driver/", 1)[-1]
+                         if isinstance(value, Path) else "")
+def test_driver_uses_only_the_planners_model_and_verifier(path, imported):
+    node = part_of(path, "needle_driver") == "ros"
+    allowed = {"model", "verify"} | ({"ros"} if node else set())
+    for name in imported:
+        top = name.split(".")[0]
+        if not node:
+            assert top not in ROS, f"{path}: imports {name}: the driver's core has no ROS"
+        if top == "needle_planner":
+            assert name.split(".")[1] in allowed, f"{path}: imports {name}"
+
+
+def test_the_walk_sees_the_modules():
+    found = {part_of(path, "needle_planner") for path, _ in modules("needle_planner")}
+    assert set(PLANNER) <= found

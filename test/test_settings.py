@@ -1,0 +1,35 @@
+"""Parameters: the bundled parameter files hold exactly the settings the nodes declare, each
+valid; a settings dataclass refuses a value out of its range, naming it."""
+
+import pytest
+import yaml
+from conftest import REPO_ROOT
+
+from needle_driver.config import DriverConfig, DriverSetup
+from needle_planner.model.settings import SettingError, check_value, specs
+from needle_planner.replanning import PlannerSettings
+
+
+@pytest.mark.parametrize("file, node, classes", [
+    ("driver.yaml", "driver", (DriverSetup, DriverConfig)),
+    ("planner.yaml", "planner", (PlannerSettings,)),
+])
+def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, classes):
+    values = yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node]["ros__parameters"]
+    declared = {spec.name: spec for cls in classes for spec in specs(cls)}
+    assert set(values) == set(declared)
+    for name, value in values.items():
+        check_value(declared[name], value)
+
+
+@pytest.mark.parametrize("cls, name, value, named", [
+    (DriverConfig, "insertion_speed", 0.5, "insertion_speed: 0.5 is outside [1e-05, 0.02]"),
+    (DriverConfig, "bad_frame_limit", 2.5, "bad_frame_limit: expected int"),
+    (DriverConfig, "status_timeout", float("nan"), "status_timeout: must be finite"),
+    (DriverSetup, "simulate_actuator", "yes", "simulate_actuator: expected bool"),
+    (PlannerSettings, "mode", "bogus", "mode: expected one of lookahead, optimal"),
+    (PlannerSettings, "twist_cost", -1.0, "twist_cost: -1.0 is outside [0, 100]"),
+])
+def test_a_value_out_of_its_spec_is_refused_naming_it(cls, name, value, named):
+    with pytest.raises(SettingError, match=named.replace("[", r"\[").replace("]", r"\]")):
+        cls(**{name: value})
