@@ -9,13 +9,19 @@ Fixtures:
   processes   spawner: processes.start(args, env=ros_env) (or processes(args, env)) starts a
               process with its output in files; every one still running at teardown gets SIGINT,
               then SIGKILL.
+Helpers: run_tool(main, *args, cwd=...) runs a tool's main(argv) in this process as its
+  entry point would, with its output captured (a Tool result: returncode, stdout, stderr).
 Constants: REPO_ROOT, INSTALL_PREFIX (install/),
   BIN_DIR (install/needle_planner/lib/needle_planner), SESSION_DOMAIN_ID (this process's domain).
+Marker: integration, for tests that start processes or talk DDS (scripts/test -m "not
+  integration" runs the rest).
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import io
 import itertools
 import os
 import signal
@@ -23,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -108,6 +115,34 @@ def overlay_env(domain: int, base: dict[str, str] | None = None) -> dict[str, st
 def pytest_configure(config):
     # rosidl's parser imports lark, which imports modules Python 3.11 deprecates.
     config.addinivalue_line("filterwarnings", "ignore:module 'sre_:DeprecationWarning")
+    config.addinivalue_line(
+        "markers", "integration: starts processes or talks DDS (deselect: -m 'not integration')")
+
+
+@dataclass(frozen=True)
+class Tool:
+    """What a tool's run left: its exit status and output."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def run_tool(main, *args, cwd: Path = REPO_ROOT) -> Tool:
+    """Run a tool's main(argv) in this process, in `cwd`, as its entry point would (a usage
+    error's SystemExit is its exit status), capturing what it prints."""
+    out, err = io.StringIO(), io.StringIO()
+    previous = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exit_:
+                code = exit_.code if isinstance(exit_.code, int) else 1
+    finally:
+        os.chdir(previous)
+    return Tool(code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture

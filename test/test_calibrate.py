@@ -1,20 +1,17 @@
 """needle-calibrate: the quadratic fit and its uncertainties, refusals, bad CSV files, the CLI
 round trip into load_calibration, and the bundled calibration's reproducibility.
 
-The CLI runs as `python -m needle_planner.tools.calibrate` with this checkout's source tree first on
-PYTHONPATH. Exit status: 0 written, 1 data or fit error, 2 usage error.
+The CLI is its main(argv), run in this process as its entry point runs it. Exit status: 0
+written, 1 data or fit error, 2 usage error.
 """
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, run_tool
 
 from needle_planner.model.force_model import CalibrationError, load_calibration
 from needle_planner.model.yaml_files import load_yaml
@@ -22,6 +19,7 @@ from needle_planner.tools.calibrate import (
     FitRefused,
     check_fit,
     fit_quadratic,
+    main,
     read_samples,
     synthetic_samples,
 )
@@ -32,17 +30,9 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 HEADER = "force_n,curvature_per_m\n"
 
 
-def calibrate(*args, cwd: Path = REPO_ROOT, timeout: float = 60.0):
-    """Run `python -m needle_planner.tools.calibrate ARGS`; returns the CompletedProcess."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(REPO_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "needle_planner.tools.calibrate", *[str(a) for a in args]],
-        cwd=cwd, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
-        timeout=timeout, check=False,
-    )
+def calibrate(*args, cwd: Path = REPO_ROOT):
+    """needle-calibrate's main with `args`; its exit status and output."""
+    return run_tool(main, *args, cwd=cwd)
 
 
 def write_csv(path: Path, forces, curvatures, comments: str = "") -> Path:

@@ -1,18 +1,17 @@
-"""needle-plan, the offline planning CLI, run as a subprocess through its installed entry point
-(install/needle_planner/lib/needle_planner/needle-plan; `python -m needle_planner.tools.plan`
-when the install tree is missing). Exit status: 0 all planned, 1 any invalid or infeasible,
-2 usage."""
+"""needle-plan, the offline planning CLI: its main(argv) in this process (as the entry point
+runs it), and once as the installed executable. Exit status: 0 all planned, 1 any invalid or
+infeasible, 2 usage."""
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from conftest import BIN_DIR, REPO_ROOT, SESSION_DOMAIN_ID, overlay_env
+from conftest import BIN_DIR, REPO_ROOT, SESSION_DOMAIN_ID, overlay_env, run_tool
+
+from needle_planner.tools.plan import main
 
 SCENARIOS = sorted((REPO_ROOT / "config" / "scenarios").glob("*.yaml"))
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -56,17 +55,19 @@ gain: 2.0
 """
 
 
-def needle_plan(*args, cwd: Path = REPO_ROOT, timeout: float = 60.0):
-    """Run needle-plan with `args`; returns the CompletedProcess (text output)."""
-    installed = BIN_DIR / "needle-plan"
-    if installed.is_file() and os.access(installed, os.X_OK):
-        command = [str(installed)]
-    else:
-        command = [sys.executable, "-m", "needle_planner.tools.plan"]
-    return subprocess.run(
-        command + [str(a) for a in args], cwd=cwd, env=overlay_env(SESSION_DOMAIN_ID),
-        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout, check=False,
-    )
+def needle_plan(*args, cwd: Path = REPO_ROOT):
+    """needle-plan's main with `args`; its exit status and output."""
+    return run_tool(main, *args, cwd=cwd)
+
+
+@pytest.mark.integration
+def test_the_installed_needle_plan_runs():
+    result = subprocess.run([str(BIN_DIR / "needle-plan"), "--json", str(SCENARIOS[0])],
+                            cwd=REPO_ROOT, env=overlay_env(SESSION_DOMAIN_ID),
+                            stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                            timeout=60, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert json.loads(result.stdout)["status"] == "ok"
 
 
 def json_lines(result) -> list[dict]:

@@ -6,7 +6,10 @@ import shutil
 import signal
 import time
 
+import pytest
 from conftest import BIN_DIR, REPO_ROOT
+
+pytestmark = pytest.mark.integration  # processes over DDS
 
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
 

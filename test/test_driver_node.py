@@ -27,6 +27,8 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
 
+pytestmark = pytest.mark.integration  # processes over DDS
+
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
 PLANNER_PARAMS = REPO_ROOT / "config" / "planner.yaml"
 DRIVER_PARAMS = REPO_ROOT / "config" / "driver.yaml"

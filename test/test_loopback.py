@@ -5,7 +5,10 @@ import sys
 import uuid
 from pathlib import Path
 
+import pytest
 from conftest import claim_domain_id, overlay_env
+
+pytestmark = pytest.mark.integration  # processes over DDS
 
 PUBLISHER = """
 import sys, time, rclpy

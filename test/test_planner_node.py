@@ -20,6 +20,8 @@ from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import Metrics, Plan, Segment
 from needle_planner.verify import verify_plan
 
+pytestmark = pytest.mark.integration  # processes over DDS
+
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
 PARAMS = REPO_ROOT / "config" / "planner.yaml"
 READY_TEXT = "planner ready"

@@ -1,5 +1,5 @@
 """Recordings: MCAP in the ROS 2 profile, read back by mcap-ros2 and rosbags; replay, replanning
-and a killed recorder, with the installed tools as processes over DDS."""
+and a killed recorder, with the installed tools as processes over DDS (marked integration)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import time
 
 import pytest
 import yaml
-from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
+from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT, run_tool
 from mcap.reader import make_reader
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
@@ -34,6 +34,8 @@ from needle_planner.model.force_model import load_calibration
 from needle_planner.ros.convert import obstacle_msgs, waypoint_list_msg
 from needle_planner.ros.topics import TOPICS
 from needle_planner.search.planner import plan_request
+from needle_planner.tools.plan import main as plan_main
+from needle_planner.tools.replay import main as replay_main
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIO = REPO_ROOT / "config" / "scenarios" / "obstacles.yaml"
@@ -157,13 +159,24 @@ def _wait(process, text, stream="stdout", timeout=20.0):
 
 
 def _plans(path):
-    return [deserialize_message(m.data, PlanMsg) for m in read_recording(path, {"plan"})]
+    return [deserialize_message(m.data, PlanMsg) for m in read_recording(path, {"plan"}, [])]
+
+
+def _wait_for_file(path, done, what: str, timeout: float = 20.0) -> None:
+    """Poll a recording being written (a chunk at least every second) until done(messages)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.is_file() and done(list(read_recording(path, None, []))):
+            return
+        time.sleep(0.2)
+    pytest.fail(f"{path}: {what} not recorded within {timeout} s")
 
 
 def _shape(plan: PlanMsg):
     return [(s.curvature, s.length, s.twist) for s in plan.segments]
 
 
+@pytest.mark.integration
 def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_agrees(
         tmp_path, processes, ros_env):
     planner = processes.start([str(BIN_DIR / "planner")], env=ros_env)
@@ -176,7 +189,9 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     console = subprocess.run([str(BIN_DIR / "needle-console"), str(SCENARIO), "--hold", "3"],
                              env=ros_env, capture_output=True, text=True, timeout=60)
     assert console.returncode == 0, console.stdout + console.stderr
-    time.sleep(2.0)  # past the recorder's one-second flush
+    _wait_for_file(tmp_path / "live.mcap",
+                   lambda found: {"waypoints", "obstacles", "plan"} <= {m.topic for m in found},
+                   "the request and its plan")
     recorder.popen.send_signal(signal.SIGKILL)
     recorder.wait(10)
     problems = []
@@ -185,16 +200,15 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     assert any("no summary" in p for p in problems)
     recorded = _plans(tmp_path / "live.mcap")
     assert recorded and recorded[-1].status == PlanMsg.STATUS_OK
-    replanned = subprocess.run(
-        [str(BIN_DIR / "needle-plan"), "--from-mcap", str(tmp_path / "live.mcap"),
-         "--to-mcap", str(tmp_path / "replanned.mcap")],
-        env=ros_env, capture_output=True, text=True, timeout=60)
+    replanned = run_tool(plan_main, "--from-mcap", tmp_path / "live.mcap",
+                         "--to-mcap", tmp_path / "replanned.mcap")
     assert replanned.returncode == 0, replanned.stdout + replanned.stderr
     assert "requests replanned" in replanned.stdout
     again = _plans(tmp_path / "replanned.mcap")
     assert _shape(again[-1]) == _shape(recorded[-1])
 
 
+@pytest.mark.integration
 def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, processes, ros_env):
     # Written by another rosbag2-style writer: the rosbags library, MCAP storage.
     request, waypoints, obstacles = scenario_messages()
@@ -222,38 +236,55 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
                             capture_output=True, text=True, timeout=60)
     assert replay.returncode == 0, replay.stdout + replay.stderr
     assert "2 messages" in replay.stderr
-    time.sleep(2.0)  # the plan's way to the recorder
+    offline = plan_request(request, MODEL)
+    assert offline.ok
+    expected = [(s.curvature, s.length) for s in offline.segments]
+
+    def planned_around_the_obstacles(found) -> bool:
+        plans = [deserialize_message(m.data, PlanMsg) for m in found if m.topic == "plan"]
+        return bool(plans) and [(c, length) for c, length, _ in _shape(plans[-1])] == expected
+
+    _wait_for_file(tmp_path / "replay.mcap", planned_around_the_obstacles, "the replanned plan")
     recorder.popen.send_signal(signal.SIGINT)
     assert recorder.wait(10) == 0, recorder.describe()
-    assert "plan x1" in recorder.stdout(), recorder.describe()
     recorded = _plans(tmp_path / "replay.mcap")
-    offline = plan_request(request, MODEL)
-    assert offline.ok and recorded[-1].status == PlanMsg.STATUS_OK
-    assert [(c, length) for c, length, _ in _shape(recorded[-1])] == [
-        (s.curvature, s.length) for s in offline.segments]
+    # The obstacles and the waypoints come on two topics, in no guaranteed order. Waypoints first
+    # are planned without obstacles, then again when the obstacles come; obstacles first, once.
+    assert len(recorded) in (1, 2), [len(p.obstacles) for p in recorded]
+    assert f"plan x{len(recorded)}" in recorder.stdout(), recorder.describe()
+    assert list(recorded[-1].obstacles) == list(obstacles.obstacles)
+    if len(recorded) == 2:
+        assert list(recorded[0].obstacles) == []
+    assert all(plan.status == PlanMsg.STATUS_OK for plan in recorded)
 
 
-def test_the_tools_name_a_bad_file_or_topic(tmp_path, ros_env):
+def test_the_tools_name_a_bad_file_or_topic(tmp_path):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"\x00" * 64)
     good = tmp_path / "good.mcap"
     write_session(good)[0].close()
-    runs = {
-        "not an MCAP file": [str(BIN_DIR / "needle-replay"), str(junk)],
-        "topic nope is not in the recording": [str(BIN_DIR / "needle-replay"), str(good),
-                                               "--topics", "nope"],
-        "topic nope: no publisher says its type": [str(BIN_DIR / "needle-record"), "--output",
-                                                   str(tmp_path / "x.mcap"), "--topics", "nope"],
-        "not an MCAP file  ": [str(BIN_DIR / "needle-plan"), "--from-mcap", str(junk),
-                              "--to-mcap", str(tmp_path / "y.mcap")],
-    }
-    for text, args in runs.items():
-        result = subprocess.run(args, env=ros_env, capture_output=True, text=True, timeout=60)
+    runs = [
+        ("not an MCAP file", replay_main, [junk]),
+        ("topic nope is not in the recording", replay_main, [good, "--topics", "nope"]),
+        ("not an MCAP file", plan_main, ["--from-mcap", junk, "--to-mcap", tmp_path / "y.mcap"]),
+    ]
+    for text, main, args in runs:
+        result = run_tool(main, *args)
         assert result.returncode == 2, (args, result.stdout, result.stderr)
-        assert text.strip() in result.stderr, (args, result.stderr)
+        assert text in result.stderr, (args, result.stderr)
     assert not (tmp_path / "y.mcap").exists()  # no half-written output
 
 
+@pytest.mark.integration
+def test_the_recorder_names_a_topic_no_one_publishes(tmp_path, ros_env):
+    result = subprocess.run([str(BIN_DIR / "needle-record"), "--output", str(tmp_path / "x.mcap"),
+                             "--topics", "nope"], env=ros_env, capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert "topic nope: no publisher says its type" in result.stderr, result.stderr
+
+
+@pytest.mark.integration
 def test_replay_options_select_what_is_played(tmp_path, processes, ros_env):
     good = tmp_path / "good.mcap"
     write_session(good)[0].close()  # 3 x (obstacles, waypoints) at 0, 1 and 2 s
