@@ -252,7 +252,29 @@ def test_pause_holds_depth_and_resume_continues(rig):
     assert r.commands()[-1]["InsertionDepth"] > held[-1]["InsertionDepth"]
 
 
-def start_midway(r, ticks=40):  # inside the first arc: ramp 20 ticks, arc 32 ticks
+def test_received_plans_are_armed_refused_or_pause_the_insertion(rig):
+    r = rig()
+    broken = replace(PLAN, status="infeasible", reason="waypoints[2]: no leg", segments=())
+    assert r.driver.receive_plan(broken, None, plan_id=3) == (
+        False, "plan 3 not executable: waypoints[2]: no leg")
+    assert r.driver.status.state == IDLE  # nothing armed, nothing faulted
+    assert r.driver.receive_plan(PLAN, SCENARIO.request, plan_id=4) == (
+        True, f"plan 4 armed: {len(PLAN.segments)} segments")
+    r.driver.start()
+    r.tick(40)
+    # The request changed and cannot be met: the insertion holds where it is.
+    ok, message = r.driver.receive_plan(broken, None, plan_id=5)
+    assert not ok and message.startswith("paused: plan 5 for the changed request")
+    assert r.driver.status.state == PAUSED
+    r.tick(5)
+    assert {c["Mode"] for c in r.commands()[-5:]} == {MODE_HOLD}
+    # A plan from the entry while the needle is in: refused, a fault.
+    ok, message = r.driver.receive_plan(PLAN, SCENARIO.request, plan_id=6)
+    assert not ok and message.startswith("plan 6 refused:")
+    assert r.driver.status.state == FAULT
+
+
+def start_midway(r, ticks=40):  # inside the first arc: ramp 20 ticks, arc 80 ticks
     r.driver.load_plan(PLAN, SCENARIO.request)
     r.driver.start()
     r.tick(ticks)

@@ -1,20 +1,40 @@
-"""The colcon install tree: entry points installed where `ros2 run` looks, needle_msgs usable."""
+"""The colcon install tree: every entry point installed where `ros2 run` looks and starting,
+needle_msgs usable."""
 
 import os
+import re
+import subprocess
 
 import pytest
-from conftest import BIN_DIR, VENV
+from conftest import BIN_DIR, REPO_ROOT, SESSION_DOMAIN_ID, VENV, overlay_env
 
-EXECUTABLES = ["planner", "needle-plan", "needle-console", "needle-demo"]
+# setup.py's console_scripts: name = module:function
+ENTRY_POINTS = dict(re.findall(r'"([\w-]+) = ([\w.]+):main"', (REPO_ROOT / "setup.py").read_text()))
+NODES = {"planner", "driver"}  # started by the process tests (test_planner_node, ...)
 
 
-@pytest.mark.parametrize("name", EXECUTABLES)
+def test_setup_names_every_executable():
+    assert set(ENTRY_POINTS) == NODES | {"needle-plan", "needle-console", "needle-demo",
+                                        "needle-calibrate", "needle-record", "needle-replay"}
+
+
+@pytest.mark.parametrize("name", sorted(ENTRY_POINTS))
 def test_entry_point_installed(name):
     path = BIN_DIR / name
     assert path.is_file(), f"{path} missing: run scripts/setup"
     assert os.access(path, os.X_OK), f"{path} is not executable"
     shebang = path.read_text().splitlines()[0]
     assert shebang.startswith(f"#!{VENV}/bin/python"), f"{name} runs {shebang!r}, not the venv"
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("name", sorted(set(ENTRY_POINTS) - NODES))
+def test_every_tool_starts_and_answers_help(name):
+    result = subprocess.run([str(BIN_DIR / name), "--help"], env=overlay_env(SESSION_DOMAIN_ID),
+                            stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                            timeout=60, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.startswith("usage: ") and name in result.stdout
 
 
 def test_needle_msgs_round_trip_through_rclpy_serialization():

@@ -47,13 +47,15 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
             axis.add_collection(collection)
             figure.colorbar(collection, ax=axis, label="curvature (1/m)")
         for j, vertices in enumerate(request.obstacles):
-            hull = convex_hull(sorted({(v[0] * 1e3, v[1] * 1e3) for v in vertices}))
+            polygon, _ = Polygon.from_vertices(vertices)
+            hull = [(x * 1e3, y * 1e3) for x, y in polygon.vertices]
             axis.add_patch(PolygonPatch(hull, closed=True, facecolor="0.55", edgecolor="0.25",
-                                   alpha=0.8, label="obstacles" if j == 0 else None))
+                                        alpha=0.8, label="obstacles" if j == 0 else None))
             if request.margin > 0.0:
-                ring = convex_hull(offset_corners(Polygon(tuple(hull)), request.margin * 1e3))
-                axis.add_patch(PolygonPatch(ring, closed=True, fill=False, edgecolor="0.4",
-                                       linestyle=":", linewidth=0.8))
+                ring = convex_hull(offset_corners(polygon, request.margin))
+                axis.add_patch(PolygonPatch([(x * 1e3, y * 1e3) for x, y in ring], closed=True,
+                                            fill=False, edgecolor="0.4", linestyle=":",
+                                            linewidth=0.8))
         (ex, ey, _), (dx, dy, _) = request.entry_position, request.entry_direction
         norm = math.hypot(dx, dy) or 1.0
         axis.annotate(

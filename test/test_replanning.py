@@ -1,0 +1,128 @@
+"""The planner's session rules without DDS: what gets planned from the entry, what continues the
+executing plan and from which depth, when a driver status is too old, and when obstacles
+replan."""
+
+from dataclasses import replace
+
+import pytest
+
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path, scenarios_dir
+from needle_planner.model.driver_state import DriverState
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.plan import STATUS_INVALID_INPUT, InputError
+from needle_planner.replanning import RECENT_PLANS, PlannerSettings, ReplanningSession
+from needle_planner.search.planner import plan_request
+
+MODEL = load_calibration(default_calibration_path())
+REQUEST = load_scenario(scenarios_dir() / "gentle.yaml").request
+SETTINGS = PlannerSettings(replan_lead=0.002, driver_status_timeout=1.0)
+
+
+def moved_last(request, dy=0.002):
+    *kept, (x, y, z) = request.waypoints
+    return replace(request, waypoints=(*kept, (x, y + dy, z)))
+
+
+def test_a_request_with_no_driver_heard_is_planned_from_the_entry():
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, SETTINGS)
+    assert (first.plan_id, first.continues, first.plan.ok) == (1, 0, True)
+    assert first.plan.splice_depth == 0.0
+
+
+@pytest.mark.parametrize("state, lead", [(DriverState.EXECUTING, 0.002),
+                                         (DriverState.PAUSED, 0.0), (DriverState.DONE, 0.0)])
+def test_an_inserted_driver_gets_a_continuation_from_its_depth(state, lead):
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, SETTINGS)
+    session.driver_status(state, first.plan_id, 0.03, now=10.0)
+    second = session.plan(moved_last(REQUEST), 10.5, SETTINGS)
+    assert second.plan.ok, second.plan.reason
+    assert second.continues == first.plan_id
+    assert second.plan.splice_depth == pytest.approx(0.03 + lead)
+
+
+def test_a_take_over_never_lies_beyond_the_executing_plans_end():
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, SETTINGS)
+    length = first.plan.metrics.length
+    session.driver_status(DriverState.EXECUTING, first.plan_id, length - 0.0005, now=0.0)
+    take_over = session.take_over(0.1, SETTINGS)
+    assert take_over.depth == length and take_over.plan is first.plan
+
+
+@pytest.mark.parametrize("case", ["stale", "idle", "at the entry", "unknown plan",
+                                  "forgotten plan"])
+def test_otherwise_a_new_plan_starts_at_the_entry(case):
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, SETTINGS)
+    plan_id, state, depth, now = first.plan_id, DriverState.EXECUTING, 0.03, 10.5
+    if case == "stale":
+        now = 11.01  # the status is older than driver_status_timeout
+    elif case == "idle":
+        state = DriverState.IDLE
+    elif case == "at the entry":
+        depth = 0.0
+    elif case == "unknown plan":
+        plan_id = 99
+    else:
+        for _ in range(RECENT_PLANS):
+            session.plan(REQUEST, 0.0, SETTINGS)
+    session.driver_status(state, plan_id, depth, now=10.0)
+    assert session.take_over(now, SETTINGS) is None
+    assert session.plan(REQUEST, now, SETTINGS).continues == 0
+
+
+def test_a_continuation_that_cannot_be_made_is_named_and_continues_nothing():
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, SETTINGS)
+    session.driver_status(DriverState.EXECUTING, first.plan_id, 0.05, now=0.0)
+    *rest, = REQUEST.waypoints
+    moved = replace(REQUEST, waypoints=((rest[0][0], rest[0][1] + 0.002, 0.0), *rest[1:]))
+    answer = session.plan(moved, 0.1, SETTINGS)
+    assert answer.plan.status == STATUS_INVALID_INPUT and answer.continues == 0
+    assert answer.plan.reason.startswith("waypoints[0]: moved")
+
+
+def test_obstacles_replan_only_when_they_change_and_a_request_was_made():
+    session = ReplanningSession(MODEL)
+    box = (((0.03, 0.02, 0.0), (0.032, 0.02, 0.0), (0.031, 0.022, 0.0)),)
+    assert not session.receive_obstacles(box)  # no request yet
+    session.plan(REQUEST, 0.0, SETTINGS)
+    assert not session.receive_obstacles(box)  # the same obstacles
+    assert session.receive_obstacles(())
+    assert not session.receive_obstacles(())
+
+
+def test_bad_input_a_bad_calibration_and_a_defect_are_answered_not_raised(monkeypatch):
+    session = ReplanningSession(MODEL)
+    bad = session.plan(InputError("entry.orientation: not a unit quaternion"), 0.0, SETTINGS)
+    assert (bad.plan_id, bad.plan.status) == (1, STATUS_INVALID_INPUT)
+    assert bad.plan.reason == "entry.orientation: not a unit quaternion"
+    none = ReplanningSession(None, "calibration: cal.yaml: missing key 'a'")
+    assert none.plan(REQUEST, 0.0, SETTINGS).plan.reason == "calibration: cal.yaml: missing key 'a'"
+
+    def defect(*args):
+        raise ZeroDivisionError("a planner defect")
+
+    monkeypatch.setattr("needle_planner.replanning.plan_request", defect)
+    answer = session.plan(REQUEST, 0.0, SETTINGS)
+    assert answer.plan_id == 2 and answer.plan.reason.startswith("internal planner error")
+    assert "ZeroDivisionError: a planner defect" in answer.defect
+
+
+def test_the_settings_mode_and_weights_are_what_is_planned_with(monkeypatch):
+    seen = []
+
+    def planned(request, model, weights):
+        seen.append((request.mode, weights))
+        return plan_request(request, model, weights)
+
+    monkeypatch.setattr("needle_planner.replanning.plan_request", planned)
+    settings = replace(SETTINGS, mode="optimal", insertion_force=0.7, twist_cost=0.05)
+    ReplanningSession(MODEL).plan(REQUEST, 0.0, settings)
+    ((mode, weights),) = seen
+    assert mode == "optimal"
+    assert (weights.insertion_force, weights.curvature_change, weights.twist) == (
+        0.7, settings.curvature_change_cost, 0.05)
