@@ -146,8 +146,21 @@ def _error(path: str, message: str, line: int | None = None) -> DataError:
 def read_samples(path: str | Path) -> Samples:
     """Read a force/curvature CSV; raise DataError naming the file and line or column."""
     name = str(path)
+    comments, header_line, forces, curvatures, lines = _parse_rows(name, _read_text(path))
+    _check_samples(name, header_line, forces, curvatures, lines)
+    return Samples(
+        path=name,
+        forces=np.array(forces),
+        curvatures=np.array(curvatures),
+        lines=tuple(lines),
+        comments=tuple(comments),
+    )
+
+
+def _read_text(path: str | Path) -> str:
+    name = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        return Path(path).read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise _error(name, "no such file") from None
     except IsADirectoryError:
@@ -157,6 +170,9 @@ def read_samples(path: str | Path) -> Samples:
     except UnicodeDecodeError as error:
         raise _error(name, f"not UTF-8 text ({error.reason} at byte {error.start})") from None
 
+
+def _parse_rows(name: str, text: str):
+    """(comments before the header, the header's line, forces, curvatures, their lines)."""
     comments: list[str] = []
     header: list[str] | None = None
     header_line = 0
@@ -193,9 +209,13 @@ def read_samples(path: str | Path) -> Samples:
         forces.append(force)
         curvatures.append(curvature)
         lines.append(number)
-
     if header is None:
         raise _error(name, f"no header line; expected {','.join(COLUMNS)}")
+    return comments, header_line, forces, curvatures, lines
+
+
+def _check_samples(name: str, header_line: int, forces, curvatures, lines) -> None:
+    """DataError unless there are enough samples over enough distinct forces to fit."""
     if len(forces) < MIN_SAMPLES:
         where = f"lines {lines[0]}-{lines[-1]}" if len(lines) > 1 else (
             f"line {lines[0]}" if lines else f"no data after the header (line {header_line})"
@@ -225,13 +245,6 @@ def read_samples(path: str | Path) -> Samples:
             f"({', '.join(f'{f:g}' for f in distinct)} N); a quadratic needs at least "
             f"{MIN_DISTINCT_FORCES}",
         )
-    return Samples(
-        path=name,
-        forces=np.array(forces),
-        curvatures=np.array(curvatures),
-        lines=tuple(lines),
-        comments=tuple(comments),
-    )
 
 
 def _column_indices(path: str, line: int, header: list[str]) -> tuple[int, int]:

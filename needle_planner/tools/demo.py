@@ -297,7 +297,7 @@ def _count_lines(path: Path) -> int:
         return sum(1 for _ in f)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="needle-demo", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "scenario", nargs="?", default=str(CONFIG / "scenarios" / "both_ways.yaml")
@@ -312,60 +312,67 @@ def main(argv: list[str] | None = None) -> int:
                              "or 'off'")
     parser.add_argument("--move-at", type=_fraction, default=0.4, metavar="FRACTION",
                         help="the fraction of the insertion at which it moves (default 0.4)")
-    args = parser.parse_args(argv)
-    move = None
-    if args.move_last is not None:
-        try:
-            request = load_scenario(args.scenario).request
-        except InputError as why:
-            print(f"needle-demo: {why}", file=sys.stderr)
-            return 2
-        *kept, last = request.waypoints
-        moved = tuple(c + d for c, d in zip(last, args.move_last, strict=True))
-        move = (args.move_at, replace(request, waypoints=(*kept, moved)))
-    began = time.monotonic()
-    env = os.environ  # this process's own node uses the same DDS settings as its children
+    return parser
+
+
+def _moved_request(args):
+    """(fraction of the insertion, the request with its last waypoint moved), or None;
+    InputError when the scenario does not load."""
+    if args.move_last is None:
+        return None
+    request = load_scenario(args.scenario).request
+    *kept, last = request.waypoints
+    moved = tuple(c + d for c, d in zip(last, args.move_last, strict=True))
+    return args.move_at, replace(request, waypoints=(*kept, moved))
+
+
+def _loopback_env() -> dict[str, str]:
+    """This process's environment, DDS on loopback unless the caller chose otherwise; the
+    demo's own node uses it as its children do."""
+    env = os.environ
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(CONFIG / "fastdds_loopback.xml"))
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    env = dict(env)
-    can_log = Path(args.can_log).resolve()
-    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-    can_log.parent.mkdir(parents=True, exist_ok=True)
-    can_log.unlink(missing_ok=True)  # the summary reports this run's log, not an old one
+    return dict(env)
+
+
+def _start_nodes(children: Children, env, args, can_log: Path, recording: Path) -> None:
+    """The recorder, the planner and the driver, each logging beside the CAN log."""
+    out = can_log.parent
+    children.start(
+        "recorder",
+        _tool("needle-record", "needle_planner.tools.record") + ["--output", str(recording)],
+        env, out / "demo_recorder.log",
+    )
+    children.start(
+        "planner",
+        _tool("planner", "needle_planner.ros.planner_node")
+        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")],
+        env, out / "demo_planner.log",
+    )
+    children.start(
+        "driver",
+        _tool("driver", "needle_driver.ros.driver_node")
+        + ["--ros-args", "--params-file", str(CONFIG / "driver.yaml"),
+           "-p", f"can_log:={can_log}", "-p", f"insertion_speed:={args.insertion_speed}"],
+        env, out / "demo_driver.log",
+    )
+
+
+def _run(args, move, env, children: Children, can_log: Path, recording: Path):
+    """Start everything, execute, stop everything; (operator node or None, error text, exit
+    code, each child's exit code)."""
 
     def interrupted(signum, frame):
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started ignoring it
     signal.signal(signal.SIGTERM, interrupted)
-    children = Children()
     op: Operator | None = None
     bar = ProgressBar("insertion")
     error, code = "", 1
-    print(f"starting the planner and driver nodes (DDS profile "
-          f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
-    recording = can_log.parent / "demo_session.mcap"
-    recording.unlink(missing_ok=True)
     try:
-        children.start(
-            "recorder",
-            _tool("needle-record", "needle_planner.tools.record") + ["--output", str(recording)],
-            env, can_log.parent / "demo_recorder.log",
-        )
-        children.start(
-            "planner",
-            _tool("planner", "needle_planner.ros.planner_node")
-            + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")],
-            env, can_log.parent / "demo_planner.log",
-        )
-        children.start(
-            "driver",
-            _tool("driver", "needle_driver.ros.driver_node")
-            + ["--ros-args", "--params-file", str(CONFIG / "driver.yaml"),
-               "-p", f"can_log:={can_log}", "-p", f"insertion_speed:={args.insertion_speed}"],
-            env, can_log.parent / "demo_driver.log",
-        )
+        _start_nodes(children, env, args, can_log, recording)
         op = Operator()
         console = children.start(
             "console",
@@ -390,49 +397,79 @@ def main(argv: list[str] | None = None) -> int:
             op.close()
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    return op, error, code, exits
 
+
+def _summary(op: Operator | None, children: Children, can_log: Path, recording: Path,
+             began: float) -> list[str]:
+    """The summary's lines: the plan executed, the driver's last state, forces, faults, the
+    CAN log, the recording, the logs and the time taken."""
     status = op.status if op is not None else None
-    unclean = [f"{name} exit {c}" for name, c in exits.items()
-               if name != "console" and c not in (0, None)]
-    done = status is not None and status.state == DriverState.DONE and not op.fault
-    sys.stdout.flush()
-    print("\nsummary")
+    lines = ["", "summary"]
     if op is not None and op.plan is not None and op.plan.status != op.plan.STATUS_OK:
-        print(f"  plan:              {op.plan.plan_id}, not executable: {op.plan.reason}")
+        lines.append(f"  plan:              {op.plan.plan_id}, not executable: {op.plan.reason}")
     elif op is not None and op.plan is not None:
         segments = len(op.plan.segments)
         executed = 0 if status is None else min(
             segments, status.segment_index + (1 if status.state == DriverState.DONE else 0))
         after = (f" (continues plan {op.plan.continues_plan_id} from "
                  f"{op.plan.splice_depth * 1e3:.1f} mm)" if op.plan.continues_plan_id else "")
-        print(f"  plan:              {op.plan.plan_id}{after}, {segments} segments, "
-              f"{op.plan.metrics.length * 1e3:.1f} mm")
-        print(f"  segments executed: {executed} of {segments}")
+        lines.append(f"  plan:              {op.plan.plan_id}{after}, {segments} segments, "
+                     f"{op.plan.metrics.length * 1e3:.1f} mm")
+        lines.append(f"  segments executed: {executed} of {segments}")
     if status is not None:
-        print(f"  driver state:      {_state_name(status.state)} on plan {status.plan_id}, "
-              "insertion "
-              f"{status.commanded_depth * 1e3:.1f} mm commanded, "
-              f"{status.measured_depth * 1e3:.1f} mm measured")
+        lines.append(f"  driver state:      {_state_name(status.state)} on plan "
+                     f"{status.plan_id}, insertion {status.commanded_depth * 1e3:.1f} mm "
+                     f"commanded, {status.measured_depth * 1e3:.1f} mm measured")
     if op is not None:
-        print(f"  max |force| sent:  {op.max_force:.3f} N ({op.commands} tendon commands)")
-        print(f"  faults:            {op.fault or 'none'}")
+        lines.append(f"  max |force| sent:  {op.max_force:.3f} N ({op.commands} tendon commands)")
+        lines.append(f"  faults:            {op.fault or 'none'}")
     if can_log.is_file():
-        print(f"  CAN log:           {can_log} ({_count_lines(can_log)} frames)")
+        lines.append(f"  CAN log:           {can_log} ({_count_lines(can_log)} frames)")
     else:
-        print(f"  CAN log:           {can_log} (not written)")
+        lines.append(f"  CAN log:           {can_log} (not written)")
     if recording.is_file():
         try:
-            print(f"  recording:         {summary_line(recording.resolve())}")
+            lines.append(f"  recording:         {summary_line(recording.resolve())}")
         except RecordingError as why:
-            print(f"  recording:         {why}")
+            lines.append(f"  recording:         {why}")
     else:
-        print(f"  recording:         {recording} (not written)")
-    print(f"  node logs:         {', '.join(str(p) for p in children.logs.values())}")
-    print(f"  time:              {time.monotonic() - began:.1f} s")
+        lines.append(f"  recording:         {recording} (not written)")
+    lines.append(f"  node logs:         {', '.join(str(p) for p in children.logs.values())}")
+    lines.append(f"  time:              {time.monotonic() - began:.1f} s")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        move = _moved_request(args)
+    except InputError as why:
+        print(f"needle-demo: {why}", file=sys.stderr)
+        return 2
+    began = time.monotonic()
+    env = _loopback_env()
+    can_log = Path(args.can_log).resolve()
+    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+    can_log.parent.mkdir(parents=True, exist_ok=True)
+    can_log.unlink(missing_ok=True)  # the summary reports this run's log, not an old one
+    recording = can_log.parent / "demo_session.mcap"
+    recording.unlink(missing_ok=True)
+    print(f"starting the planner and driver nodes (DDS profile "
+          f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
+    children = Children()
+    op, error, code, exits = _run(args, move, env, children, can_log, recording)
+    sys.stdout.flush()
+    print("\n".join(_summary(op, children, can_log, recording, began)))
+    unclean = [f"{name} exit {c}" for name, c in exits.items()
+               if name != "console" and c not in (0, None)]
+    done = op is not None and op.status is not None and op.status.state == DriverState.DONE \
+        and not op.fault
     if unclean:
         error = error or "a node did not shut down cleanly: " + ", ".join(unclean)
     if not error and not done:
-        error = "the plan was not executed to the end" + (f": {op.fault}" if op.fault else "")
+        error = "the plan was not executed to the end" + (
+            f": {op.fault}" if op is not None and op.fault else "")
     if error:
         print(f"demo failed: {error}", file=sys.stderr)
         for name in ("driver", "planner"):
