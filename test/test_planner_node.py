@@ -170,3 +170,28 @@ def test_obstacles_arriving_after_the_waypoints_trigger_a_replan_around_them(
     assert replan["segments"] != first["segments"]
     assert replan["frame_id"] == first["frame_id"]
     assert replan["stamp"] == first["stamp"] == [1000, 12345]
+
+
+def test_a_parameter_out_of_its_spec_is_refused_when_set():
+    """Set while the node runs: an unknown mode or a negative cost is refused with the reason,
+    and the value in force stays (the node itself, in this process)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from needle_planner.ros.planner_node import PlannerNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = PlannerNode(context=context)
+        results = node.set_parameters([Parameter("mode", value="bogus"),
+                                       Parameter("twist_cost", value=-1.0),
+                                       Parameter("mode", value="optimal")])
+        assert [r.successful for r in results] == [False, False, True]
+        assert "mode: expected one of lookahead, optimal" in results[0].reason
+        assert "twist_cost" in results[1].reason
+        assert node.get_parameter("mode").value == "optimal"
+        assert node.get_parameter("twist_cost").value == pytest.approx(0.02)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

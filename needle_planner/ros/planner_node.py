@@ -38,8 +38,8 @@ from needle_planner.ros.views import markers_msg, path_msg
 
 
 class PlannerNode(Node):
-    def __init__(self) -> None:
-        super().__init__("planner")
+    def __init__(self, **node_options) -> None:
+        super().__init__("planner", **node_options)
         parameters.declare(self, PlannerSettings)
         calibration = self.get_parameter("calibration_file").value or str(
             default_calibration_path()
