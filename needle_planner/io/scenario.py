@@ -11,11 +11,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from needle_planner.model.objective import CostWeights
 from needle_planner.model.plan import MODES, InputError, PlanRequest, Vector3
-from needle_planner.model.yaml_files import load_yaml
+from needle_planner.model.yaml_files import load_yaml_file
 
 TOP_KEYS = {"needle", "entry", "waypoints", "obstacles", "margin", "calibration", "cost", "mode"}
 REQUIRED_TOP_KEYS = ("needle", "entry", "waypoints")
@@ -127,10 +125,4 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and parse a scenario file; raises InputError naming the file and key."""
     path = Path(path)
-    try:
-        data = load_yaml(path.read_text())
-    except OSError as error:
-        raise InputError(f"{path}: cannot read: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise InputError(f"{path}: not valid YAML: {error}") from None
-    return parse_scenario(data, path.parent)
+    return parse_scenario(load_yaml_file(path, InputError, "the scenario"), path.parent)

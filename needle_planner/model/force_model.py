@@ -12,9 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from needle_planner.model.yaml_files import load_yaml
+from needle_planner.model.yaml_files import load_yaml_file
 
 REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
 OPTIONAL_KEYS = ("example", "fit")
@@ -127,12 +126,7 @@ class ForceModel:
 def load_calibration(path: str | Path) -> ForceModel:
     """Read a calibration YAML (keys: a, b, c, force_range, max_force, source)."""
     path = Path(path)
-    try:
-        data = load_yaml(path.read_text())
-    except OSError as error:
-        raise CalibrationError(f"{path}: cannot read calibration: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise CalibrationError(f"{path}: not valid YAML: {error}") from None
+    data = load_yaml_file(path, CalibrationError, "the calibration")
     if not isinstance(data, dict):
         raise CalibrationError(f"{path}: a calibration is a mapping of keys {REQUIRED_KEYS}")
     unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS))
