@@ -113,3 +113,14 @@ def test_the_3d_point_distance_agrees_with_the_planners(vertices, point):
         return  # flat: no solid
     assert _solids((tuple(vertices),), 3)[0].distance(point) == pytest.approx(
         polyhedron.distance(point), abs=1e-12)
+
+
+def test_a_3d_obstacle_that_spans_no_volume_is_a_problem_not_a_crash():
+    # A forged plan may carry any obstacle; the planner refuses a flat one before planning.
+    flat = ((0.01, -0.01, 0.0), (0.02, -0.01, 0.0), (0.015, -0.02, 0.0))
+    plan = plan_request(replace(load_scenario(default_calibration_path().parent / "scenarios"
+                                              / "twisting_3d.yaml").request, obstacles=()), MODEL)
+    request = replace(load_scenario(default_calibration_path().parent / "scenarios"
+                                    / "twisting_3d.yaml").request, obstacles=(flat,))
+    found = verify_plan(plan.segments, request, curvature_bounds(request, MODEL))
+    assert found == ["obstacles[0]: its vertices span no volume"]

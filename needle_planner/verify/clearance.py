@@ -52,7 +52,11 @@ def clearance_problems(segments, request: PlanRequest) -> list[str]:
     """Every segment that comes closer than the margin to an obstacle (or whose clearance the
     bound cannot prove), as messages naming both."""
     limit = request.margin * (1.0 - 1e-9)
-    problems = []
+    key = tuple(tuple(tuple(v) for v in vertices) for vertices in request.obstacles)
+    problems = [f"obstacles[{j}]: {solid.problem}" for j, solid in
+                enumerate(_solids(key, request.dimensions)) if solid.problem]
+    if problems:
+        return problems
     for i, j, distance in _near_pairs(segments, request, lambda: 2.0 * request.margin + 1e-9):
         # Bounded up to the margin only: below it is what matters.
         lower, upper = distance(0.0, limit)
@@ -79,6 +83,8 @@ def _near_pairs(segments, request: PlanRequest, cutoff):
     solids = _solids(key, request.dimensions)
     for i, seg in enumerate(segments):
         for j, solid in enumerate(solids):
+            if solid.problem:
+                continue
             if closest_arc_length(seg, solid.mean)[0] - solid.spread > cutoff():
                 continue  # the segment's nearest point to the mean is further than the cutoff
             if request.dimensions == 2:
@@ -99,23 +105,28 @@ class _Solid:
             hull = ConvexHull(points)
         except (QhullError, ValueError):
             hull = None  # too few points, or flat: no facets
+        # A 3D obstacle that spans no volume cannot be measured here: the plan is refused.
+        self.problem = "its vertices span no volume" if hull is None and dimensions == 3 else ""
         if dimensions == 2:
-            self.vertices = ([tuple(points[i]) for i in hull.vertices] if hull is not None
-                             else _extremes(points))
+            self.vertices = ([tuple(float(c) for c in points[i]) for i in hull.vertices]
+                             if hull is not None else _extremes(points))
+        elif hull is None:
+            self.vertices, self.triangles, self.halfspaces = [tuple(points[0])], [], []
         else:
-            self.vertices = [tuple(points[i]) for i in hull.vertices]
-            self.triangles = [[points[i] for i in simplex] for simplex in hull.simplices]
-            self.halfspaces = hull.equations
+            self.vertices = [tuple(float(c) for c in points[i]) for i in hull.vertices]
+            self.triangles = [tuple(tuple(float(c) for c in points[i]) for i in simplex)
+                              for simplex in hull.simplices]
+            self.halfspaces = [tuple(float(c) for c in plane) for plane in hull.equations]
         three = [(*v, 0.0)[:3] for v in self.vertices]
         self.mean = tuple(sum(p[i] for p in three) / len(three) for i in range(3))
         self.spread = max(math.dist(self.mean, p) for p in three)
 
     def distance(self, point) -> float:
         """3D: exact distance from a point, 0 inside."""
-        p = np.asarray(point, dtype=float)
-        if np.all(self.halfspaces[:, :3] @ p + self.halfspaces[:, 3] <= 0.0):
+        x, y, z = point
+        if all(a * x + b * y + c * z + d <= 0.0 for a, b, c, d in self.halfspaces):
             return 0.0
-        return min(_point_triangle_distance(p, *triangle) for triangle in self.triangles)
+        return min(_point_triangle_distance(point, *triangle) for triangle in self.triangles)
 
 
 @functools.lru_cache(maxsize=8)
@@ -128,8 +139,9 @@ def _solids(obstacles, dimensions: int) -> list[_Solid]:
 def _extremes(points) -> list[tuple[float, float]]:
     """A flat 2D point set's hull: its two farthest-apart points (one, when all coincide)."""
     if len(points) == 1:
-        return [tuple(points[0])]
-    pairs = [(math.dist(a, b), tuple(a), tuple(b)) for a in points for b in points]
+        return [tuple(map(float, points[0]))]
+    pairs = [(math.dist(a, b), tuple(map(float, a)), tuple(map(float, b)))
+             for a in points for b in points]
     _, a, b = max(pairs)
     return [a] if a == b else [a, b]
 
@@ -232,34 +244,45 @@ def _segment_polygon_distance(seg, vertices) -> float:
 
 # --- 3D: exact point distances, bounded along a segment ---------------------------------------
 
+def _sub(u, v):
+    return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
+
+
+def _dot(u, v) -> float:
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def _norm_of(u, s: float = 0.0, v=(0.0, 0.0, 0.0), r: float = 0.0, w=(0.0, 0.0, 0.0)) -> float:
+    """|u - s v - r w|."""
+    return math.sqrt(sum((u[i] - s * v[i] - r * w[i]) ** 2 for i in range(3)))
+
+
 def _point_triangle_distance(p, a, b, c) -> float:
     """Distance from p to the triangle abc: its closest point by the Voronoi region of p
     (vertex, edge or face; Ericson, Real-Time Collision Detection, 5.1.5)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = ab @ ap, ac @ ap
+    ab, ac, ap = _sub(b, a), _sub(c, a), _sub(p, a)
+    d1, d2 = _dot(ab, ap), _dot(ac, ap)
     if d1 <= 0.0 and d2 <= 0.0:
-        return float(np.linalg.norm(ap))
-    bp = p - b
-    d3, d4 = ab @ bp, ac @ bp
+        return _norm_of(ap)
+    bp = _sub(p, b)
+    d3, d4 = _dot(ab, bp), _dot(ac, bp)
     if d3 >= 0.0 and d4 <= d3:
-        return float(np.linalg.norm(bp))
+        return _norm_of(bp)
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        return float(np.linalg.norm(ap - d1 / (d1 - d3) * ab))
-    cp = p - c
-    d5, d6 = ab @ cp, ac @ cp
+        return _norm_of(ap, d1 / (d1 - d3), ab)
+    cp = _sub(p, c)
+    d5, d6 = _dot(ab, cp), _dot(ac, cp)
     if d6 >= 0.0 and d5 <= d6:
-        return float(np.linalg.norm(cp))
+        return _norm_of(cp)
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        return float(np.linalg.norm(ap - d2 / (d2 - d6) * ac))
+        return _norm_of(ap, d2 / (d2 - d6), ac)
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return float(np.linalg.norm(bp - t * (c - b)))
+        return _norm_of(bp, (d4 - d3) / ((d4 - d3) + (d5 - d6)), _sub(c, b))
     scale = 1.0 / (va + vb + vc)
-    v, w = vb * scale, vc * scale
-    return float(np.linalg.norm(ap - v * ab - w * ac))
+    return _norm_of(ap, vb * scale, ab, vc * scale, ac)
 
 
 def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float, float]:
