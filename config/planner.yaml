@@ -10,3 +10,4 @@ planner:
     replan_lead: 0.001            # m: a plan made during an insertion takes over this far ahead
                                   # of the driver (>= insertion speed x status period + planning)
     driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state
+    detour_warning_ratio: 1.5     # a plan longer than this times the waypoint polyline: WARN

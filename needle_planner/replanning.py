@@ -29,6 +29,8 @@ from needle_planner.model.settings import check_settings, setting
 from needle_planner.search.planner import plan_continuation, plan_request
 
 RECENT_PLANS = 16  # ok plans kept by id, for continuing the one the driver executes
+# A known feasible path is rarely over 1.2 times its waypoints' polyline; at 1.5 a plan loops.
+DETOUR_WARNING_RATIO = 1.5
 _DEFAULTS = CostWeights()
 
 
@@ -59,6 +61,9 @@ class PlannerSettings:
     driver_status_timeout: float = setting(
         1.0, "Age (s) after which the latest driver_status no longer counts: plans then start "
         "at the entry", low=0.05, high=60.0)
+    detour_warning_ratio: float = setting(
+        DETOUR_WARNING_RATIO, "A plan longer than this times the waypoint polyline is reported "
+        "as a detour (a WARN diagnostic) before anyone drives it", low=1.0, high=100.0)
 
     def __post_init__(self) -> None:
         check_settings(self)

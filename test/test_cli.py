@@ -19,7 +19,7 @@ TOP_KEYS = {"scenario", "status", "reason", "segments", "metrics"}
 SEGMENT_KEYS = {"start", "curvature", "length", "twist"}
 METRIC_KEYS = {
     "length", "curvature_changes", "twists", "work", "max_curvature", "min_clearance",
-    "planning_time_s",
+    "polyline_ratio", "planning_time_s",
 }
 STATUSES = {"ok", "invalid_input", "infeasible"}
 

@@ -16,6 +16,7 @@ from needle_planner.model.bounds import CurvatureBounds, curvature_bounds
 from needle_planner.model.config_files import default_calibration_path, scenarios_dir
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.objective import CostWeights, Objective, curvature_changes
+from needle_planner.model.plan import polyline_length
 from needle_planner.primitives.families import JoinFamilies
 from needle_planner.search.planner import plan_request
 
@@ -35,6 +36,8 @@ def test_a_plans_metrics_and_every_form_of_its_cost_agree(name, mode):
     weights = OBJECTIVE.weights
     assert plan.metrics.work == OBJECTIVE.work(pieces)
     assert plan.metrics.curvature_changes == curvature_changes([k for k, _ in pieces])
+    # No plan is shorter than the straight chords through its waypoints.
+    assert plan.metrics.polyline_ratio == plan.metrics.length / polyline_length(request) >= 1.0
     total = (plan.metrics.work + weights.curvature_change * plan.metrics.curvature_changes
              + weights.twist * plan.metrics.twists)
     assert OBJECTIVE.segments_cost(plan.segments) == pytest.approx(total, rel=1e-12)

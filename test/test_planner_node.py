@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from conftest import BIN_DIR, REPO_ROOT
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
@@ -192,6 +193,34 @@ def test_a_parameter_out_of_its_spec_is_refused_when_set():
         assert "twist_cost" in results[1].reason
         assert node.get_parameter("mode").value == "optimal"
         assert node.get_parameter("twist_cost").value == pytest.approx(0.02)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_a_plan_over_the_detour_ratio_is_a_warn_diagnostic():
+    """The node itself, in this process: its diagnostics say a detour before anyone drives."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from needle_planner.ros.convert import waypoint_list_msg
+    from needle_planner.ros.planner_node import PlannerNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = PlannerNode(context=context)
+        published = []
+        node.diagnostics_pub.publish = published.append
+        msg = waypoint_list_msg(load_scenario(GENTLE).request)  # 1.002 times its polyline
+        node.on_waypoints(msg)
+        assert node.set_parameters([Parameter("detour_warning_ratio", value=1.001)])[0].successful
+        node.on_waypoints(msg)
+        first, second = (array.status[0] for array in published)
+        assert (first.level, first.message) == (DiagnosticStatus.OK, "plan ok")
+        assert second.level == DiagnosticStatus.WARN
+        assert second.message.startswith("plan ok, but a detour: 1.00 times the waypoint polyline")
+        assert {kv.key: kv.value for kv in second.values}["polyline_ratio"].startswith("1.00")
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)

@@ -12,8 +12,9 @@ def _heading_deg(orientation: tuple[float, float, float, float]) -> float:
     return math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
-def plan_table(plan: Plan, title: str = "") -> str:
-    """The plan's segments and metrics as an aligned text table."""
+def plan_table(plan: Plan, title: str = "", detour_ratio: float | None = None) -> str:
+    """The plan's segments and metrics as an aligned text table; a last line warns of a detour
+    when the plan is over `detour_ratio` times its waypoint polyline."""
     lines = [title] if title else []
     if not plan.ok:
         lines.append(f"  {plan.status}: {plan.reason}")
@@ -34,6 +35,10 @@ def plan_table(plan: Plan, title: str = "") -> str:
     lines.append(
         f"  length {m.length * 1e3:.2f} mm, {m.curvature_changes} curvature changes,"
         f" {m.twists} twists, work {m.work:.4f} J, max |curvature| {m.max_curvature:.2f} 1/m,"
-        f" clearance {clearance}, planned in {m.planning_time_s * 1e3:.2f} ms"
+        f" clearance {clearance}, {m.polyline_ratio:.2f} times the waypoint polyline,"
+        f" planned in {m.planning_time_s * 1e3:.2f} ms"
     )
+    if detour_ratio is not None and m.polyline_ratio > detour_ratio:
+        lines.append(f"  WARNING: a detour: {m.polyline_ratio:.2f} times the waypoint polyline "
+                     f"(over {detour_ratio:g})")
     return "\n".join(lines)

@@ -48,12 +48,17 @@ class Segment:
 
 @dataclass(frozen=True)
 class Metrics:
+    """What a plan measures (SI units); polyline_ratio is its length over the waypoint
+    polyline's (entry, then every waypoint in order), which no plan can be shorter than: a
+    detour shows as a ratio well above 1."""
+
     length: float = 0.0
     curvature_changes: int = 0
     twists: int = 0
     work: float = 0.0
     max_curvature: float = 0.0
     min_clearance: float | None = None
+    polyline_ratio: float = 0.0
     planning_time_s: float = 0.0
 
 
@@ -70,6 +75,12 @@ class Plan:
     @property
     def ok(self) -> bool:
         return self.status == STATUS_OK
+
+
+def polyline_length(request: PlanRequest) -> float:
+    """Length (m) of the straight chords from the entry through every waypoint in order."""
+    points = (request.entry_position, *request.waypoints)
+    return sum(math.dist(a, b) for a, b in zip(points, points[1:], strict=False))
 
 
 def failed(status: str, reason: str, planning_time_s: float = 0.0) -> Plan:

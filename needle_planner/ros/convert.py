@@ -164,6 +164,7 @@ def plan_msg(
         work=float(m.work),
         max_curvature=float(m.max_curvature),
         min_clearance=math.nan if m.min_clearance is None else float(m.min_clearance),
+        polyline_ratio=float(m.polyline_ratio),
         planning_time=float(m.planning_time_s),
     )
     if request is not None:
@@ -195,6 +196,7 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
             work=m.work,
             max_curvature=m.max_curvature,
             min_clearance=None if math.isnan(m.min_clearance) else m.min_clearance,
+            polyline_ratio=m.polyline_ratio,
             planning_time_s=m.planning_time,
         ),
         splice_depth=msg.splice_depth,

@@ -101,26 +101,33 @@ class PlannerNode(Node):
             published = self.session.plan(request, self.seconds(), settings)
         if published.defect:
             self.get_logger().error("planning failed:\n" + published.defect)
+        detour = self.get_parameter("detour_warning_ratio").value
         self.plan_pub.publish(plan_msg(published.plan, published.plan_id, msg, obstacles,
                                        published.continues))
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())
         step = self.get_parameter("path_step").value
         self.path_pub.publish(path_msg(published.plan, header, step))
         self.marker_pub.publish(markers_msg(published.plan, header, msg.points, obstacles, step))
-        self.publish_diagnostics(published)
+        self.publish_diagnostics(published, detour)
 
-    def publish_diagnostics(self, published: Published) -> None:
+    def publish_diagnostics(self, published: Published, detour_ratio: float) -> None:
         plan, continues = published.plan, published.continues
+        ratio = plan.metrics.polyline_ratio
+        detour = plan.ok and ratio > detour_ratio
+        message = f"{plan.status}: {plan.reason}" if not plan.ok else (
+            f"plan ok, but a detour: {ratio:.2f} times the waypoint polyline (over "
+            f"{detour_ratio:g})" if detour else "plan ok")
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if plan.ok else DiagnosticStatus.WARN,
+            level=DiagnosticStatus.OK if plan.ok and not detour else DiagnosticStatus.WARN,
             name="needle_planner: plan",
-            message="plan ok" if plan.ok else f"{plan.status}: {plan.reason}",
+            message=message,
             hardware_id="planner",
             values=[
                 KeyValue(key="plan_id", value=str(published.plan_id)),
                 KeyValue(key="status", value=plan.status),
                 KeyValue(key="segments", value=str(len(plan.segments))),
                 KeyValue(key="length_m", value=f"{plan.metrics.length:.6f}"),
+                KeyValue(key="polyline_ratio", value=f"{ratio:.4f}"),
                 KeyValue(key="planning_time_s", value=f"{plan.metrics.planning_time_s:.6f}"),
                 KeyValue(key="continues_plan_id", value=str(continues)),
                 KeyValue(key="splice_depth_m", value=f"{plan.splice_depth:.6f}"),
@@ -136,6 +143,8 @@ class PlannerNode(Node):
                 f"plan {published.plan_id}: {len(plan.segments)} segments, "
                 f"{plan.metrics.length * 1e3:.1f} mm{during}"
             )
+            if detour:
+                self.get_logger().warn(f"plan {published.plan_id}: {message}")
         else:
             self.get_logger().warn(f"plan {published.plan_id}: {plan.status}: {plan.reason}")
 

@@ -29,6 +29,7 @@ from needle_planner.model.plan import (
     PlanRequest,
     Segment,
     failed,
+    polyline_length,
 )
 from needle_planner.primitives.legs import NoSolution
 from needle_planner.search.context import PlanningContext
@@ -117,6 +118,7 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         work=objective.work(pieces),
         max_curvature=max(abs(k) for k, _ in pieces),
         min_clearance=plan_clearance(segments, request),
+        polyline_ratio=sum(length for _, length in pieces) / polyline_length(request),
         planning_time_s=elapsed(),
     )
     return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)

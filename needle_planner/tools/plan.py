@@ -30,6 +30,7 @@ from needle_planner.model.plan import (
     failed,
     plan_to_dict,
 )
+from needle_planner.replanning import DETOUR_WARNING_RATIO
 from needle_planner.search.planner import plan_request
 
 
@@ -83,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             print(json.dumps({"scenario": path, **plan_to_dict(plan)}), flush=True)
         else:
-            print(plan_table(plan, f"{path}: {plan.status}"), flush=True)
+            print(plan_table(plan, f"{path}: {plan.status}", DETOUR_WARNING_RATIO), flush=True)
     if args.plot:
         drawable = [(p, r, plan) for p, r, plan in results if r is not None]
         if drawable:
