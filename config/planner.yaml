@@ -6,7 +6,10 @@ planner:
     curvature_change_cost: 0.02   # J per curvature change when choosing between paths
     twist_cost: 0.02              # J per twist when choosing between paths
     path_step: 0.0005             # m between poses of plan_path
-    mode: lookahead               # or optimal: every exit heading chosen for the whole plan
+    mode: anytime                 # the look-ahead improved within the budget; or lookahead, optimal
+    anytime_budget_2d: 0.05       # s of search an anytime plan may take in 2D
+    anytime_budget_3d: 0.2        # s of search an anytime plan may take in 3D
+    replan_budget: 0.02           # s at most for a plan made during an insertion
     replan_lead: 0.001            # m: a plan made during an insertion takes over this far ahead
                                   # of the driver (>= insertion speed x status period + planning)
     driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state

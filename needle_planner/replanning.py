@@ -26,7 +26,7 @@ from needle_planner.model.plan import (
     failed,
 )
 from needle_planner.model.settings import check_settings, setting
-from needle_planner.search.planner import plan_continuation, plan_request
+from needle_planner.search.planner import ANYTIME_BUDGET, plan_continuation, plan_request
 
 RECENT_PLANS = 16  # ok plans kept by id, for continuing the one the driver executes
 # A known feasible path is rarely over 1.2 times its waypoints' polyline; at 1.5 a plan loops.
@@ -52,8 +52,17 @@ class PlannerSettings:
         low=0.0, high=100.0)
     path_step: float = setting(0.0005, "Spacing of the poses in plan_path (m)", low=1e-5,
                                high=0.01)
-    mode: str = setting("lookahead", "Planning mode: lookahead (greedy, fast) or optimal "
-                        "(every exit heading chosen for the whole plan's cost)", choices=MODES)
+    mode: str = setting("anytime", "Planning mode: anytime (the look-ahead improved toward the "
+                        "optimum within the budget), lookahead (greedy, fast) or optimal "
+                        "(every exit heading chosen for the whole plan's cost, however long it "
+                        "takes)", choices=MODES)
+    anytime_budget_2d: float = setting(ANYTIME_BUDGET[2], "Search time (s) an anytime plan "
+                                       "may take in 2D", low=0.0, high=10.0)
+    anytime_budget_3d: float = setting(ANYTIME_BUDGET[3], "Search time (s) an anytime plan "
+                                       "may take in 3D", low=0.0, high=10.0)
+    replan_budget: float = setting(
+        0.02, "Search time (s) an anytime plan made during an insertion may take, at most: "
+        "replan_lead must cover it at the insertion speed", low=0.0, high=10.0)
     replan_lead: float = setting(
         0.001, "Insertion (m) the driver makes, while executing, before a plan made during the "
         "insertion reaches it: the new plan takes over this far ahead of the driver's commanded "
@@ -70,6 +79,11 @@ class PlannerSettings:
 
     def weights(self) -> CostWeights:
         return CostWeights(self.insertion_force, self.curvature_change_cost, self.twist_cost)
+
+    def budget(self, dimensions: int, during_insertion: bool) -> float:
+        """s of search an anytime plan of a request may take."""
+        budget = self.anytime_budget_3d if dimensions == 3 else self.anytime_budget_2d
+        return min(budget, self.replan_budget) if during_insertion else budget
 
 
 @dataclass(frozen=True)
@@ -177,7 +191,8 @@ class ReplanningSession:
         if isinstance(request, InputError):
             return failed(STATUS_INVALID_INPUT, str(request))
         request = replace(request, mode=settings.mode)
+        budget = settings.budget(request.dimensions, take_over is not None)
         if take_over is None:
-            return plan_request(request, self.model, settings.weights())
+            return plan_request(request, self.model, settings.weights(), budget)
         return plan_continuation(take_over.plan.segments, take_over.waypoints, take_over.depth,
-                                 request, self.model, settings.weights())
+                                 request, self.model, settings.weights(), budget)

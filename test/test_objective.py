@@ -61,11 +61,13 @@ def test_optimal_modes_grid_costs_what_the_built_leg_costs(x, y, start_heading, 
     grid = family.costs(np.array([[0.0, 0.0]]), np.array([[x, y]]),
                         np.array([[start_heading]]), np.array([[heading]]))[:, 0, 0, 0]
     start = Pose2D(0.0, 0.0, start_heading)
+    # Typically to 1e-13; where a piece of a nanometre is dropped (a heading 1e-8 rad off the
+    # chord), to 1e-6. Optimal mode accepts a built leg up to GRID_MATCH (0.1 %) over the grid.
     for index, cost in enumerate(grid):
         leg = family.leg(index, start, (x, y), heading)
         if not math.isfinite(cost) or leg is None:
             continue
-        assert OBJECTIVE.pieces_cost(list(leg.pieces)) == pytest.approx(cost, rel=1e-9), (
+        assert OBJECTIVE.pieces_cost(list(leg.pieces)) == pytest.approx(cost, rel=1e-6), (
             family.kinds[index], leg.pieces)
 
 

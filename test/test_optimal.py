@@ -152,3 +152,24 @@ def test_optimal_in_3d_removes_a_loop_of_the_look_ahead():
               (0.06056, -0.0035, 0.00387))
     assert_optimal_removes_the_loop(
         PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, dimensions=3), 0.1)
+
+
+@given(st.lists(st.tuples(st.floats(0.006, 0.02), st.floats(-0.8, 0.8)), min_size=2,
+                max_size=6), st.booleans())
+@settings(max_examples=20, deadline=None)
+def test_anytime_spans_the_look_ahead_to_optimal_mode_by_its_budget(steps, spatial):
+    # No budget: the look-ahead's plan as it is; an unbounded one: optimal mode's. The plan is
+    # never costlier than the look-ahead's whatever the budget cuts (not timed here: a budget
+    # of 0 and of an hour give the two ends deterministically).
+    frame, points = Frame.of((0.0, 0.0, 0.0), entry_frame((1.0, 0.0, 0.0))), []
+    for length, bend in steps:
+        frame = frame.twisted(0.5 if spatial else 0.0).advance(bend / 0.03, length)
+        points.append(frame.position)
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), 0.03,
+                          dimensions=3 if spatial else 2)
+    anytime = replace(request, mode="anytime")
+    greedy = plan_request(request, MODEL)
+    assert plan_request(anytime, MODEL, budget=0.0).segments == greedy.segments
+    assert plan_request(anytime, MODEL, budget=3600.0).segments == plan_request(
+        replace(request, mode="optimal"), MODEL).segments
+    assert cost(plan_request(anytime, MODEL, budget=0.002)) <= cost(greedy) * (1 + 1e-12)

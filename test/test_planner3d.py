@@ -34,7 +34,8 @@ def as_3d(request: PlanRequest, depth: float = 0.005) -> PlanRequest:
 
 @pytest.mark.parametrize("name", ["gentle", "both_ways", "behind", "obstacles"])
 def test_a_3d_scenario_lying_in_a_plane_gives_the_2d_plan(name):
-    flat = load_scenario(SCENARIOS / f"{name}.yaml").request
+    # The look-ahead plans plane by plane; optimal mode's 2D program has no 3D twin yet.
+    flat = replace(load_scenario(SCENARIOS / f"{name}.yaml").request, mode="lookahead")
     plan_2d, plan_3d = plan_request(flat, MODEL), plan_request(as_3d(flat), MODEL)
     assert plan_2d.ok and plan_3d.ok, (plan_2d.reason, plan_3d.reason)
     assert len(plan_3d.segments) == len(plan_2d.segments)

@@ -189,7 +189,7 @@ def test_a_parameter_out_of_its_spec_is_refused_when_set():
                                        Parameter("twist_cost", value=-1.0),
                                        Parameter("mode", value="optimal")])
         assert [r.successful for r in results] == [False, False, True]
-        assert "mode: expected one of lookahead, optimal" in results[0].reason
+        assert "mode: expected one of anytime, lookahead, optimal" in results[0].reason
         assert "twist_cost" in results[1].reason
         assert node.get_parameter("mode").value == "optimal"
         assert node.get_parameter("twist_cost").value == pytest.approx(0.02)

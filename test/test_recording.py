@@ -6,6 +6,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import time
+from dataclasses import replace
 
 import pytest
 import yaml
@@ -179,7 +180,9 @@ def _shape(plan: PlanMsg):
 @pytest.mark.integration
 def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_agrees(
         tmp_path, processes, ros_env):
-    planner = processes.start([str(BIN_DIR / "planner")], env=ros_env)
+    # The look-ahead: the same plan whatever the machine's speed (anytime plans depend on it).
+    planner = processes.start([str(BIN_DIR / "planner"), "--ros-args", "-p", "mode:=lookahead"],
+                              env=ros_env)
     recorder = processes.start([str(BIN_DIR / "needle-record"), "--output",
                                 str(tmp_path / "live.mcap")], env=ros_env)
     _wait(planner, "planner ready", "stderr")
@@ -201,7 +204,7 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     recorded = _plans(tmp_path / "live.mcap")
     assert recorded and recorded[-1].status == PlanMsg.STATUS_OK
     replanned = run_tool(plan_main, "--from-mcap", tmp_path / "live.mcap",
-                         "--to-mcap", tmp_path / "replanned.mcap")
+                         "--to-mcap", tmp_path / "replanned.mcap", "--mode", "lookahead")
     assert replanned.returncode == 0, replanned.stdout + replanned.stderr
     assert "requests replanned" in replanned.stdout
     again = _plans(tmp_path / "replanned.mcap")
@@ -227,7 +230,8 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
             writer.write(connection, at_ms * 1_000_000, serialize_message(message))
     files = sorted(bag.glob("*.mcap"))
     assert len(files) == 1
-    planner = processes.start([str(BIN_DIR / "planner")], env=ros_env)
+    planner = processes.start([str(BIN_DIR / "planner"), "--ros-args", "-p", "mode:=lookahead"],
+                              env=ros_env)
     recorder = processes.start([str(BIN_DIR / "needle-record"), "--output",
                                 str(tmp_path / "replay.mcap"), "--topics", "plan"], env=ros_env)
     _wait(planner, "planner ready", "stderr")
@@ -236,7 +240,7 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
                             capture_output=True, text=True, timeout=60)
     assert replay.returncode == 0, replay.stdout + replay.stderr
     assert "2 messages" in replay.stderr
-    offline = plan_request(request, MODEL)
+    offline = plan_request(replace(request, mode="lookahead"), MODEL)
     assert offline.ok
     expected = [(s.curvature, s.length) for s in offline.segments]
 

@@ -115,14 +115,20 @@ def test_bad_input_a_bad_calibration_and_a_defect_are_answered_not_raised(monkey
 def test_the_settings_mode_and_weights_are_what_is_planned_with(monkeypatch):
     seen = []
 
-    def planned(request, model, weights):
-        seen.append((request.mode, weights))
-        return plan_request(request, model, weights)
+    def planned(request, model, weights, budget):
+        seen.append((request.mode, weights, budget))
+        return plan_request(request, model, weights, budget)
 
     monkeypatch.setattr("needle_planner.replanning.plan_request", planned)
-    settings = replace(SETTINGS, mode="optimal", insertion_force=0.7, twist_cost=0.05)
-    ReplanningSession(MODEL).plan(REQUEST, 0.0, settings)
-    ((mode, weights),) = seen
-    assert mode == "optimal"
+    settings = replace(SETTINGS, mode="optimal", insertion_force=0.7, twist_cost=0.05,
+                       anytime_budget_2d=0.04, replan_budget=0.01)
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, settings)
+    ((mode, weights, budget),) = seen
+    assert mode == "optimal" and budget == 0.04
     assert (weights.insertion_force, weights.curvature_change, weights.twist) == (
         0.7, settings.curvature_change_cost, 0.05)
+    # During an insertion the search is cut to replan_budget.
+    session.driver_status(DriverState.EXECUTING, first.plan_id, 0.02, now=0.0)
+    assert settings.budget(2, during_insertion=True) == 0.01
+    assert session.plan(moved_last(REQUEST), 0.1, settings).continues == first.plan_id

@@ -27,7 +27,7 @@ def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, cl
     (DriverConfig, "bad_frame_limit", 2.5, "bad_frame_limit: expected int"),
     (DriverConfig, "status_timeout", float("nan"), "status_timeout: must be finite"),
     (DriverSetup, "simulate_actuator", "yes", "simulate_actuator: expected bool"),
-    (PlannerSettings, "mode", "bogus", "mode: expected one of lookahead, optimal"),
+    (PlannerSettings, "mode", "bogus", "mode: expected one of anytime, lookahead, optimal"),
     (PlannerSettings, "twist_cost", -1.0, "twist_cost: -1.0 is outside [0, 100]"),
 ])
 def test_a_value_out_of_its_spec_is_refused_naming_it(cls, name, value, named):

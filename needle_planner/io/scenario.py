@@ -91,7 +91,7 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
                 for j, v in enumerate(vertices)
             )
         )
-    mode = top.get("mode", "lookahead")
+    mode = top.get("mode", "anytime")
     if mode not in MODES:
         raise InputError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
     weights = CostWeights()

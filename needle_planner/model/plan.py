@@ -8,7 +8,9 @@ from dataclasses import asdict, dataclass, field
 STATUS_OK = "ok"
 STATUS_INVALID_INPUT = "invalid_input"
 STATUS_INFEASIBLE = "infeasible"
-MODES = ("lookahead", "optimal")  # PlanRequest.mode: the look-ahead, or optimal mode
+# PlanRequest.mode: the look-ahead improved toward the optimum within a time budget (the
+# default), the look-ahead alone, or optimal mode run to its end.
+MODES = ("anytime", "lookahead", "optimal")
 
 Vector3 = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]  # x, y, z, w
@@ -32,7 +34,7 @@ class PlanRequest:
     margin: float = 0.0
     obstacles: tuple[tuple[Vector3, ...], ...] = ()
     dimensions: int = 2
-    mode: str = "lookahead"
+    mode: str = "lookahead"  # the core's default; files, the CLI and the node default to anytime
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass, replace
 
 from needle_planner.collision.checker import PlanarChecker, SpatialChecker
@@ -13,11 +15,16 @@ from needle_planner.model.objective import Objective
 class PlanningContext:
     """The curvature bounds (1/m), the objective (the plan cost) and the collision checker:
     a PlanarChecker in the plane being searched (a 2D request's, or a 3D leg's bending plane),
-    a SpatialChecker for a 3D request as a whole."""
+    a SpatialChecker for a 3D request as a whole; and when an anytime search must stop
+    improving (time.perf_counter() seconds; inf: never)."""
 
     bounds: CurvatureBounds
     objective: Objective
     checker: PlanarChecker | SpatialChecker
+    deadline: float = math.inf
+
+    def out_of_time(self) -> bool:
+        return time.perf_counter() > self.deadline
 
     def in_plane(self, checker: PlanarChecker) -> PlanningContext:
         """The same context searching one plane, with that plane's checker."""

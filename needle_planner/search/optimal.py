@@ -52,12 +52,12 @@ def optimise(context: PlanningContext, start: Pose2D, points, fallback, keeps_ma
     grids = np.full((len(points) + 1, HEADINGS + 4), float(start.heading))
     grids[1:, :HEADINGS] = np.arange(HEADINGS) * step
     grids[1:, HEADINGS:] = _informed_headings(start, points, fallback)
-    legs = _solve(family, start, points, grids, keeps_margin)
+    legs = _solve(family, start, points, grids, keeps_margin, context)
     if legs is None:
         return fallback
     cost = _cost(legs, objective)
     width = step
-    while width > ZOOM_RESOLUTION:
+    while width > ZOOM_RESOLUTION and not context.out_of_time():
         offsets = np.linspace(-width, width, ZOOM_POINTS)
         headings = np.array([start.heading] + [leg.end.heading for leg in legs])
         # The lattice, and the heading a single arc from the chosen one before reaches: where
@@ -65,7 +65,7 @@ def optimise(context: PlanningContext, start: Pose2D, points, fallback, keeps_ma
         arcs = np.concatenate([[start.heading], _arc_headings(start, points, headings)])
         grids = np.column_stack([headings[:, None] + offsets, arcs])
         grids[0] = start.heading
-        zoomed = _solve(family, start, points, grids, keeps_margin)
+        zoomed = _solve(family, start, points, grids, keeps_margin, context)
         gain = -math.inf if zoomed is None else cost - _cost(zoomed, objective)
         if gain <= 0.0:
             break  # the best of its lattice: a local minimum to within a lattice step
@@ -106,10 +106,10 @@ def _arc_headings(start, points, headings):
     return (2.0 * chords - headings[:-1]) % TAU
 
 
-def _solve(family, start, points, grids, keeps_margin):
+def _solve(family, start, points, grids, keeps_margin, context: PlanningContext):
     """The cheapest legs through the points over the (n + 1, H) candidate headings (row 0 the
     entry heading, repeated), every leg built, costing what the grid said and keeping the
-    margin; None when there is none within ROUNDS strike-outs."""
+    margin; None when there is none within ROUNDS strike-outs or before the deadline."""
     n = len(points)
     targets = np.asarray(points, dtype=float)
     sources = np.concatenate([[[start.x, start.y]], targets[:-1]])
@@ -131,6 +131,8 @@ def _solve(family, start, points, grids, keeps_margin):
         return built[key]
 
     for _ in range(ROUNDS):
+        if context.out_of_time():
+            return None
         picks = chain.cheapest()
         if picks is None:
             return None

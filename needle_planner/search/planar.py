@@ -19,7 +19,7 @@ def plan_2d(context: PlanningContext, start: Pose2D, previous: float | None, way
     through the waypoints ((x, y, z = 0) in order), or NoSolution naming the one not reached."""
     points = [(p[0], p[1]) for p in waypoints]
     groups = look_ahead_legs(context, start, previous, points)
-    if mode == "optimal":
+    if mode in ("optimal", "anytime"):  # anytime: until the context's deadline
         # The global search also runs where the look-ahead found nothing: it may find a plan.
         checker = context.checker
         found = optimise(context, start, points,

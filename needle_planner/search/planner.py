@@ -3,6 +3,12 @@
 `plan_request` plans from the entry; `plan_continuation` replans during an insertion, from
 where the needle will be when the new plan takes over. Whatever the status, what comes back has
 been checked: an ok plan passed the independent verifier (needle_planner.verify).
+
+Modes (PlanRequest.mode): `lookahead` plans leg by leg; `optimal` improves the look-ahead's
+plan with the whole-plan search (search.optimal in 2D, search.rollout in 3D) to its end;
+`anytime`, the default, runs the same search but stops improving when the time budget from the
+call is spent (ANYTIME_BUDGET unless given), and returns the best plan found by then. Whatever
+the mode, the plan is never costlier than the look-ahead's.
 """
 
 from __future__ import annotations
@@ -39,12 +45,18 @@ from needle_planner.search.spatial import plan_3d
 from needle_planner.search.validate import check_clear_of_obstacles, validate_request
 from needle_planner.verify import plan_clearance, verify_plan
 
+# s of search an anytime plan may take by default, by the request's dimensions.
+ANYTIME_BUDGET = {2: 0.05, 3: 0.2}
+
 
 def plan_request(
-    request: PlanRequest, model: ForceModel, weights: CostWeights | None = None
+    request: PlanRequest, model: ForceModel, weights: CostWeights | None = None,
+    budget: float | None = None,
 ) -> Plan:
-    """Plan a request; the plan is verified before it is returned, whatever its status."""
-    return _plan(request, Objective(model, weights or CostWeights()), time.perf_counter())
+    """Plan a request; the plan is verified before it is returned, whatever its status.
+    `budget`: s the anytime mode may search (None: ANYTIME_BUDGET)."""
+    return _plan(request, Objective(model, weights or CostWeights()), time.perf_counter(),
+                 budget=budget)
 
 
 def plan_continuation(
@@ -54,6 +66,7 @@ def plan_continuation(
     request: PlanRequest,
     model: ForceModel,
     weights: CostWeights | None = None,
+    budget: float | None = None,
 ) -> Plan:
     """Replan during an insertion: a plan for `request` that repeats the executing plan's
     segments up to `depth` (m of insertion: where the needle will be when the new plan takes
@@ -68,12 +81,12 @@ def plan_continuation(
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started)
     plan = _plan(request, Objective(model, weights or CostWeights()), started,
-                 truncated(executing, depth), passed)
+                 truncated(executing, depth), passed, budget)
     return replace(plan, splice_depth=depth) if plan.ok else plan
 
 
 def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
-          passed: int = 0) -> Plan:
+          passed: int = 0, budget: float | None = None) -> Plan:
     """The plan of a request from its entry, or after `prefix` (segments from the entry) through
     the waypoints from index `passed` on; verified, with its metrics."""
 
@@ -89,13 +102,16 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
     bounds = curvature_bounds(request, objective.model)
     start, previous = _start_of(request, prefix)
     waypoints = request.waypoints[passed:]
+    deadline = math.inf
+    if request.mode == "anytime":
+        deadline = started + (ANYTIME_BUDGET[request.dimensions] if budget is None else budget)
     if request.dimensions == 3:
-        context = PlanningContext(bounds, objective, SpatialChecker(tuple(shapes),
-                                                                    request.margin))
+        context = PlanningContext(bounds, objective,
+                                  SpatialChecker(tuple(shapes), request.margin), deadline)
         segments = plan_3d(context, start, previous, waypoints, request.mode)
     else:
         context = PlanningContext(bounds, objective,
-                                  PlanarChecker.in_world(shapes, request.margin))
+                                  PlanarChecker.in_world(shapes, request.margin), deadline)
         segments = plan_2d(context, start, previous, waypoints, request.mode)
     if isinstance(segments, NoSolution):
         reason = segments.reason

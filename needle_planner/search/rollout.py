@@ -87,6 +87,8 @@ def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, 
             candidates += [c for offset in ROLLOUT_OFFSETS
                            if (c := moved(frame, j, heading + scale * offset)) is not None]
             for leg, state in candidates:
+                if context.out_of_time():
+                    return chosen  # the plan in hand is whole at every step
                 if leg[0] == chosen[j][0] and tuple(leg[1]) == tuple(chosen[j][1]):
                     continue  # the plan in hand: its completion is the plan
                 # Any completion is at least as long as the polyline through what is left.

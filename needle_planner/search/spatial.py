@@ -36,7 +36,7 @@ def plan_3d(context: PlanningContext, entry: Frame, previous_curvature: float | 
     legs = plan_legs(len(points), options)
     if isinstance(legs, NoSolution):
         return legs
-    if mode == "optimal":
+    if mode in ("optimal", "anytime"):  # anytime: until the context's deadline
         legs = optimise_3d(context, entry, previous_curvature, points, legs,
                            lambda i, state: options(i, state, []))
     return segments_3d(entry, legs)

@@ -21,7 +21,7 @@ def validate_request(request: PlanRequest) -> None:
     if not (math.isfinite(request.margin) and request.margin >= 0.0):
         raise InputError(f"margin: must be a non-negative length in m, got {request.margin}")
     if request.mode not in MODES:
-        raise InputError(f"mode: expected lookahead or optimal, got {request.mode!r}")
+        raise InputError(f"mode: expected one of {', '.join(MODES)}, got {request.mode!r}")
     for key, vector in (
         ("entry.position", request.entry_position),
         ("entry.direction", request.entry_direction),

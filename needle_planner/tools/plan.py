@@ -59,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--to-mcap", metavar="OUT.mcap", help="where --from-mcap writes")
     parser.add_argument("--json", action="store_true", help="one JSON object per scenario per line")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the plans to a PNG file")
-    parser.add_argument("--mode", choices=MODES, help="override the scenarios' planning mode")
+    parser.add_argument("--mode", choices=MODES,
+                        help="override the scenarios' planning mode (with --from-mcap: the mode "
+                             "to replan in; default anytime)")
     parser.add_argument("--calibration", type=Path, help="calibration YAML (default: bundled)")
     return parser
 
@@ -73,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     if args.from_mcap:
-        return replan_recording(args.from_mcap, args.to_mcap, args.calibration)
+        return replan_recording(args.from_mcap, args.to_mcap, args.calibration, args.mode)
     if args.plot and not args.plot.lower().endswith(".png"):
         print("needle-plan: --plot needs a .png file name", file=sys.stderr)
         return 2
@@ -96,10 +98,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if all(plan.ok for _, _, plan in results) else 1
 
 
-def replan_recording(source: str, target: str, calibration: Path | None) -> int:
+def replan_recording(source: str, target: str, calibration: Path | None,
+                     mode: str | None = None) -> int:
     """Replan a recording's requests as the planner node would (its ReplanningSession: each
     WaypointList, and the latest one again when the obstacles change), with the default
-    settings; write the requests, the obstacles and the plans (topic `plan`, latched) to
+    settings but `mode`; write the requests, the obstacles and the plans (topic `plan`, latched) to
     `target`."""
     from needle_msgs.msg import ObstacleArray, WaypointList
     from rclpy.serialization import deserialize_message, serialize_message
@@ -118,7 +121,8 @@ def replan_recording(source: str, target: str, calibration: Path | None) -> int:
     kinds = {"needle_msgs/msg/WaypointList": WaypointList,
              "needle_msgs/msg/ObstacleArray": ObstacleArray}
     writer = RecordingWriter(target)
-    session, settings = ReplanningSession(model), PlannerSettings()
+    session = ReplanningSession(model)
+    settings = PlannerSettings() if mode is None else PlannerSettings(mode=mode)
     obstacles, waypoints, ok = [], None, 0
     try:
         for message in read_recording(source, None, problems):
