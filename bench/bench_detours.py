@@ -186,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|")
     started = time.perf_counter()
     notes = []
-    for index, family in enumerate(chosen):
-        rng = random.Random(args.seed + index)
+    for family in chosen:
+        rng = random.Random(args.seed + FAMILIES.index(family))
         count = max(1, round(family.count * args.scale))
         scenarios = [scenario(rng, family) for _ in range(count)]
         base = None

@@ -173,3 +173,21 @@ def test_anytime_spans_the_look_ahead_to_optimal_mode_by_its_budget(steps, spati
     assert plan_request(anytime, MODEL, budget=3600.0).segments == plan_request(
         replace(request, mode="optimal"), MODEL).segments
     assert cost(plan_request(anytime, MODEL, budget=0.002)) <= cost(greedy) * (1 + 1e-12)
+
+
+def test_optimal_in_3d_follows_waypoints_8_mm_apart_near_the_curvature_limit():
+    # Waypoints on a known path of tight arcs (0.7-0.95 of the limit) twisted at random
+    # (bench_detours' generator, rounded to 10 um), 64 mm long: the look-ahead's greedy exits
+    # leave later waypoints inside the turning circle, 775 mm of loops; the program over exit
+    # tangents (search.tangent_program) follows the waypoints as closely as the known path.
+    points = ((0.00794, 0.00068, -0.00046), (0.01558, 0.00216, -0.00225),
+              (0.02327, 0.00289, -0.00428), (0.03106, 0.00329, -0.00599),
+              (0.0384, 0.00479, -0.00874), (0.04514, 0.00771, -0.01187),
+              (0.0516, 0.0111, -0.01514), (0.05832, 0.01502, -0.01692))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, dimensions=3)
+    greedy = plan_request(request, MODEL)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    assert greedy.ok and greedy.metrics.length > 0.5
+    assert optimal.ok and optimal.metrics.length < 0.065
+    assert not loops(optimal) and cost(optimal) < cost(greedy)
+    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []

@@ -18,6 +18,7 @@ from needle_planner.search.context import PlanningContext
 from needle_planner.search.lookahead import window_cost
 from needle_planner.search.planes import bending_twist, plane_keeping_aim
 from needle_planner.search.rollout import optimise_3d
+from needle_planner.search.tangent_program import program_3d
 
 
 def plan_3d(context: PlanningContext, entry: Frame, previous_curvature: float | None, waypoints,
@@ -34,11 +35,20 @@ def plan_3d(context: PlanningContext, entry: Frame, previous_curvature: float | 
         return leg_options(context, frame, previous, points[i], following, after, reasons)
 
     legs = plan_legs(len(points), options)
+    if mode in ("optimal", "anytime"):  # anytime: until the context's deadline
+        # The program over exit tangents first (it removes the look-ahead's loops), then the
+        # rollout of the look-ahead's plan; the cheapest of the three, never costlier than the
+        # look-ahead's.
+        groups = program_3d(context, entry, previous_curvature, points)
+        found = [] if groups is None else [[part for group in groups for part in group]]
+        if not isinstance(legs, NoSolution):
+            found.append(optimise_3d(context, entry, previous_curvature, points, legs,
+                                     lambda i, state: options(i, state, [])))
+        if found:
+            legs = min(found, key=lambda plan: context.objective.chain_cost(
+                plan, previous_curvature))
     if isinstance(legs, NoSolution):
         return legs
-    if mode in ("optimal", "anytime"):  # anytime: until the context's deadline
-        legs = optimise_3d(context, entry, previous_curvature, points, legs,
-                           lambda i, state: options(i, state, []))
     return segments_3d(entry, legs)
 
 
