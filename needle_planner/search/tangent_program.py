@@ -7,10 +7,12 @@ of tangents: the cost still to come from waypoint i depends only on the tangent 
 
 Which tangents matter: from a tangent t at waypoint i, the next waypoint, d away at an angle
 alpha to t, is reached by one arc and one line only when it lies outside the tightest turning
-circle, sin(alpha) <= d / (2 r_min); beyond that the leg loops or turns away and back. So the
-grid of tangents at each waypoint is fine inside a cone around the chord to the next waypoint
-(CONE_RINGS rings out to that angle and a little more) and coarse elsewhere (SPHERE_POINTS over
-the whole sphere, where every plan loops).
+circle, sin(alpha) <= d / (2 r_min); beyond that the leg turns away and back, and a few
+degrees further it loops. So the grid of tangents at each waypoint is fine inside a cone around
+the chord to the next waypoint (CONE_RINGS rings out to that angle and a little more), coarser
+just beyond it (OUTER_RINGS rings, where the cost climbs to a loop's) and coarse elsewhere
+(SPHERE_POINTS over the whole sphere, where every plan loops; a coarse point inside the rings
+would lend its low cost to directions around it that loop, so only those beyond are kept).
 
 Backward pass: at each waypoint's grid tangents, the cost to go V_i(t) = min over exit headings
 phi of [the cheapest join-family leg (primitives.families: tangent joins and Dubins words,
@@ -50,6 +52,8 @@ from needle_planner.search.planes import bending_twist
 SPHERE_POINTS = 128  # tangents over the whole sphere, per waypoint (about 18 degrees apart)
 CONE_RINGS = 8  # rings of tangents inside the cone around the next chord
 CONE_SLACK = math.radians(3.0)  # the cone reaches this far beyond the single-arc limit
+OUTER_RINGS = 6  # rings of tangents beyond the cone,
+OUTER_STEP = math.radians(4.0)  # this far apart
 COARSE_HEADINGS = 16  # exit headings around the whole circle, per leg
 FAN_HEADINGS = 17  # exit headings across the next cone, per leg (backward pass)
 FORWARD_FAN = 121  # the same in the forward pass
@@ -76,7 +80,6 @@ def sphere_grid(count: int) -> np.ndarray:
 
 
 _SPHERE = sphere_grid(SPHERE_POINTS)
-_SPHERE_TREE = cKDTree(_SPHERE)
 
 
 def _perpendicular(axis: np.ndarray) -> np.ndarray:
@@ -86,40 +89,55 @@ def _perpendicular(axis: np.ndarray) -> np.ndarray:
 
 
 class TangentGrid:
-    """The tangents of one waypoint: rings inside a cone of half-angle `cone` around `axis`
-    (a unit vector), then the whole sphere coarsely. `nearest` maps directions to indices."""
+    """The tangents of one waypoint: rings around `axis` (a unit vector), CONE_RINGS of them
+    `cone / CONE_RINGS` apart inside a cone of half-angle `cone`, OUTER_RINGS more OUTER_STEP
+    apart beyond it (where the cost to go climbs from a single arc's to a loop's within a few
+    degrees), then the whole sphere coarsely (only its points beyond the rings: a coarse point
+    near the axis would lend its low cost to the directions around it). `nearest` maps
+    directions to indices."""
 
     def __init__(self, axis: np.ndarray, cone: float) -> None:
         self.axis, self.step = axis, cone / CONE_RINGS
         self.e1 = _perpendicular(axis)
         self.e2 = np.cross(axis, self.e1)
-        counts = [1] + [max(6, round(2.0 * math.pi * k)) for k in range(1, CONE_RINGS + 1)]
+        polars = [k * self.step for k in range(CONE_RINGS + 1)]
+        polars += [cone + j * OUTER_STEP for j in range(1, OUTER_RINGS + 1)
+                   if cone + j * OUTER_STEP < math.pi]
+        self.polars = np.array(polars)
+        spacing = np.diff(self.polars, append=self.polars[-1] + OUTER_STEP)
+        counts = [1] + [max(6, round(2.0 * math.pi * math.sin(polar) / gap))
+                        for polar, gap in zip(polars[1:], spacing[1:], strict=True)]
         self.counts = np.array(counts)
         self.offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        # Directions up to half a gap beyond the last ring map to a ring; the rest to the
+        # sphere points beyond that.
+        self.reach = polars[-1] + OUTER_STEP / 2.0
+        self.bounds = (self.polars[1:] + self.polars[:-1]) / 2.0
         rings = []
-        for k, count in enumerate(counts):
-            polar = k * self.step
+        for polar, count in zip(polars, counts, strict=True):
             azimuth = np.arange(count) * (2.0 * math.pi / count)
             rings.append(math.cos(polar) * axis[None, :]
                          + math.sin(polar) * (np.cos(azimuth)[:, None] * self.e1
                                               + np.sin(azimuth)[:, None] * self.e2))
-        self.cone_size = int(sum(counts))
-        self.tangents = np.concatenate(rings + [_SPHERE])
+        self.ring_size = int(sum(counts))
+        far = _SPHERE[_SPHERE @ axis < math.cos(self.reach)]
+        self.far_tree = cKDTree(far) if len(far) else None
+        self.tangents = np.concatenate(rings + [far])
 
     def nearest(self, directions: np.ndarray) -> np.ndarray:
         """Index of the grid tangent nearest each direction (..., 3)."""
         flat = directions.reshape(-1, 3)
         found = np.empty(len(flat), dtype=int)
-        inside = flat @ self.axis >= math.cos((CONE_RINGS + 0.5) * self.step)
-        cone = flat[inside]
-        polar = np.arccos(np.clip(cone @ self.axis, -1.0, 1.0))
-        ring = np.minimum(np.rint(polar / self.step).astype(int), CONE_RINGS)
+        polar = np.arccos(np.clip(flat @ self.axis, -1.0, 1.0))
+        inside = (polar <= self.reach) | (self.far_tree is None)
+        ring = np.searchsorted(self.bounds, polar[inside])
         count = self.counts[ring]
-        azimuth = np.arctan2(cone @ self.e2, cone @ self.e1) % (2.0 * math.pi)
+        near = flat[inside]
+        azimuth = np.arctan2(near @ self.e2, near @ self.e1) % (2.0 * math.pi)
         slot = np.rint(azimuth * count / (2.0 * math.pi)).astype(int) % count
         found[inside] = self.offsets[ring] + slot
         if not inside.all():
-            found[~inside] = self.cone_size + _SPHERE_TREE.query(flat[~inside])[1]
+            found[~inside] = self.ring_size + self.far_tree.query(flat[~inside])[1]
         return found.reshape(directions.shape[:-1])
 
 
