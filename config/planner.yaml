@@ -7,9 +7,9 @@ planner:
     twist_cost: 0.02              # J per twist when choosing between paths
     path_step: 0.0005             # m between poses of plan_path
     mode: anytime                 # the look-ahead improved within the budget; or lookahead, optimal
-    anytime_budget_2d: 0.05       # s of search an anytime plan may take in 2D
-    anytime_budget_3d: 0.2        # s of search an anytime plan may take in 3D
-    replan_budget: 0.02           # s at most for a plan made during an insertion
+    anytime_budget_2d: 0.05       # s an anytime plan may improve on the look-ahead's in 2D
+    anytime_budget_3d: 0.15       # s an anytime plan may improve on the look-ahead's in 3D
+    replan_budget: 0.02           # s at most of improving, for a plan made during an insertion
     replan_lead: 0.001            # m: a plan made during an insertion takes over this far ahead
                                   # of the driver (>= insertion speed x status period + planning)
     driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state

@@ -57,12 +57,15 @@ class PlannerSettings:
                         "(every exit heading chosen for the whole plan's cost, however long it "
                         "takes)", choices=MODES)
     anytime_budget_2d: float = setting(ANYTIME_BUDGET[2], "Search time (s) an anytime plan "
-                                       "may take in 2D", low=0.0, high=10.0)
+                                       "may spend improving on the look-ahead's in 2D",
+                                       low=0.0, high=10.0)
     anytime_budget_3d: float = setting(ANYTIME_BUDGET[3], "Search time (s) an anytime plan "
-                                       "may take in 3D", low=0.0, high=10.0)
+                                       "may spend improving on the look-ahead's in 3D",
+                                       low=0.0, high=10.0)
     replan_budget: float = setting(
-        0.02, "Search time (s) an anytime plan made during an insertion may take, at most: "
-        "replan_lead must cover it at the insertion speed", low=0.0, high=10.0)
+        0.02, "Search time (s) an anytime plan made during an insertion may spend improving on "
+        "the look-ahead's, at most: replan_lead must cover it and the look-ahead's time at the "
+        "insertion speed", low=0.0, high=10.0)
     replan_lead: float = setting(
         0.001, "Insertion (m) the driver makes, while executing, before a plan made during the "
         "insertion reaches it: the new plan takes over this far ahead of the driver's commanded "

@@ -2,12 +2,17 @@
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from needle_planner.geometry.frames import Pose2D, wrap_angle
+from needle_planner.geometry.frames import Frame, Pose2D, entry_frame, wrap_angle
 from needle_planner.model.bounds import CurvatureBounds
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.objective import Objective
+from needle_planner.primitives.biarcs import RATIOS, biarc, biarc_costs
 from needle_planner.primitives.closed_form import (
     arc_line_to_point,
     arc_through_points,
@@ -22,6 +27,8 @@ R_MIN = 0.03
 BOUNDS = CurvatureBounds(0.0, 1.0 / R_MIN)
 FREE = CurvatureBounds(0.0, 1e9)
 TOL = 1e-8  # m; pieces below 1e-9 m are dropped as rounding
+OBJECTIVE = Objective(load_calibration(default_calibration_path()))
+CALIBRATED = CurvatureBounds(0.0, OBJECTIVE.model.curvature_max)  # the costs need the model
 
 coordinate = st.floats(-0.1, 0.1, allow_nan=False)
 heading = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -182,3 +189,69 @@ def test_arc_through_points_passes_all_three(a, b, c):
     assume(abs(k) > 1e-3)
     for p in (a, b, c):
         assert math.hypot(p[0] - cx, p[1] - cy) == pytest.approx(1 / abs(k), rel=1e-6)
+
+
+# --- biarcs: two arcs in two planes, (point, tangent) to (point, tangent) in 3D ---------------
+
+unit_vectors = st.tuples(*[st.floats(-1.0, 1.0)] * 3).filter(
+    lambda v: 0.1 < math.sqrt(sum(c * c for c in v)))
+positions = st.tuples(*[st.floats(-0.05, 0.05)] * 3)
+
+
+def _unit(v):
+    norm = math.sqrt(sum(c * c for c in v))
+    return tuple(c / norm for c in v)
+
+
+def _end_of(frame, parts):
+    for twist, pieces in parts:
+        frame = frame.twisted(twist) if twist else frame
+        for piece in pieces:
+            frame = frame.advance(*piece)
+    return frame
+
+
+def test_biarc_of_a_planar_s_bend_is_two_equal_arcs():
+    # From the origin along +x to (2 d, 2 h) along +x: the equal-ratio biarc is two mirrored
+    # arcs meeting at the midpoint, each turning by the chord's angle twice over, in one
+    # plane: the curvature changes sign at the joint and the ribbon does not twist (the grid's
+    # cost counts a twist there: it does not compare the two planes).
+    d, h = 0.02, 0.004
+    start = Frame.of((0.0, 0.0, 0.0), entry_frame((1.0, 0.0, 0.0)))
+    parts = biarc(start, (2 * d, 2 * h, 0.0), (1.0, 0.0, 0.0), 1.0, FREE)
+    (_, ((k1, s1),)), (_, ((k2, s2),)) = parts
+    turn = 2.0 * math.atan2(h, d)
+    radius = math.hypot(d, h) / (2.0 * math.sin(turn / 2.0))
+    assert abs(k1) == pytest.approx(1.0 / radius) and k2 == pytest.approx(-k1)
+    assert s1 == pytest.approx(radius * turn) and s2 == pytest.approx(s1)
+    assert math.dist(_end_of(start, parts).position, (2 * d, 2 * h, 0.0)) < TOL
+    estimate = biarc_costs(OBJECTIVE, CALIBRATED, np.array([2 * d, 2 * h, 0.0]),
+                           np.array([start.axis(0)]), np.array([[1.0, 0.0, 0.0]]), 1.0)[0, 0]
+    assert [twist for twist, _ in parts] == [0.0, 0.0]
+    assert estimate == pytest.approx(OBJECTIVE.chain_cost(parts) + OBJECTIVE.weights.twist)
+
+
+@given(unit_vectors, st.floats(-math.pi, math.pi), positions, unit_vectors,
+       st.sampled_from(RATIOS))
+@settings(max_examples=300)
+def test_biarc_reaches_the_point_along_the_tangent_within_bounds(direction, roll, point,
+                                                                 tangent, ratio):
+    start = Frame.of((0.0, 0.0, 0.0), entry_frame(_unit(direction))).twisted(roll)
+    assume(math.dist(point, start.position) > 1e-4)
+    tangent = _unit(tangent)
+    parts = biarc(start, point, tangent, ratio, CALIBRATED)
+    estimate = biarc_costs(OBJECTIVE, CALIBRATED, np.array(point), np.array([start.axis(0)]),
+                           np.array([tangent]), ratio)[0, 0]
+    if parts is None:
+        assert estimate == math.inf  # the grid never offers a biarc the build refuses
+        return
+    end = _end_of(start, parts)
+    assert math.dist(end.position, point) < TOL
+    assert math.dist(end.axis(0), tangent) < 1e-7
+    assert all(CALIBRATED.allows(k) and s > 0.0 for _, pieces in parts for k, s in pieces)
+    assert all(-math.pi / 2 < twist <= math.pi / 2 for twist, _ in parts)
+    # The grid's cost is the built biarc's (the twist onto the first plane left to callers),
+    # or more by a twist and a change where the arcs share a plane (and a curvature).
+    built = OBJECTIVE.chain_cost(parts) - OBJECTIVE.twist_cost(parts[0][0])
+    spare = OBJECTIVE.weights.curvature_change + OBJECTIVE.weights.twist
+    assert built * (1 - 1e-9) <= estimate <= built * (1 + 1e-9) + spare

@@ -15,13 +15,19 @@ from needle_planner.model.objective import Objective
 class PlanningContext:
     """The curvature bounds (1/m), the objective (the plan cost) and the collision checker:
     a PlanarChecker in the plane being searched (a 2D request's, or a 3D leg's bending plane),
-    a SpatialChecker for a 3D request as a whole; and when an anytime search must stop
-    improving (time.perf_counter() seconds; inf: never)."""
+    a SpatialChecker for a 3D request as a whole; how long an anytime search may improve on
+    the look-ahead's plan once that is found (s; inf: to the end), and when it must stop
+    (time.perf_counter() seconds: inf until `improving` starts the clock)."""
 
     bounds: CurvatureBounds
     objective: Objective
     checker: PlanarChecker | SpatialChecker
+    budget: float = math.inf
     deadline: float = math.inf
+
+    def improving(self) -> PlanningContext:
+        """The context of the improvement that starts now: its deadline the budget from now."""
+        return replace(self, deadline=time.perf_counter() + self.budget)
 
     def out_of_time(self) -> bool:
         return time.perf_counter() > self.deadline

@@ -19,8 +19,9 @@ def plan_2d(context: PlanningContext, start: Pose2D, previous: float | None, way
     through the waypoints ((x, y, z = 0) in order), or NoSolution naming the one not reached."""
     points = [(p[0], p[1]) for p in waypoints]
     groups = look_ahead_legs(context, start, previous, points)
-    if mode in ("optimal", "anytime"):  # anytime: until the context's deadline
+    if mode in ("optimal", "anytime"):  # anytime: within the context's budget from here
         # The global search also runs where the look-ahead found nothing: it may find a plan.
+        context = context.improving()
         checker = context.checker
         found = optimise(context, start, points,
                          None if isinstance(groups, NoSolution) else groups,

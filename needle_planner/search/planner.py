@@ -6,9 +6,11 @@ been checked: an ok plan passed the independent verifier (needle_planner.verify)
 
 Modes (PlanRequest.mode): `lookahead` plans leg by leg; `optimal` improves the look-ahead's
 plan with the whole-plan search (search.optimal in 2D, search.rollout in 3D) to its end;
-`anytime`, the default, runs the same search but stops improving when the time budget from the
-call is spent (ANYTIME_BUDGET unless given), and returns the best plan found by then. Whatever
-the mode, the plan is never costlier than the look-ahead's.
+`anytime`, the default, runs the same search but stops improving when its time budget
+(ANYTIME_BUDGET unless given) is spent, counted from the look-ahead's answer, and returns the
+best plan found by then: the plan takes the look-ahead's time (milliseconds; more where
+obstacles stand in the way), the budget at most (and what the step in hand needs to finish),
+then verification. Whatever the mode, the plan is never costlier than the look-ahead's.
 """
 
 from __future__ import annotations
@@ -45,8 +47,10 @@ from needle_planner.search.spatial import plan_3d
 from needle_planner.search.validate import check_clear_of_obstacles, validate_request
 from needle_planner.verify import plan_clearance, verify_plan
 
-# s of search an anytime plan may take by default, by the request's dimensions.
-ANYTIME_BUDGET = {2: 0.05, 3: 0.2}
+# s an anytime search may improve on the look-ahead's plan by default, by the request's
+# dimensions: in 3D the program over exit tangents takes 60-90 ms on bench_detours' scenarios on
+# a 2-core machine, and the rollout has the rest.
+ANYTIME_BUDGET = {2: 0.05, 3: 0.15}
 
 
 def plan_request(
@@ -54,7 +58,7 @@ def plan_request(
     budget: float | None = None,
 ) -> Plan:
     """Plan a request; the plan is verified before it is returned, whatever its status.
-    `budget`: s the anytime mode may search (None: ANYTIME_BUDGET)."""
+    `budget`: s the anytime mode may improve on the look-ahead (None: ANYTIME_BUDGET)."""
     return _plan(request, Objective(model, weights or CostWeights()), time.perf_counter(),
                  budget=budget)
 
@@ -102,16 +106,16 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
     bounds = curvature_bounds(request, objective.model)
     start, previous = _start_of(request, prefix)
     waypoints = request.waypoints[passed:]
-    deadline = math.inf
+    allowed = math.inf
     if request.mode == "anytime":
-        deadline = started + (ANYTIME_BUDGET[request.dimensions] if budget is None else budget)
+        allowed = ANYTIME_BUDGET[request.dimensions] if budget is None else budget
     if request.dimensions == 3:
         context = PlanningContext(bounds, objective,
-                                  SpatialChecker(tuple(shapes), request.margin), deadline)
+                                  SpatialChecker(tuple(shapes), request.margin), allowed)
         segments = plan_3d(context, start, previous, waypoints, request.mode)
     else:
         context = PlanningContext(bounds, objective,
-                                  PlanarChecker.in_world(shapes, request.margin), deadline)
+                                  PlanarChecker.in_world(shapes, request.margin), allowed)
         segments = plan_2d(context, start, previous, waypoints, request.mode)
     if isinstance(segments, NoSolution):
         reason = segments.reason

@@ -40,10 +40,11 @@ def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, 
     objective, checker = context.objective, context.checker
 
     def complete(j, state):
-        """The look-ahead's legs j.. from state, or None where it finds none."""
+        """The look-ahead's legs j.. from state, or None where it finds none or the
+        deadline comes first."""
         tail = []
         for m in range(j, len(points)):
-            option = next(options(m, state), None)
+            option = None if context.out_of_time() else next(options(m, state), None)
             if option is None:
                 return None
             tail.append(option[0])

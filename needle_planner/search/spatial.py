@@ -35,7 +35,8 @@ def plan_3d(context: PlanningContext, entry: Frame, previous_curvature: float | 
         return leg_options(context, frame, previous, points[i], following, after, reasons)
 
     legs = plan_legs(len(points), options)
-    if mode in ("optimal", "anytime"):  # anytime: until the context's deadline
+    if mode in ("optimal", "anytime"):  # anytime: within the context's budget from here
+        context = context.improving()
         # The program over exit tangents first (it removes the look-ahead's loops), then the
         # rollout of the look-ahead's plan; the cheapest of the three, never costlier than the
         # look-ahead's.

@@ -1,9 +1,10 @@
 """Optimal mode in 3D, globally: dynamic programming over every waypoint's exit tangent.
 
-A 3D leg lies in the plane of the tangent it starts with and its waypoint (search.planes), so
-the tangent at a waypoint decides every later plane, and the exit heading inside a leg's plane
-is the one free choice of the leg. That makes the whole plan a chain of decisions on the sphere
-of tangents: the cost still to come from waypoint i depends only on the tangent there.
+A planar 3D leg lies in the plane of the tangent it starts with and its waypoint
+(search.planes), and a biarc (primitives.biarcs: an arc, a twist, an arc) reaches its waypoint
+along any tangent: either way the leg's state at a waypoint is its tangent there, which makes
+the whole plan a chain of decisions on the sphere of tangents: the cost still to come from
+waypoint i depends only on the tangent there.
 
 Which tangents matter: from a tangent t at waypoint i, the next waypoint, d away at an angle
 alpha to t, is reached by one arc and one line only when it lies outside the tightest turning
@@ -17,22 +18,28 @@ would lend its low cost to directions around it that loop, so only those beyond 
 Backward pass: at each waypoint's grid tangents, the cost to go V_i(t) = min over exit headings
 phi of [the cheapest join-family leg (primitives.families: tangent joins and Dubins words,
 closed form) from (waypoint i, t) to waypoint i + 1 in the plane of t and the chord, leaving at
-phi, + a twist + V_{i+1}(the tangent it leaves with)], all legs of a waypoint on numpy grids at
-once. The exit headings are a coarse circle, a fine fan around the next chord's direction in
-the plane, and the single arc's. V ignores obstacles and whether a twist is needed (one is,
-unless the next plane is the current one).
+phi, + a twist + V_{i+1}(the tangent it leaves with)], and the equal-ratio biarc to each of the
+BIARC_TARGETS tangents of waypoint i + 1 whose V is least, + its twists + V_{i+1} there; all
+legs of a waypoint on numpy grids at once. The exit headings are a coarse circle, a fine fan
+around the next chord's direction in the plane, and the single arc's. V ignores obstacles and
+whether a twist is needed (one is, unless the next plane is the current one).
 
-Forward pass, exact: from the entry frame, each leg takes the exit heading (of a finer fan, and
-the look-ahead's own options there, which route around obstacles) whose exact leg cost plus V
-at its exit tangent is least among those that keep the margin in the leg's plane. The plan is
-whole and verified like any; search.spatial keeps the cheapest of it, the look-ahead's and the
-rollout's (search.rollout) improvement of the better one.
+Forward pass, exact: from the entry frame, each leg is the cheapest by exact cost plus V at its
+exit tangent, of those that keep the margin (each arc in its plane): the planar legs to the
+exit headings of a finer fan and the look-ahead's own option there (which routes around
+obstacles), and the biarcs of every ratio to the FORWARD_BIARC_TARGETS cheapest tangents of
+the next waypoint. The plan is whole and verified like any; search.spatial keeps the cheapest
+of it, the look-ahead's and the rollout's (search.rollout) improvement of the look-ahead's.
 
-What this family reaches: from a tangent, only the planar legs in the plane of the tangent and
-the waypoint (one arc and one line, or three arcs of a Dubins word), after one twist. A leg
-across two planes (an arc in one, a twist and an arc in another, as in a 3D CSC path) would
-reach any exit tangent at a waypoint; it has no closed form (its line's direction solves two
-nonlinear equations) and is not built here.
+What this family reaches, in closed form: from a tangent, the planar legs in the plane of the
+tangent and the waypoint (one arc and one line, or three arcs of a Dubins word) after one
+twist, which reach exit tangents in that plane only; the biarcs, which reach any exit tangent
+but turn each arc by at most MAX_TURN with the curvature their geometry gives (three ratios
+sampled, not chosen continuously); and a first tightest arc out of the plane followed by a
+planar leg (the pre-turns). Not built: 3D's CSC (a tightest arc, a line, a tightest arc in
+another plane), whose line direction solves two nonlinear equations, and legs of more than two
+planes; the known paths of bench_detours twist up to three times between waypoints, and every
+plan of its 3D families is within 1.2x of them without those.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from needle_planner.geometry.frames import Frame, Pose2D
+from needle_planner.primitives.biarcs import RATIOS, biarc, biarc_costs
 from needle_planner.primitives.families import JoinFamilies
 from needle_planner.search.candidates import leg_candidates
 from needle_planner.search.context import PlanningContext
@@ -52,14 +60,18 @@ from needle_planner.search.planes import bending_twist
 SPHERE_POINTS = 128  # tangents over the whole sphere, per waypoint (about 18 degrees apart)
 CONE_RINGS = 8  # rings of tangents inside the cone around the next chord
 CONE_SLACK = math.radians(3.0)  # the cone reaches this far beyond the single-arc limit
-OUTER_RINGS = 6  # rings of tangents beyond the cone,
-OUTER_STEP = math.radians(4.0)  # this far apart
-COARSE_HEADINGS = 16  # exit headings around the whole circle, per leg
+OUTER_RINGS = 4  # rings of tangents beyond the cone,
+OUTER_STEP = math.radians(5.0)  # this far apart
+COARSE_HEADINGS = 8  # exit headings around the whole circle, per leg
 FAN_HEADINGS = 17  # exit headings across the next cone, per leg (backward pass)
 FORWARD_FAN = 121  # the same in the forward pass
 PRE_TURN_FAN = 31  # the same after a first arc (see PRE_TURNS)
 PRE_TURN_TRIES = 6  # first arcs whose legs are built, of the cheapest by estimate
-LOOKAHEAD_OPTIONS = 3  # the look-ahead's options added to the forward pass, per leg
+BIARC_TARGETS = 16  # a waypoint's cheapest tangents a biarc is aimed at (backward pass,
+BACKWARD_RATIO = 1.0  # the biarc with equal tangent lengths; the forward pass tries RATIOS)
+FORWARD_BIARC_TARGETS = 128  # the same in the forward pass,
+BIARC_TRIES = 12  # of which the cheapest by estimate are built and checked
+LOOKAHEAD_OPTIONS = 1  # the look-ahead's options added to the forward pass, per leg
 # Where a leg's best planar choice still leaves a loop to come (its score over what a loop-free
 # plan can cost at most: every piece of what is left at the tightest curvature, 1.2 times the
 # polyline long, with three curvature changes and a twist per leg), the forward pass also tries
@@ -187,7 +199,12 @@ def _cost_to_go(family: JoinFamilies, grid: TangentGrid, origin, target,
         return legs.min(axis=1)
     cos, sin = np.cos(headings), np.sin(headings)
     exits = tangents[:, None, :] * cos[:, :, None] + side[:, None, :] * sin[:, :, None]
-    return (legs + twist_cost + after[following.nearest(exits)]).min(axis=1)
+    value = (legs + twist_cost + after[following.nearest(exits)]).min(axis=1)
+    # Biarcs reach the next waypoint along any tangent, off the plane of this one too.
+    aims = np.argsort(after)[:BIARC_TARGETS]
+    biarcs = biarc_costs(family.objective, family.bounds, chord, tangents,
+                         following.tangents[aims], BACKWARD_RATIO)
+    return np.minimum(value, (biarcs + after[aims][None, :]).min(axis=1) + twist_cost)
 
 
 def _grids(context: PlanningContext, start, points) -> list[TangentGrid | None]:
@@ -227,6 +244,10 @@ def program_3d(context: PlanningContext, entry: Frame, previous, points):
                                     len(points) - i)
         found = _forward_leg(context, family, frame, goal, following, grids[i], values[i],
                              before, [])
+        if grids[i] is not None:
+            other = _forward_biarc(context, frame, goal, grids[i], values[i], before)
+            if other is not None and (found is None or other[0] < found[0]):
+                found = other
         if found is None or found[0] > loop_free:
             for pre, bent in _pre_turns(context, family, frame, goal, following, grids[i],
                                         values[i]):
@@ -273,6 +294,43 @@ def _pre_turns(context, family, frame: Frame, goal, following, grid, value):
         legs = legs + value[grid.nearest(exits)]
     best = np.argsort(legs.min(axis=1))[:PRE_TURN_TRIES]
     return [(arcs[j][0], arcs[j][1]) for j in best if np.isfinite(legs[j].min())]
+
+
+def _forward_biarc(context: PlanningContext, frame: Frame, goal, grid: TangentGrid, value,
+                   before):
+    """(score, the leg as (twist, pieces) parts) of the biarc from `frame` to `goal` whose exact
+    cost plus the cost to go at its exit tangent is least, of the BIARC_TRIES cheapest by
+    estimate aimed at the goal's FORWARD_BIARC_TARGETS cheapest tangents, that keep the margin;
+    None when none does."""
+    objective, bounds = context.objective, context.bounds
+    chord = np.asarray(goal, dtype=float) - np.array(frame.position)
+    start = np.array([frame.axis(0)])
+    aims = np.argsort(value)[:FORWARD_BIARC_TARGETS]
+    options = []
+    for ratio in RATIOS:
+        costs = biarc_costs(objective, bounds, chord, start, grid.tangents[aims], ratio)[0]
+        options += [(float(cost + value[j]), ratio, int(j))
+                    for cost, j in zip(costs, aims, strict=True) if np.isfinite(cost)]
+    for _, ratio, j in sorted(options)[:BIARC_TRIES]:
+        parts = biarc(frame, goal, grid.tangents[j], ratio, bounds)
+        if parts is None or not _keeps_margin(context, frame, parts):
+            continue
+        return objective.chain_cost(parts, before) + float(value[j]), parts
+    return None
+
+
+def _keeps_margin(context: PlanningContext, frame: Frame, parts) -> bool:
+    """Whether the (twist, pieces) parts from `frame` keep the margin, each in its plane."""
+    if not context.checker.shapes:
+        return True
+    for twist, pieces in parts:
+        frame = frame.twisted(twist) if twist else frame
+        if not context.checker.section(frame).keeps_margin_along(Pose2D(0.0, 0.0, 0.0),
+                                                                 list(pieces)):
+            return False
+        for piece in pieces:
+            frame = frame.advance(*piece)
+    return True
 
 
 def _loop_free_cost(context: PlanningContext, polyline: float, legs: int) -> float:
