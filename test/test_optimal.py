@@ -191,3 +191,36 @@ def test_optimal_in_3d_follows_waypoints_8_mm_apart_near_the_curvature_limit():
     assert optimal.ok and optimal.metrics.length < 0.065
     assert not loops(optimal) and cost(optimal) < cost(greedy)
     assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
+
+
+def test_optimal_in_2d_finds_the_narrow_windows_between_close_waypoints_near_the_limit():
+    # A known path of tight arcs (0.7-0.95 of the limit, S-bends among them) through waypoints
+    # 8 mm apart (bench_detours' generator, rounded to 10 um), 64 mm long. The headings that
+    # pass them without a loop form windows under 1 degree wide: the 10-degree grid's program
+    # loops (252 mm) until it is solved again across each waypoint's window.
+    points = ((0.00792, -0.00099, 0.0), (0.01547, -0.00361, 0.0), (0.02326, -0.00532, 0.0),
+              (0.03125, -0.0053, 0.0), (0.03902, -0.00347, 0.0), (0.04678, -0.00157, 0.0),
+              (0.05472, -0.00082, 0.0), (0.06261, -0.00201, 0.0))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03)
+    greedy = plan_request(request, MODEL)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    assert greedy.ok and greedy.metrics.length > 1.0
+    assert optimal.ok and optimal.metrics.length < 0.065
+    assert not loops(optimal)
+    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []
+
+
+def test_optimal_in_3d_leaves_a_waypoint_off_the_plane_with_a_biarc():
+    # Waypoints 8 mm apart on a known path of tight arcs twisted at random (bench_detours'
+    # generator, rounded to 10 um), 64 mm long: planar legs leave each waypoint in their own
+    # plane, from which the next waypoint but one is out of reach without a loop (252 mm with
+    # planar legs only); biarcs (arc, twist, arc) leave along the tangent the next leg needs.
+    points = ((0.00794, -6e-05, -0.00087), (0.01584, 0.00015, -0.00203),
+              (0.02382, 4e-05, -0.00217), (0.03179, -0.00018, -0.00263),
+              (0.03975, 0.00059, -0.00265), (0.0475, 0.00208, -0.00384),
+              (0.0549, 0.00473, -0.00524), (0.06236, 0.0075, -0.00599))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, dimensions=3)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    assert optimal.ok and optimal.metrics.length < 0.065
+    assert not loops(optimal)
+    assert verify_plan(optimal.segments, request, curvature_bounds(request, MODEL)) == []

@@ -10,7 +10,11 @@ at once. The candidates are a uniform grid plus the headings that matter where w
 close: the look-ahead's exits and the chord directions (a few millimetres apart under a 30 mm
 radius, only a narrow range of headings passes without a loop, and a uniform grid misses it).
 Legs that break the margin are struck out and the program is solved again until every chosen
-leg keeps it.
+leg keeps it. Where the plan found still loops (a leg turning by more than half a turn), it is
+solved once more over each waypoint's window: WINDOW_HEADINGS headings across the directions
+from which the next waypoint is reached without a loop. Near the curvature limit the headings
+that pass a chain of waypoints a few millimetres apart form windows under a degree wide, which
+the grid steps over.
 
 The result is then made continuous by zooming: the program is solved again over a finer lattice
 around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice step either
@@ -39,6 +43,8 @@ ZOOM_RESOLUTION = 1e-6  # rad: zooming stops when the lattice step is below this
 ZOOM_GAIN = 1e-4  # or when a round lowers the cost by less than this fraction (0.01 %)
 ROUNDS = 200  # most re-solves after striking out colliding legs
 GRID_MATCH = 1.001  # a built leg may cost this much more than the grid said
+WINDOW_HEADINGS = 81  # headings across the loop-free window per waypoint (see _window_grid)
+WINDOW_SLACK = math.radians(3.0)  # the window reaches this far beyond the single-arc angle
 
 
 def optimise(context: PlanningContext, start: Pose2D, points, fallback, keeps_margin):
@@ -56,6 +62,13 @@ def optimise(context: PlanningContext, start: Pose2D, points, fallback, keeps_ma
     if legs is None:
         return fallback
     cost = _cost(legs, objective)
+    if any(sum(abs(k) * s for k, s in leg.pieces) > math.pi for leg in legs):
+        # A loop: near the curvature limit the headings that pass close waypoints without one
+        # may form windows narrower than the grid's step. Solved again over the windows.
+        found = _solve(family, start, points, _window_grid(start, points, legs, context.bounds),
+                       keeps_margin, context)
+        if found is not None and _cost(found, objective) < cost:
+            legs, cost = found, _cost(found, objective)
     width = step
     while width > ZOOM_RESOLUTION and not context.out_of_time():
         offsets = np.linspace(-width, width, ZOOM_POINTS)
@@ -95,6 +108,23 @@ def _informed_headings(start, points, fallback):
         exit_heading = chord_in if fallback is None else fallback[i - 1][-1].end.heading
         out.append([exit_heading, chord_in, chord_out, across])
     return np.array(out) % TAU
+
+
+def _window_grid(start, points, legs, bounds):
+    """(n + 1, WINDOW_HEADINGS + 1) headings: the entry's, then at each waypoint the chosen
+    heading and WINDOW_HEADINGS across the directions from which the next waypoint is reached
+    without a loop (within the single-arc angle asin(d / 2 r_min) of the chord to it, and
+    WINDOW_SLACK; the chord in at the last waypoint)."""
+    radius = 1.0 / bounds.arc_max
+    positions = [(start.x, start.y), *points]
+    rows = [np.full(WINDOW_HEADINGS + 1, start.heading)]
+    for i in range(1, len(positions)):
+        j = i if i + 1 < len(positions) else i - 1  # the chord out, or in at the last
+        (x0, y0), (x1, y1) = positions[j], positions[j + 1]
+        half = math.asin(min(1.0, math.hypot(x1 - x0, y1 - y0) / (2.0 * radius))) + WINDOW_SLACK
+        window = math.atan2(y1 - y0, x1 - x0) + np.linspace(-half, half, WINDOW_HEADINGS)
+        rows.append(np.concatenate([[legs[i - 1].end.heading], window % TAU]))
+    return np.array(rows)
 
 
 def _arc_headings(start, points, headings):
