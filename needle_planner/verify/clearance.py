@@ -77,14 +77,19 @@ def _near_pairs(segments, request: PlanRequest, cutoff):
     `cutoff(best so far)` (m). The function gives (lower, upper) bounds of the pair's distance
     within a tolerance (m): exact in 2D (equal bounds); in 3D certified by branch and bound.
 
-    Every point of an obstacle lies within its spread of its vertices' mean, so a segment whose
-    nearest point to the mean is further than the spread plus the cutoff is skipped."""
+    Every point of an obstacle lies within its spread of its vertices' mean, and every point of
+    a segment within half its length of its middle (along the segment), so a pair whose centres
+    are further apart than both and the cutoff is skipped; then one whose segment's nearest
+    point to the mean is further than the spread and the cutoff."""
     key = tuple(tuple(tuple(v) for v in vertices) for vertices in request.obstacles)
     solids = _solids(key, request.dimensions)
     for i, seg in enumerate(segments):
+        middle, half = segment_point(seg, seg.length / 2.0), seg.length / 2.0
         for j, solid in enumerate(solids):
             if solid.problem:
                 continue
+            if math.dist(middle, solid.mean) - half - solid.spread > cutoff():
+                continue  # the segment's ball is further from the obstacle's than the cutoff
             if closest_arc_length(seg, solid.mean)[0] - solid.spread > cutoff():
                 continue  # the segment's nearest point to the mean is further than the cutoff
             if request.dimensions == 2:
