@@ -10,11 +10,7 @@ at once. The candidates are a uniform grid plus the headings that matter where w
 close: the look-ahead's exits and the chord directions (a few millimetres apart under a 30 mm
 radius, only a narrow range of headings passes without a loop, and a uniform grid misses it).
 Legs that break the margin are struck out and the program is solved again until every chosen
-leg keeps it. Where the plan found still loops (a leg turning by more than half a turn), it is
-solved once more over each waypoint's window: WINDOW_HEADINGS headings across the directions
-from which the next waypoint is reached without a loop. Near the curvature limit the headings
-that pass a chain of waypoints a few millimetres apart form windows under a degree wide, which
-the grid steps over.
+leg keeps it.
 
 The result is then made continuous by zooming: the program is solved again over a finer lattice
 around the chosen headings, ZOOM_POINTS per waypoint spanning one previous lattice step either
@@ -23,8 +19,14 @@ kink: a leg's line shrinking to nothing saves its curvature change), for all way
 (a joint move, not one heading at a time), until the step is below ZOOM_RESOLUTION, a round
 finds nothing cheaper (the plan is then the best of its lattice: a local minimum to within one
 step) or a round gains less than ZOOM_GAIN of the cost (the gains shrink with the lattice). The
-chosen headings stay on every lattice, and a round's plan is taken only when it is cheaper. The
-look-ahead plan is the fallback: the cheaper of the two is returned.
+chosen headings stay on every lattice, and a round's plan is taken only when it is cheaper.
+
+Where the zoomed plan still loops (a leg turning by more than half a turn), the program is
+solved once more over each waypoint's window, WINDOW_HEADINGS headings across the directions
+from which the next waypoint is reached without a loop, and zoomed; that plan is kept when it
+is cheaper. Near the curvature limit the headings that pass a chain of waypoints a few
+millimetres apart form windows under a degree wide, which the grid steps over. The look-ahead
+plan is the fallback: the cheapest is returned.
 """
 
 from __future__ import annotations
@@ -61,15 +63,28 @@ def optimise(context: PlanningContext, start: Pose2D, points, fallback, keeps_ma
     legs = _solve(family, start, points, grids, keeps_margin, context)
     if legs is None:
         return fallback
-    cost = _cost(legs, objective)
-    if any(sum(abs(k) * s for k, s in leg.pieces) > math.pi for leg in legs):
-        # A loop: near the curvature limit the headings that pass close waypoints without one
-        # may form windows narrower than the grid's step. Solved again over the windows.
+    legs, cost = _zoomed(family, start, points, legs, keeps_margin, context, step)
+    if _loops(legs) and not context.out_of_time():
+        # Near the curvature limit the headings that pass close waypoints without a loop may
+        # form windows narrower than the grid's step: solved again over the windows, zoomed,
+        # and kept only when cheaper than the plan in hand.
         found = _solve(family, start, points, _window_grid(start, points, legs, context.bounds),
                        keeps_margin, context)
-        if found is not None and _cost(found, objective) < cost:
-            legs, cost = found, _cost(found, objective)
-    width = step
+        if found is not None:
+            found, found_cost = _zoomed(family, start, points, found, keeps_margin, context,
+                                        step)
+            if found_cost < cost:
+                legs, cost = found, found_cost
+    if fallback is None or cost < _cost([leg for group in fallback for leg in group], objective):
+        return [[leg] for leg in legs]
+    return fallback
+
+
+def _zoomed(family, start, points, legs, keeps_margin, context: PlanningContext, width: float):
+    """(legs, cost) after zooming from `legs` with lattices first `width` (rad) wide (see the
+    module's description); `legs` as they are when no round gains."""
+    objective = context.objective
+    cost = _cost(legs, objective)
     while width > ZOOM_RESOLUTION and not context.out_of_time():
         offsets = np.linspace(-width, width, ZOOM_POINTS)
         headings = np.array([start.heading] + [leg.end.heading for leg in legs])
@@ -86,9 +101,12 @@ def optimise(context: PlanningContext, start: Pose2D, points, fallback, keeps_ma
         if gain < ZOOM_GAIN * cost:
             break  # converged: finer lattices gain less still
         width *= 2.0 / (ZOOM_POINTS - 1)
-    if fallback is None or cost < _cost([leg for group in fallback for leg in group], objective):
-        return [[leg] for leg in legs]
-    return fallback
+    return legs, cost
+
+
+def _loops(legs) -> bool:
+    """Some leg turns by more than half a turn."""
+    return any(sum(abs(k) * s for k, s in leg.pieces) > math.pi for leg in legs)
 
 
 def _informed_headings(start, points, fallback):
