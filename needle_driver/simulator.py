@@ -19,16 +19,19 @@ from needle_driver.protocol import AliveCounter, Protocol, ProtocolError
 
 
 class SendFaults(can.BusABC):
-    """Wraps a bus: while `refuse` is set, every send fails as a broken bus would."""
+    """Wraps a bus: while `refuse` is set, every send fails as a broken bus would; the next
+    `refuse_next` sends fail too (a bus that refuses a moment)."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self.refuse = False
+        self.refuse_next = 0
         self.channel_info = getattr(bus, "channel_info", "faulty")
         super().__init__(channel=None)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.refuse:
+        if self.refuse or self.refuse_next > 0:
+            self.refuse_next = max(0, self.refuse_next - 1)
             raise can.CanOperationError("send refused (injected fault)")
         self.bus.send(msg, timeout)
 
@@ -149,8 +152,9 @@ class ActuatorSimulator(Worker):
             frame = self.bus.recv(timeout=max(0.0, next_status - time.perf_counter()))
             if frame is not None:
                 self._handle(frame)
-                continue
             now = time.perf_counter()
+            if now < next_status:  # frames keep coming: the status still goes out on time
+                continue
             self._step(now - last)
             last = now
             next_status += self.status_period

@@ -118,3 +118,22 @@ def test_a_plan_runs_to_done_on_the_simulator():
 def test_unknown_interfaces_and_channels_are_named_errors(interface, channel, named):
     with pytest.raises(BusError, match=named):
         open_bus(interface, channel)
+
+
+def test_the_simulated_actuator_keeps_sending_status_through_a_frame_flood():
+    """50,000 frames wait in the simulator's receive queue before it starts: its status still
+    goes out while most of them wait, not only once it has read them all."""
+    channel = f"test-sim-{next(_channels)}"
+    simulator = ActuatorSimulator(channel)
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        for _ in range(50000):
+            peer.send(can.Message(arbitration_id=0x7FF, data=bytes(8), is_extended_id=False))
+        simulator.start()
+        status = peer.recv(timeout=30)
+        waiting = simulator.bus.queue.qsize()
+        assert status is not None and status.arbitration_id == 0x101
+        assert waiting > 25000
+    finally:
+        simulator.stop()
+        peer.shutdown()
