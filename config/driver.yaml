@@ -21,4 +21,9 @@ driver:
     depth_tolerance: 0.0001       # m between the needle and the plan's end that counts as done
     depth_stall_time: 1.0         # s the needle may stay further behind: fault
     heartbeat_hz: 10.0            # DriverHeartbeat frames per second
+    max_plan_segments: 1000       # a plan with more segments is refused before it is checked
+    max_plan_length: 0.2          # m; the DBC's insertion range applies as well
+    max_frames_per_tick: 64       # CAN frames read per command period; the rest wait (counted)
+    send_retries: 2               # a refused send tried again within the period, then a fault
     status_rate_hz: 20.0          # driver_status messages per second
+    trusted_planner: /planner     # plans are armed only while this node is the plan topic's one publisher

@@ -39,6 +39,18 @@ class DriverConfig:
     depth_stall_time: float = setting(1.0, "How long the needle may stay further behind the "
                                       "command (s)", low=0.01, high=60.0, read_only=True)
 
+    max_plan_segments: int = setting(1000, "Most segments a plan may have; a longer one is "
+                                     "refused before it is checked", low=1, high=100000,
+                                     read_only=True)
+    max_plan_length: float = setting(0.2, "Longest plan the driver executes (m); the actuator's "
+                                     "insertion range (the DBC's) applies as well", low=0.001,
+                                     high=1.0, read_only=True)
+    max_frames_per_tick: int = setting(64, "Most CAN frames read in one command period; the "
+                                       "rest wait for the next (counted as deferred)", low=1,
+                                       high=10000, read_only=True)
+    send_retries: int = setting(2, "Sends of a refused frame tried again within the period "
+                                "before the refusal is a fault", low=0, high=10, read_only=True)
+
     def __post_init__(self) -> None:
         check_settings(self)
 
@@ -60,6 +72,10 @@ class DriverSetup:
                            "empty: none", read_only=True)
     status_rate_hz: float = setting(20.0, "driver_status messages per second", low=1.0,
                                     high=200.0, read_only=True)
+    trusted_planner: str = setting("/planner", "The node whose plans are armed (namespace and "
+                                   "name): a plan is ignored while any other node publishes "
+                                   "plans; empty: any publisher (no protection)",
+                                   read_only=True)
 
     def __post_init__(self) -> None:
         check_settings(self)

@@ -24,7 +24,14 @@ import can
 from needle_driver.codes import ActuatorState, CommandMode, Fault, StopReason
 from needle_driver.config import DriverConfig
 from needle_driver.protocol import AliveCounter, Command, Protocol, ProtocolError, Status
-from needle_driver.stream import CommandStream, PlanRefused, check_same_prefix, drive_profile
+from needle_driver.stream import (
+    CommandStream,
+    PlanRefused,
+    SegmentDrive,
+    check_same_prefix,
+    drive_profile,
+    plan_size_problem,
+)
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.driver_state import INSERTED, DriverState
 from needle_planner.model.force_model import CurvatureOutOfRange, ForceModel
@@ -50,6 +57,11 @@ class DriverSnapshot:
     frames_sent: int = 0
     max_abs_force: float = 0.0
     segments_done: int = 0
+    frames_read: int = 0
+    frames_ignored: int = 0  # frames not the actuator's status (other IDs, extended, remote)
+    bad_frames: int = 0  # status frames with a bad length, checksum or a stale counter
+    ticks_deferring: int = 0  # periods that left frames on the bus (max_frames_per_tick)
+    send_retries: int = 0  # sends refused by the bus and tried again
 
 
 @dataclass
@@ -59,6 +71,27 @@ class _Health:
     bad_in_row: int = 0
     off_force_since: float | None = None
     behind_since: float | None = None
+    actuator_fault: Status | None = None  # the first status of this period reporting a fault
+    late: int = 0  # status frames in a row read more than status_timeout after they arrived
+
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not known yet
+
+
+def plan_source_problem(publishers: list[str], trusted: str) -> str | None:
+    """Why a plan on a topic with these publishers (nodes' full names) cannot be attributed to
+    the `trusted` node (None when it can: that node is the one publisher; or `trusted` is
+    empty). A message carries no publisher identity here, so any other publisher makes every
+    plan on the topic unattributable."""
+    if not trusted:
+        return None
+    others = sorted({p for p in publishers if p != trusted})
+    if not publishers:
+        return f"no publisher of plans is known yet (trusted_planner {trusted})"
+    if others:
+        return (f"plans are published by {', '.join(others)} besides trusted_planner {trusted}; "
+                "none can be attributed")
+    return None
 
 
 class Driver:
@@ -73,12 +106,13 @@ class Driver:
         protocol: Protocol | None = None,
         on_command: Callable[[Command, int, int], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.bus, self.model = bus, model
         self.config = config or DriverConfig()
         self.protocol = protocol or Protocol()
         self.on_command = on_command
-        self.clock = clock
+        self.clock, self.wall_clock = clock, wall_clock  # frames are stamped in wall time
         self.lock = threading.RLock()
         self.counter = AliveCounter()
         self.status = DriverSnapshot()
@@ -116,72 +150,103 @@ class Driver:
                   continues: int = 0) -> None:
         """Arm a plan after its own checks; a refused plan is a FAULT (PlanRefused raised).
         A plan that `continues` another (its plan id) replaces it during the insertion instead
-        (`_continue`)."""
+        (`_continue`). The checks run without the lock, so the command loop goes on commanding
+        what it commanded while they run; the checked plan is swapped in between two ticks,
+        after the state is checked again (it may have changed meanwhile)."""
         if continues:
             self._continue(plan, request, plan_id, continues)
             return
         with self.lock:
-            if self.status.state in (DriverState.EXECUTING, DriverState.PAUSED):
-                self._fault(Fault.PLAN, "a new plan arrived during execution")
-                raise PlanRefused(self.status.fault)
-            if self.status.state == DriverState.FAULT:
-                raise PlanRefused(f"in FAULT ({self.status.fault}): call stop to acknowledge")
-            measured = self.status.measured
-            if measured is not None and measured.measured_depth > self.config.depth_tolerance:
-                depth_mm = measured.measured_depth * 1e3
-                reason = (
-                    f"plan {plan_id} refused: the needle is inserted {depth_mm:.2f} mm and a plan "
-                    "starts at the entry"
-                )
-                self._fault(Fault.PLAN, reason)
-                raise PlanRefused(reason)
-            try:
-                profile = self._check(plan, request)
-            except PlanRefused as error:
-                self._fault(Fault.PLAN, f"plan {plan_id} refused: {error}")
-                raise
+            self._check_can_arm(plan_id)
+        profile = self._checked(plan, request, plan_id)
+        with self.lock:
+            self._check_can_arm(plan_id)
             self.stream = CommandStream(profile, self.config)
             self.total_length = profile[-1].end_depth
             self.status = self._fresh_status(DriverState.ARMED, plan_id)
+
+    def _check_can_arm(self, plan_id: int) -> None:
+        """PlanRefused (a FAULT, unless in FAULT already) unless a new plan may be armed now."""
+        if self.status.state in (DriverState.EXECUTING, DriverState.PAUSED):
+            self._fault(Fault.PLAN, "a new plan arrived during execution")
+            raise PlanRefused(self.status.fault)
+        if self.status.state == DriverState.FAULT:
+            raise PlanRefused(f"in FAULT ({self.status.fault}): call stop to acknowledge")
+        measured = self.status.measured
+        if measured is not None and measured.measured_depth > self.config.depth_tolerance:
+            depth_mm = measured.measured_depth * 1e3
+            reason = (
+                f"plan {plan_id} refused: the needle is inserted {depth_mm:.2f} mm and a plan "
+                "starts at the entry"
+            )
+            self._fault(Fault.PLAN, reason)
+            raise PlanRefused(reason)
 
     def _continue(self, plan: Plan, request: PlanRequest, plan_id: int, continues: int) -> None:
         """Take over a plan made during the insertion of plan `continues`: it must repeat the
         executing plan (force and twist at every depth) up to its splice depth, which the
         command must not have passed. EXECUTING goes straight on along the new plan, PAUSED
-        stays paused, DONE becomes PAUSED (resume inserts further). Anything else is a FAULT."""
+        stays paused, DONE becomes PAUSED (resume inserts further). Anything else is a FAULT.
+        As in `load_plan`, the checks run without the lock and the swap happens between ticks."""
         with self.lock:
-            state, stream = self.status.state, self.stream
-            if state not in INSERTED or stream is None or continues != self.status.plan_id:
-                reason = (f"plan {plan_id} refused: it continues plan {continues}, but the driver "
-                          f"is {state.name} with plan {self.status.plan_id}")
+            stream = self._executing_stream(plan_id, continues)
+        profile = self._checked(plan, request, plan_id, stream.profile)
+        with self.lock:
+            if self._executing_stream(plan_id, continues) is not stream:
+                reason = (f"plan {plan_id} refused: the executing plan changed while it was "
+                          "checked")
                 self._fault(Fault.PLAN, reason)
                 raise PlanRefused(reason)
-            try:
-                profile = self._check(plan, request)
-                check_same_prefix(stream.profile, profile, plan.splice_depth)
-                if stream.depth > plan.splice_depth + POSITION_TOLERANCE:
-                    raise PlanRefused(
-                        f"it takes over at {plan.splice_depth * 1e3:.3f} mm, and the command is "
-                        f"already at {stream.depth * 1e3:.3f} mm")
-            except PlanRefused as error:
-                self._fault(Fault.PLAN, f"plan {plan_id} refused: {error}")
-                raise
+            if stream.depth > plan.splice_depth + POSITION_TOLERANCE:
+                reason = (f"plan {plan_id} refused: it takes over at "
+                          f"{plan.splice_depth * 1e3:.3f} mm, and the command is already at "
+                          f"{stream.depth * 1e3:.3f} mm")
+                self._fault(Fault.PLAN, reason)
+                raise PlanRefused(reason)
             # Same segments up to the splice: the stream goes on from where it is.
             self.stream = CommandStream(profile, self.config, stream.depth, stream.force,
                                         stream.twist, stream.index, stream.driven)
             self.total_length = profile[-1].end_depth
             self.status.plan_id = plan_id
-            if state == DriverState.DONE:
+            if self.status.state == DriverState.DONE:
                 self.status.state = DriverState.PAUSED
+
+    def _executing_stream(self, plan_id: int, continues: int) -> CommandStream:
+        """The stream a continuation of plan `continues` would take over; PlanRefused (a FAULT)
+        when the driver is not inserting that plan."""
+        state, stream = self.status.state, self.stream
+        if state not in INSERTED or stream is None or continues != self.status.plan_id:
+            reason = (f"plan {plan_id} refused: it continues plan {continues}, but the driver "
+                      f"is {state.name} with plan {self.status.plan_id}")
+            self._fault(Fault.PLAN, reason)
+            raise PlanRefused(reason)
+        return stream
 
     def refuse(self, reason: str) -> None:
         """A plan that could not even be read: a FAULT like any refused plan."""
         with self.lock:
             self._fault(Fault.PLAN, reason)
 
-    def _check(self, plan: Plan, request: PlanRequest):
+    def _checked(self, plan: Plan, request: PlanRequest, plan_id: int,
+                 executing: list[SegmentDrive] | None = None) -> list[SegmentDrive]:
+        """`_check`, called without the lock; a refused plan is a FAULT (PlanRefused raised)."""
+        try:
+            return self._check(plan, request, executing)
+        except PlanRefused as error:
+            with self.lock:
+                self._fault(Fault.PLAN, f"plan {plan_id} refused: {error}")
+            raise
+
+    def _check(self, plan: Plan, request: PlanRequest,
+               executing: list[SegmentDrive] | None = None) -> list[SegmentDrive]:
+        """The plan's drive profile, after its own checks: its size, the verifier, the force
+        model, the actuator's range and, for a continuation, the `executing` profile it must
+        repeat up to its splice. Reads nothing the command loop changes."""
         if not plan.ok:
             raise PlanRefused(f"status {plan.status}: {plan.reason}")
+        too_big = plan_size_problem(len(plan.segments), self.config)
+        if too_big:
+            raise PlanRefused(too_big)
         try:
             bounds = curvature_bounds(request, self.model)
         except (ZeroDivisionError, TypeError, ValueError) as error:
@@ -196,11 +261,15 @@ class Driver:
         for i, drive in enumerate(profile):
             if abs(drive.force) > self.model.max_force:
                 raise PlanRefused(f"segment {i}: needs {abs(drive.force):.3f} N > max force")
-        if profile[-1].end_depth > self.max_depth:
+        length = profile[-1].end_depth
+        if length > min(self.max_depth, self.config.max_plan_length):
             raise PlanRefused(
-                f"plan length {profile[-1].end_depth:.4f} m exceeds the actuator's "
-                f"{self.max_depth:.4f} m insertion range"
+                f"plan length {length:.4f} m exceeds max_plan_length "
+                f"{self.config.max_plan_length:.4f} m or the actuator's {self.max_depth:.4f} m "
+                "insertion range"
             )
+        if executing is not None:
+            check_same_prefix(executing, profile, plan.splice_depth)
         return profile
 
     # --- the operator's calls ---------------------------------------------------------------
@@ -245,10 +314,12 @@ class Driver:
             return True, "fault: emergency stop"
 
     def _fresh_status(self, state: DriverState, plan_id: int) -> DriverSnapshot:
-        """A new snapshot that still knows where the needle is."""
+        """A new snapshot that still knows where the needle is, and the bus's counts."""
+        s = self.status
         return DriverSnapshot(
-            state=state, plan_id=plan_id, measured=self.status.measured,
-            commanded_depth=self.status.commanded_depth,
+            state=state, plan_id=plan_id, measured=s.measured, commanded_depth=s.commanded_depth,
+            frames_read=s.frames_read, frames_ignored=s.frames_ignored, bad_frames=s.bad_frames,
+            ticks_deferring=s.ticks_deferring, send_retries=s.send_retries,
         )
 
     # --- the command loop ----------------------------------------------------------------
@@ -305,7 +376,12 @@ class Driver:
             self.status.state = DriverState.DONE
 
     def _read_frames(self, now: float) -> None:
-        while True:
+        """Read at most max_frames_per_tick frames (the rest wait for the next period: a flood
+        cannot stall the loop, and a status kept waiting too long is a status timeout). Every
+        status frame is inspected: an actuator fault in any of them is kept for the health
+        check, not only in the newest."""
+        self.health.actuator_fault = None
+        for _ in range(self.config.max_frames_per_tick):
             try:
                 frame = self.bus.recv(timeout=0.0)
             except can.CanError as error:
@@ -313,10 +389,13 @@ class Driver:
                 return
             if frame is None:
                 return
+            self.status.frames_read += 1
             if frame.is_error_frame:
                 self._fault(Fault.BUS, "CAN error frame (bus error or bus-off)")
                 continue
-            if frame.arbitration_id != self.protocol.ids["ActuatorStatus"]:
+            if frame.arbitration_id != self.protocol.ids["ActuatorStatus"] or \
+                    frame.is_extended_id or frame.is_remote_frame:
+                self.status.frames_ignored += 1  # another node's frame, not the status
                 continue
             try:
                 status = self.protocol.decode_status(frame)
@@ -328,26 +407,37 @@ class Driver:
                 continue
             self.health.last_counter = status.counter
             self.health.bad_in_row = 0
-            self.health.last_status_time = now
             self.status.measured = status
+            if frame.timestamp and self.wall_clock() - frame.timestamp > \
+                    self.config.status_timeout:
+                self.health.late += 1  # received long ago (behind a flood): not fresh news
+            else:
+                self.health.late, self.health.last_status_time = 0, now
+            if status.state == ActuatorState.FAULT and self.health.actuator_fault is None:
+                self.health.actuator_fault = status
+        self.status.ticks_deferring += 1  # frames left on the bus for the next period
 
     def _bad_frame(self, reason: str) -> None:
+        self.status.bad_frames += 1
         self.health.bad_in_row += 1
         if self.health.bad_in_row >= self.config.bad_frame_limit and \
-                self.status.state in (DriverState.EXECUTING, DriverState.PAUSED):
+                self.status.state in INSERTED:
             self._fault(Fault.BAD_FRAMES, f"{self.health.bad_in_row} bad status frames in a row "
                                           f"({reason})")
 
     def _check_health(self, now: float) -> None:
         h, c = self.health, self.config
         if h.last_status_time is None or now - h.last_status_time > c.status_timeout:
-            self._fault(Fault.STATUS_TIMEOUT, f"no valid actuator status for {c.status_timeout} s")
+            late = f" ({h.late} read later than that after they arrived)" if h.late else ""
+            self._fault(Fault.STATUS_TIMEOUT,
+                        f"no valid actuator status for {c.status_timeout} s{late}")
+            return
+        if h.actuator_fault is not None:
+            self._fault(Fault.ACTUATOR,
+                        f"actuator reports fault code {h.actuator_fault.fault_code}")
             return
         measured = self.status.measured
         if measured is None:
-            return
-        if measured.state == ActuatorState.FAULT:
-            self._fault(Fault.ACTUATOR, f"actuator reports fault code {measured.fault_code}")
             return
         if abs(measured.measured_force - self.status.commanded_force) > c.force_tolerance:
             h.off_force_since = h.off_force_since if h.off_force_since is not None else now
@@ -399,15 +489,20 @@ class Driver:
                                 self.status.segment_index)
 
     def _send(self, frame: can.Message) -> bool:
-        try:
-            self.bus.send(frame)
-            return True
-        except can.CanError as error:
-            if self.status.state != DriverState.FAULT:
-                self.status.state = DriverState.FAULT
-                self.status.fault_code, self.status.fault = Fault.SEND, f"CAN send failed: {error}"
-                self.stream = None
-            return False
+        """Send a frame, trying again up to send_retries times within the period; a send the
+        bus still refuses is a FAULT (whose safe stop is tried too, and again every period)."""
+        timeout = 0.25 / (self.config.command_rate_hz * (self.config.send_retries + 1))
+        for attempt in range(self.config.send_retries + 1):
+            try:
+                self.bus.send(frame, timeout=timeout)
+                return True
+            except can.CanError as error:
+                failure = error
+                if attempt < self.config.send_retries:
+                    self.status.send_retries += 1
+        self._fault(Fault.SEND, f"CAN send failed {self.config.send_retries + 1} times in a "
+                                f"period: {failure}")
+        return False
 
     def snapshot(self) -> DriverSnapshot:
         with self.lock:

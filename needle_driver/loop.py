@@ -1,10 +1,11 @@
-"""Loops on threads of their own: the base (`Worker`), and the driver's command loop on absolute
-deadlines (`CommandLoop`)."""
+"""Loops on threads of their own: the base (`Worker`), the driver's command loop on absolute
+deadlines (`CommandLoop`), and the inbox that checks plans beside it (`Inbox`)."""
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
@@ -70,3 +71,40 @@ class CommandLoop(Worker):
                 missed = int(-delay / period)
                 self.stats.missed += missed
                 deadline += missed * period
+
+
+class Inbox(Worker):
+    """Hands items to `handle` on a thread of its own, one at a time, so whoever puts them (a ROS
+    callback) never waits for the handling. Newest first: an item that arrives while another
+    still waits replaces it, and `superseded(dropped, newer)` says so."""
+
+    thread_name = "inbox"
+
+    def __init__(self, handle: Callable, superseded: Callable) -> None:
+        super().__init__()
+        self._handle, self._superseded = handle, superseded
+        self._pending = None
+        self._ready = threading.Condition()
+
+    def put(self, item) -> None:
+        with self._ready:
+            dropped, self._pending = self._pending, item
+            self._ready.notify()
+        if dropped is not None:
+            self._superseded(dropped, item)
+
+    def stop(self) -> None:
+        self._running.clear()
+        with self._ready:
+            self._ready.notify()
+        super().stop()
+
+    def _run(self) -> None:
+        while True:
+            with self._ready:
+                while self._pending is None and self._running.is_set():
+                    self._ready.wait()
+                if not self._running.is_set():
+                    return
+                item, self._pending = self._pending, None
+            self._handle(item)

@@ -107,8 +107,12 @@ class Protocol:
 
     def _decode(self, name: str, frame: can.Message) -> dict[str, float]:
         message = self.messages[name]
-        if frame.arbitration_id != message.frame_id:
-            raise ProtocolError(f"{name}: frame ID 0x{frame.arbitration_id:x} is not {name}")
+        if frame.arbitration_id != message.frame_id or frame.is_extended_id:
+            kind = "extended " if frame.is_extended_id else ""
+            raise ProtocolError(f"{name}: {kind}frame ID 0x{frame.arbitration_id:x} is not {name}")
+        if frame.is_remote_frame or frame.is_error_frame:
+            raise ProtocolError(f"{name}: a {'remote' if frame.is_remote_frame else 'error'} "
+                                "frame carries no data")
         data = bytes(frame.data)
         if len(data) != message.length:
             raise ProtocolError(f"{name}: {len(data)} bytes, expected {message.length}")

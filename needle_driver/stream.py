@@ -32,6 +32,14 @@ class SegmentDrive:
     twist: float
 
 
+def plan_size_problem(segments: int, config: DriverConfig) -> str | None:
+    """Why a plan of `segments` segments is too big to check (None when it is not): cheap,
+    so a huge plan is refused before anything reads it."""
+    if segments > config.max_plan_segments:
+        return f"{segments} segments, more than max_plan_segments {config.max_plan_segments}"
+    return None
+
+
 def drive_profile(plan: Plan, model: ForceModel) -> list[SegmentDrive]:
     """Each segment's depth span, signed tendon force F(k) and absolute twist."""
     drives, depth, twist = [], 0.0, 0.0

@@ -1,9 +1,10 @@
 """An operator stand-in for test_driver_node: python operator_client.py STEPS.json
 
 Runs a list of steps (publish a scenario's waypoints, wait for a driver state or a progress,
-call a Trigger service, spin, mark), records every tendon_command and driver_status it
-receives, and prints one JSON line at the end: the events of the steps (with how many commands
-and statuses had arrived by then), the commands, the statuses and the last plan it saw.
+call a Trigger service, forge a plan from this node, spin, mark), records every tendon_command
+and driver_status it receives, and prints one JSON line at the end: the events of the steps
+(with how many commands and statuses had arrived by then), the commands, the statuses and the
+last plan it saw.
 """
 import json
 import sys
@@ -92,6 +93,17 @@ for step in steps:
             report(3, f"service {name} did not answer within {timeout} s")
         answer = future.result()
         event("call", name=name, success=answer.success, message=answer.message)
+    elif "forge_plan" in step:  # the last plan seen, again, under another id, from this node
+        if not plans:
+            report(3, "no plan to forge")
+        forged = plans[-1]
+        forged.plan_id = int(step["forge_plan"])
+        forger = node.create_publisher(PlanMsg, PLAN.name, profile(PLAN.qos))
+        # The driver sees this node as a publisher of plans before the forged plan arrives.
+        if not spin_until(lambda forger=forger: forger.get_subscription_count() > 0, timeout):
+            report(3, "nobody subscribes to plans")
+        forger.publish(forged)
+        event("forge_plan")
     elif "spin" in step:
         spin_until(lambda: False, float(step["spin"]))
         event("spin")

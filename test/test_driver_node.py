@@ -309,6 +309,30 @@ def test_emergency_stop_during_execution(processes, ros_env, tmp_path):
     assert [v["StopReason"] for v in stops] == [1], stops
 
 
+def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes, ros_env,
+                                                                        tmp_path):
+    """A node other than /planner publishes a plan during the insertion (a replay, anyone on
+    the domain): the driver cannot attribute it, ignores it and says so, and goes on."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": 0.1, "timeout": 10},
+        {"forge_plan": 999},
+        {"spin": 1.5},
+        {"mark": "after"},
+    ], nodes)
+    driver = nodes[-1]
+    for proc in nodes:
+        stop_cleanly(proc)
+    after = report["statuses"][marks(report)["after"]["statuses"] - 1]
+    assert after[0] == EXECUTING and after[2] == 0 and after[5] != 999, after
+    assert re.search(r"plan 999 ignored: plans are published by /test_operator besides "
+                     r"trusted_planner /planner", driver.stderr()), driver.describe()
+
+
 def test_pause_holds_the_depth_and_resume_goes_on(processes, ros_env, tmp_path):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")

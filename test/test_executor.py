@@ -7,6 +7,8 @@ are decoded with cantools straight from the DBC, independently of needle_driver.
 
 import itertools
 import math
+import threading
+import time
 from dataclasses import replace
 
 import can
@@ -18,7 +20,8 @@ from hypothesis import strategies as st
 from needle_driver.bus import TappedBus
 from needle_driver.codes import CommandMode
 from needle_driver.config import DriverConfig
-from needle_driver.driver import Driver
+from needle_driver.driver import Driver, plan_source_problem
+from needle_driver.loop import Inbox
 from needle_driver.protocol import AliveCounter, Protocol
 from needle_driver.simulator import SendFaults
 from needle_driver.stream import CommandStream, PlanRefused, drive_profile
@@ -551,3 +554,199 @@ def test_a_continuation_that_does_not_fit_the_insertion_is_a_fault(rig, case, re
     assert r.driver.status.state == FAULT
     r.tick(3)
     assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+
+
+# --- hostile plans and frames (issue 13) ---------------------------------------------------
+
+def test_a_plan_is_checked_while_the_command_loop_goes_on_commanding(rig, monkeypatch):
+    """The checks of a continuation hold no lock: while the verifier runs (held here until the
+    test lets it go), every tick still sends its command, and the checked plan is swapped in
+    after."""
+    import needle_driver.driver as driver_module
+
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    plan, changed = continuation(r.driver.stream.depth + 0.004)
+    entered, release = threading.Event(), threading.Event()
+    real_verify = driver_module.verify_plan
+
+    def slow_verify(*args):
+        entered.set()
+        assert release.wait(30)
+        return real_verify(*args)
+
+    monkeypatch.setattr(driver_module, "verify_plan", slow_verify)
+    answers = []
+    checker = threading.Thread(target=lambda: answers.append(
+        r.driver.load_plan(plan, changed, plan_id=2, continues=1)))
+    checker.start()
+    assert entered.wait(30)
+    before = len(r.commands())
+    r.tick(10)  # would wait for the lock (forever) if the check held it
+    during = r.commands()[before:]
+    assert len(during) == 10 and all(c["Mode"] == MODE_INSERT for c in during)
+    assert r.driver.status.plan_id == 1
+    release.set()
+    checker.join(30)
+    assert answers == [None] and r.driver.status.plan_id == 2
+    assert r.driver.status.state == EXECUTING
+
+
+@pytest.mark.parametrize("continues", [0, 1])
+def test_a_plan_over_the_size_limit_is_refused_before_it_is_verified(rig, monkeypatch, continues):
+    import needle_driver.driver as driver_module
+
+    r = rig(config=replace(CONFIG, max_plan_segments=len(PLAN.segments) - 1))
+    monkeypatch.setattr(driver_module, "verify_plan", lambda *a: pytest.fail("verified"))
+    if continues:
+        r.driver.stream = CommandStream(drive_profile(PLAN, MODEL), r.driver.config)
+        r.driver.status.state, r.driver.status.plan_id = EXECUTING, 1
+    with pytest.raises(PlanRefused, match=f"{len(PLAN.segments)} segments, more than "
+                                          "max_plan_segments"):
+        r.driver.load_plan(PLAN, SCENARIO.request, plan_id=2, continues=continues)
+    assert r.driver.status.state == FAULT
+
+
+def test_a_plan_longer_than_max_plan_length_is_refused(rig):
+    r = rig(config=replace(CONFIG, max_plan_length=PLAN.metrics.length - 0.001))
+    with pytest.raises(PlanRefused, match="exceeds max_plan_length"):
+        r.driver.load_plan(PLAN, SCENARIO.request)
+    assert r.driver.status.state == FAULT
+
+
+@pytest.mark.parametrize("position", [0, 1, 2])
+def test_one_actuator_fault_frame_among_normal_ones_in_a_period_is_a_fault(rig, position):
+    r = rig()
+    start_midway(r)
+    for i in range(3):
+        force, depth = r.driver.status.commanded_force, r.driver.status.commanded_depth
+        state = 15 if i == position else 1
+        r.peer.send(r.protocol.status(force, depth, 0.0, state, 4 if i == position else 0,
+                                      r.counter.next()))
+    r.tick(status=False)
+    assert r.driver.status.state == FAULT and "fault code 4" in r.driver.status.fault
+    assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+
+
+def test_a_frame_flood_never_stalls_the_command_loop(rig):
+    """10,000 foreign frames queued: each period reads at most max_frames_per_tick of them and
+    still sends its command; the status frames stuck behind the flood end in a status timeout,
+    a safe stop."""
+    r = rig()
+    start_midway(r)
+    for _ in range(10000):
+        r.peer.send(can.Message(arbitration_id=0x7FF, data=bytes(8), is_extended_id=False))
+    read = r.driver.status.frames_read
+    for _ in range(30):
+        before = len(r.commands())
+        r.tick()
+        assert len(r.commands()) >= before + 1  # a command every period
+        assert r.driver.status.frames_read - read <= CONFIG.max_frames_per_tick
+        read = r.driver.status.frames_read
+        if r.driver.status.state == FAULT:
+            break
+    assert r.driver.status.state == FAULT and "no valid actuator status" in r.driver.status.fault
+    assert r.driver.status.ticks_deferring > 0 and r.driver.status.frames_ignored > 0
+    assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+
+
+def test_an_extended_id_frame_is_never_taken_as_the_status(rig):
+    r = rig()
+    start_midway(r)
+    forged = r.protocol.status(0.0, 0.0, 0.0, 15, 4, r.counter.next())
+    forged.is_extended_id = True  # ID 0x101 as an extended ID: another device's frame
+    r.peer.send(forged)
+    ignored = r.driver.status.frames_ignored
+    r.tick()
+    assert r.driver.status.state == EXECUTING
+    assert r.driver.status.frames_ignored == ignored + 1
+
+
+def test_bad_status_frames_are_a_fault_in_done_too(rig):
+    """DONE holds the last segment's force, so bad frames there are as much a fault."""
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    r.driver.start()
+    r.run_until(DONE)
+    assert_safe_stop_within(r, CONFIG.bad_frame_limit + 2, lambda: r.tick(bad_checksum=True))
+    assert "bad checksum" in r.driver.status.fault
+
+
+def test_a_send_refused_once_is_retried_within_the_period(rig):
+    r = rig()
+    start_midway(r)
+    before = len(r.commands())
+    r.faults.refuse_next = CONFIG.send_retries
+    r.tick()
+    assert r.driver.status.state == EXECUTING
+    assert r.driver.status.send_retries == CONFIG.send_retries
+    assert len(r.commands()) == before + 1
+
+
+def test_a_send_refused_past_its_retries_is_a_fault(rig):
+    r = rig()
+    start_midway(r)
+    r.faults.refuse_next = CONFIG.send_retries + 1
+    r.tick()
+    assert r.driver.status.state == FAULT
+    assert f"send failed {CONFIG.send_retries + 1} times" in r.driver.status.fault
+    r.tick()  # the bus takes frames again: the safe stop goes out
+    assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+
+
+@pytest.mark.parametrize("publishers, trusted, problem", [
+    (["/planner"], "/planner", None),
+    (["/planner", "/planner"], "/planner", None),
+    (["/planner", "/needle_replay"], "/planner", "/needle_replay besides trusted_planner"),
+    ([], "/planner", "no publisher of plans is known"),
+    (["/_NODE_NAME_UNKNOWN_"], "/planner", "_NODE_NAME_UNKNOWN_ besides"),
+    (["/anyone"], "", None),
+])
+def test_plans_are_taken_only_from_the_trusted_planner(publishers, trusted, problem):
+    found = plan_source_problem(publishers, trusted)
+    assert (found is None) if problem is None else (problem in found)
+
+
+def test_the_inbox_hands_over_the_newest_and_says_which_it_dropped():
+    handled, dropped, release = [], [], threading.Event()
+
+    def handle(item):
+        handled.append(item)
+        release.wait(30)
+
+    inbox = Inbox(handle, lambda old, new: dropped.append((old, new))).start()
+    try:
+        inbox.put(1)
+        while not handled:
+            time.sleep(0.001)
+        inbox.put(2)
+        inbox.put(3)  # 2 is still waiting: 3 replaces it
+        release.set()
+        while len(handled) < 2:
+            time.sleep(0.001)
+    finally:
+        inbox.stop()
+    assert handled == [1, 3] and dropped == [(2, 3)]
+
+
+def test_status_frames_read_long_after_they_arrived_are_not_fresh(rig):
+    """A status read more than status_timeout after the bus received it (stuck behind other
+    frames) says where the needle was, not where it is: the driver times out on such news."""
+    r = rig()
+    start_midway(r)
+    late = can.Bus(interface="virtual", channel=r.peer.channel_id, preserve_timestamps=True)
+    try:
+        def inject():
+            frame = r.protocol.status(r.driver.status.commanded_force,
+                                      r.driver.status.commanded_depth, 0.0, 1, 0,
+                                      r.counter.next())
+            frame.timestamp = time.time() - 2 * CONFIG.status_timeout
+            late.send(frame)
+            r.tick(status=False)
+
+        assert_safe_stop_within(r, math.ceil(CONFIG.status_timeout / PERIOD) + 2, inject)
+    finally:
+        late.shutdown()
+    assert "read later than that after they arrived" in r.driver.status.fault

@@ -7,6 +7,8 @@ parameters needle_driver.config.
 
 from __future__ import annotations
 
+import sys
+import time
 import traceback
 
 import rclpy
@@ -20,10 +22,11 @@ from std_srvs.srv import Trigger
 from needle_driver.bus import BusError, TappedBus, open_bus, open_can_log
 from needle_driver.codes import Fault
 from needle_driver.config import DriverConfig, DriverSetup
-from needle_driver.driver import Driver
-from needle_driver.loop import CommandLoop
+from needle_driver.driver import UNKNOWN_NODE, Driver, plan_source_problem
+from needle_driver.loop import CommandLoop, Inbox
 from needle_driver.protocol import Protocol, ProtocolError
 from needle_driver.simulator import ActuatorSimulator
+from needle_driver.stream import plan_size_problem
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import CalibrationError, load_calibration
@@ -39,6 +42,8 @@ from needle_planner.ros.topics import (
     TENDON_COMMAND,
     profile,
 )
+
+GRAPH_GRACE = 1.0  # s a plan waits for the graph to name a publisher it does not know yet
 
 
 class DriverNode(Node):
@@ -56,7 +61,13 @@ class DriverNode(Node):
         self.simulator: ActuatorSimulator | None = None
         self.loop: CommandLoop | None = None
         self.setup_error = ""
-        setup = parameters.read(self, DriverSetup)
+        self.plans_ignored, self.ignored_reason = 0, ""
+        setup = self.driver_setup = parameters.read(self, DriverSetup)
+        # Plans are checked on the inbox's thread: neither the command loop nor the services
+        # (stop, emergency_stop) wait for a check. A short switch interval keeps the command
+        # loop's thread on time while that thread runs Python.
+        sys.setswitchinterval(0.001)
+        self.inbox = Inbox(self._handle_plan, self._plan_superseded).start()
         try:
             self._open(setup, parameters.read(self, DriverConfig))
         except (BusError, CalibrationError, ProtocolError, ValueError) as error:
@@ -84,8 +95,33 @@ class DriverNode(Node):
         )
 
     def on_plan(self, msg: PlanMsg) -> None:
+        self.inbox.put(msg)
+
+    def _plan_superseded(self, dropped: PlanMsg, newer: PlanMsg) -> None:
+        self.get_logger().warn(f"plan {dropped.plan_id} dropped before it was checked: plan "
+                               f"{newer.plan_id} arrived after it")
+
+    def _handle_plan(self, msg: PlanMsg) -> None:
+        try:
+            self._take_plan(msg)
+        except Exception:  # a defect must not take the inbox down
+            self.get_logger().error("plan handling failed:\n" + traceback.format_exc())
+
+    def _take_plan(self, msg: PlanMsg) -> None:
         if self.driver is None:
             self.get_logger().error(f"plan {msg.plan_id} ignored: {self.setup_error}")
+            return
+        untrusted = self._plan_source_problem()
+        if untrusted:
+            self.plans_ignored += 1
+            self.ignored_reason = f"plan {msg.plan_id} ignored: {untrusted}"
+            self.get_logger().error(self.ignored_reason)
+            return
+        too_big = plan_size_problem(len(msg.segments), self.driver.config)
+        if too_big:  # refused before anything reads its segments
+            reason = f"plan {msg.plan_id} refused: {too_big}"
+            self.driver.refuse(reason)
+            self.get_logger().error(reason)
             return
         plan = plan_from_msg(msg)
         request = None
@@ -97,18 +133,28 @@ class DriverNode(Node):
                 self.driver.refuse(reason)
                 self.get_logger().error(reason)
                 return
-        try:
-            ok, message = self.driver.receive_plan(plan, request, msg.plan_id,
-                                                   msg.continues_plan_id)
-        except Exception:  # a defect must not take the node down
-            self.get_logger().error("plan handling failed:\n" + traceback.format_exc())
-            return
+        ok, message = self.driver.receive_plan(plan, request, msg.plan_id, msg.continues_plan_id)
         if ok:
             self.get_logger().info(message)
         elif self.driver.snapshot().state == DriverState.FAULT:
             self.get_logger().error(message)
         else:
             self.get_logger().warn(message)
+
+    def _plan_source_problem(self) -> str | None:
+        """plan_source_problem for the plan topic's publishers now; a publisher whose node the
+        graph does not name yet (just discovered) is waited for, GRAPH_GRACE at most."""
+        deadline = time.monotonic() + GRAPH_GRACE
+        while True:
+            publishers = [
+                f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                for info in self.get_publishers_info_by_topic(PLAN.name)
+            ]
+            problem = plan_source_problem(publishers, self.driver_setup.trusted_planner)
+            settled = publishers and not any(p.endswith(UNKNOWN_NODE) for p in publishers)
+            if problem is None or settled or time.monotonic() > deadline:
+                return problem
+            time.sleep(0.05)
 
     def _service(self, name: str):
         def handle(request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -176,6 +222,11 @@ class DriverNode(Node):
                 KeyValue(key="max_abs_force_n", value=f"{s.max_abs_force:.3f}"),
                 KeyValue(key="executing", value=str(s.state == DriverState.EXECUTING)),
             ]
+            values += [KeyValue(key=key, value=str(getattr(s, key))) for key in (
+                "frames_read", "frames_ignored", "bad_frames", "ticks_deferring", "send_retries")]
+            values.append(KeyValue(key="plans_ignored", value=str(self.plans_ignored)))
+            if self.ignored_reason:
+                values.append(KeyValue(key="last_ignored_plan", value=self.ignored_reason))
             if self.loop is not None:
                 values.append(KeyValue(key="missed_periods", value=str(self.loop.stats.missed)))
         array = DiagnosticArray(status=[DiagnosticStatus(
@@ -185,6 +236,7 @@ class DriverNode(Node):
         self.diagnostics_pub.publish(array)
 
     def shutdown(self) -> None:
+        self.inbox.stop()
         if self.driver is not None:
             self.driver.stop()
         if self.loop is not None:
