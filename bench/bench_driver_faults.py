@@ -138,6 +138,9 @@ def continuation_case(pieces: int, limit: int) -> dict:
         follow = plan_continuation(plan.segments, SCENARIO.request.waypoints, depth, changed,
                                    MODEL)
         hostile = cut(follow, pieces)
+        if rig.driver.snapshot().state != DriverState.EXECUTING:
+            raise RuntimeError(f"not executing before the continuation: "
+                               f"{rig.driver.snapshot().fault}")
         missed, since = rig.loop.stats.missed, time.perf_counter()
         answer = []
 

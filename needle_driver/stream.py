@@ -32,11 +32,17 @@ class SegmentDrive:
     twist: float
 
 
-def plan_size_problem(segments: int, config: DriverConfig) -> str | None:
-    """Why a plan of `segments` segments is too big to check (None when it is not): cheap,
-    so a huge plan is refused before anything reads it."""
+MAX_PLAN_MESSAGE_BYTES = 4 * 2**20  # a serialized Plan: 1000 segments take 80 kB, the rest
+# is the request it echoes (waypoints, obstacles' vertices)
+
+
+def plan_size_problem(segments: int, config: DriverConfig, message_bytes: int = 0) -> str | None:
+    """Why a plan of `segments` segments (and `message_bytes` serialized) is too big to check,
+    None when it is not: cheap, so a huge plan is refused before anything reads it."""
     if segments > config.max_plan_segments:
         return f"{segments} segments, more than max_plan_segments {config.max_plan_segments}"
+    if message_bytes > MAX_PLAN_MESSAGE_BYTES:
+        return f"a message of {message_bytes} bytes, more than {MAX_PLAN_MESSAGE_BYTES}"
     return None
 
 

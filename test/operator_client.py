@@ -1,17 +1,17 @@
 """An operator stand-in for test_driver_node: python operator_client.py STEPS.json
 
 Runs a list of steps (publish a scenario's waypoints, wait for a driver state or a progress,
-call a Trigger service, forge a plan from this node, spin, mark), records every tendon_command
-and driver_status it receives, and prints one JSON line at the end: the events of the steps
-(with how many commands and statuses had arrived by then), the commands, the statuses and the
-last plan it saw.
+call a Trigger service, forge a plan or send a huge one from this node, spin, mark), records
+every tendon_command and driver_status it receives, and prints one JSON line at the end: the
+events of the steps (with how many commands and statuses had arrived by then), the commands,
+the statuses and the last plan it saw.
 """
 import json
 import sys
 import time
 
 import rclpy
-from needle_msgs.msg import DriverStatus, TendonCommand, WaypointList
+from needle_msgs.msg import DriverStatus, Segment, TendonCommand, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from std_srvs.srv import Trigger
 
@@ -104,6 +104,13 @@ for step in steps:
             report(3, "nobody subscribes to plans")
         forger.publish(forged)
         event("forge_plan")
+    elif "huge_plan" in step:  # a plan of that many straight 1 mm segments, from this node
+        huge = PlanMsg(plan_id=4242, segments=[Segment(length=0.001)] * int(step["huge_plan"]))
+        publisher = node.create_publisher(PlanMsg, PLAN.name, profile(PLAN.qos))
+        if not spin_until(lambda p=publisher: p.get_subscription_count() > 0, timeout):
+            report(3, "nobody subscribes to plans")
+        publisher.publish(huge)
+        event("huge_plan")
     elif "spin" in step:
         spin_until(lambda: False, float(step["spin"]))
         event("spin")

@@ -17,6 +17,7 @@ from needle_msgs.msg import DriverStatus, TendonCommand
 from needle_msgs.msg import Plan as PlanMsg
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from needle_driver.bus import BusError, TappedBus, open_bus, open_can_log
@@ -32,7 +33,7 @@ from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import CalibrationError, load_calibration
 from needle_planner.model.plan import InputError
 from needle_planner.ros import parameters
-from needle_planner.ros.convert import plan_from_msg, request_from_plan_msg
+from needle_planner.ros.convert import plan_from_msg, plan_msg_prefix, request_from_plan_msg
 from needle_planner.ros.spin import spin_until_stopped
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
@@ -73,7 +74,8 @@ class DriverNode(Node):
         except (BusError, CalibrationError, ProtocolError, ValueError) as error:
             self.setup_error = str(error)
             self.get_logger().error(f"driver not started: {error}")
-        self.create_subscription(PlanMsg, PLAN.name, self.on_plan, profile(PLAN.qos))
+        # Raw: the plan's bytes go to the inbox, which reads its size before building it.
+        self.create_subscription(PlanMsg, PLAN.name, self.inbox.put, profile(PLAN.qos), raw=True)
         for name in DRIVER_SERVICES:
             self.create_service(Trigger, name, self._service(name))
         self.create_timer(1.0 / setup.status_rate_hz, self.publish_status)
@@ -94,32 +96,35 @@ class DriverNode(Node):
             + (" with the simulated actuator" if self.simulator else "")
         )
 
-    def on_plan(self, msg: PlanMsg) -> None:
-        self.inbox.put(msg)
+    def _plan_superseded(self, dropped: bytes, newer: bytes) -> None:
+        self.get_logger().warn(f"plan {_plan_id(dropped)} dropped before it was checked: plan "
+                               f"{_plan_id(newer)} arrived after it")
 
-    def _plan_superseded(self, dropped: PlanMsg, newer: PlanMsg) -> None:
-        self.get_logger().warn(f"plan {dropped.plan_id} dropped before it was checked: plan "
-                               f"{newer.plan_id} arrived after it")
-
-    def _handle_plan(self, msg: PlanMsg) -> None:
+    def _handle_plan(self, raw: bytes) -> None:
         try:
-            self._take_plan(msg)
+            self._take_plan(raw)
         except Exception:  # a defect must not take the inbox down
             self.get_logger().error("plan handling failed:\n" + traceback.format_exc())
 
-    def _take_plan(self, msg: PlanMsg) -> None:
+    def _take_plan(self, raw: bytes) -> None:
+        """A plan's bytes: from the trusted planner? small enough? then read, checked, armed."""
         if self.driver is None:
-            self.get_logger().error(f"plan {msg.plan_id} ignored: {self.setup_error}")
+            self.get_logger().error(f"plan {_plan_id(raw)} ignored: {self.setup_error}")
             return
         untrusted = self._plan_source_problem()
         if untrusted:
             self.plans_ignored += 1
-            self.ignored_reason = f"plan {msg.plan_id} ignored: {untrusted}"
+            self.ignored_reason = f"plan {_plan_id(raw)} ignored: {untrusted}"
             self.get_logger().error(self.ignored_reason)
             return
-        too_big = plan_size_problem(len(msg.segments), self.driver.config)
-        if too_big:  # refused before anything reads its segments
-            reason = f"plan {msg.plan_id} refused: {too_big}"
+        try:
+            plan_id, segments = plan_msg_prefix(raw)
+            too_big = plan_size_problem(segments, self.driver.config, len(raw))
+            if too_big:  # refused before anything builds its segments
+                raise InputError(too_big)
+            msg = deserialize_message(raw, PlanMsg)
+        except Exception as error:  # noqa: BLE001 - whatever the bytes are, a refusal
+            reason = f"plan {_plan_id(raw)} refused: {error}"
             self.driver.refuse(reason)
             self.get_logger().error(reason)
             return
@@ -129,11 +134,11 @@ class DriverNode(Node):
             try:
                 request = request_from_plan_msg(msg)
             except InputError as error:
-                reason = f"plan {msg.plan_id} refused: {error}"
+                reason = f"plan {plan_id} refused: {error}"
                 self.driver.refuse(reason)
                 self.get_logger().error(reason)
                 return
-        ok, message = self.driver.receive_plan(plan, request, msg.plan_id, msg.continues_plan_id)
+        ok, message = self.driver.receive_plan(plan, request, plan_id, msg.continues_plan_id)
         if ok:
             self.get_logger().info(message)
         elif self.driver.snapshot().state == DriverState.FAULT:
@@ -245,6 +250,14 @@ class DriverNode(Node):
             self.driver.bus.shutdown()
         if self.simulator is not None:
             self.simulator.stop()
+
+
+def _plan_id(raw: bytes) -> str:
+    """A plan message's id for a log line, or "?" when its bytes do not say."""
+    try:
+        return str(plan_msg_prefix(raw)[0])
+    except InputError:
+        return "?"
 
 
 def main(args: list[str] | None = None) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 from geometry_msgs.msg import Point, Pose
 from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
@@ -201,3 +202,39 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
         ),
         splice_depth=msg.splice_depth,
     )
+
+
+def plan_msg_prefix(raw: bytes) -> tuple[int, int]:
+    """(plan_id, number of segments) of a serialized needle_msgs/Plan (CDR, as DDS carries it),
+    read from its first fields without building the message: so a message too big to take is
+    refused before rclpy makes Python objects of it (seconds, the GIL held, for 10^5 segments).
+    InputError when the bytes are not such a message's prefix."""
+    if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise InputError("plan message: not CDR (bad encapsulation header)")
+    order = "<" if raw[1] == 1 else ">"
+    body = memoryview(raw)[4:]
+    offset = 0
+
+    def uint32() -> int:
+        nonlocal offset
+        offset += -offset % 4
+        if offset + 4 > len(body):
+            raise InputError("plan message: truncated")
+        (value,) = struct.unpack_from(order + "I", body, offset)
+        offset += 4
+        return value
+
+    def skip_string() -> None:
+        nonlocal offset
+        length = uint32()
+        if offset + length > len(body):
+            raise InputError("plan message: a string runs past its end")
+        offset += length
+
+    uint32()  # header.stamp.sec
+    uint32()  # header.stamp.nanosec
+    skip_string()  # header.frame_id
+    plan_id = uint32()
+    offset += 1  # status (uint8)
+    skip_string()  # reason
+    return plan_id, uint32()  # segments: the sequence's length
