@@ -3,6 +3,9 @@ and a killed recorder, with the installed tools as processes over DDS (marked in
 
 from __future__ import annotations
 
+import os
+import random
+import re
 import signal
 import subprocess
 import time
@@ -133,6 +136,104 @@ def test_bad_files_and_topics_are_named(tmp_path):
     problems = []
     assert list(read_recording(path, {"nonexistent"}, problems)) == []
     assert problems == [f"{path}: topic nonexistent is not in the recording"]
+
+
+def _session_bytes(tmp_path, monkeypatch, finished: bool) -> tuple[bytes, list]:
+    """A recording by the suite's writer, a chunk per message, finished or as a killed recorder
+    leaves it; its bytes and its messages as read back."""
+    monkeypatch.setattr(recording, "FLUSH_PERIOD", 0.0)
+    path = tmp_path / "original.mcap"
+    writer, _, _ = write_session(path, count=4)
+    if finished:
+        writer.close()
+    else:
+        writer._stream.flush()
+    return path.read_bytes(), read_recording(path)
+
+
+def _outcome(path, original) -> str:
+    """What reading a damaged copy gives: "error" (RecordingError naming it), "prefix" (the
+    first messages, unchanged, and a problem naming the file and where it ends), "same" or
+    "changed"."""
+    problems = []
+    try:
+        found = read_recording(path, None, problems)
+    except RecordingError as error:
+        assert str(error).startswith(f"{path}: "), error
+        return "error"
+    cut = any(p.startswith(f"{path}: ends at byte") for p in problems)
+    if found == original[:len(found)] and cut:
+        return "prefix"
+    return "same" if found == original else "changed"
+
+
+@pytest.mark.parametrize("finished", [True, False], ids=["finished", "killed recorder"])
+def test_a_flipped_byte_is_named_never_a_silent_change(tmp_path, monkeypatch, finished):
+    data, original = _session_bytes(tmp_path, monkeypatch, finished)
+    assert len(original) == 8
+    damaged = tmp_path / "damaged.mcap"
+    rng = random.Random(13)
+    outcomes = []
+    for position in rng.sample(range(len(data)), 400):
+        flipped = bytearray(data)
+        flipped[position] ^= rng.randrange(1, 256)
+        damaged.write_bytes(flipped)
+        outcomes.append((position, _outcome(damaged, original)))
+    assert [o for o in outcomes if o[1] == "changed"] == []
+    if finished:  # every byte is under a CRC: the chunks', the data section's, the summary's
+        assert {o for _, o in outcomes} == {"error"}
+
+
+def test_a_file_cut_anywhere_is_named_or_read_up_to_the_cut(tmp_path, monkeypatch):
+    data, original = _session_bytes(tmp_path, monkeypatch, finished=True)
+    cut = tmp_path / "cut.mcap"
+    outcomes = set()
+    for size in range(0, len(data), 7):
+        cut.write_bytes(data[:size])
+        outcome = _outcome(cut, original)
+        assert outcome in ("error", "prefix"), (size, outcome)
+        outcomes.add(outcome)
+    assert outcomes == {"error", "prefix"}  # before its header an error, after it a prefix
+
+
+def test_files_that_are_no_recording_are_refused_naming_them(tmp_path):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    magic = tmp_path / "magic.mcap"
+    magic.write_bytes(recording.MAGIC)
+    fifo = tmp_path / "fifo.mcap"
+    os.mkfifo(fifo)  # opened without waiting for a writer, then refused
+    folder = tmp_path / "folder.mcap"
+    folder.mkdir()
+    for path, text in ((empty, "empty file"), (magic, "holds only the MCAP magic"),
+                       (fifo, "not a regular file (a FIFO)"),
+                       (folder, "not a regular file (a directory)"),
+                       ("/dev/zero", "not a regular file (a character device)")):
+        with pytest.raises(RecordingError, match=f"^{path}: {re.escape(text)}"):
+            read_recording(path)
+
+
+def test_a_damaged_recording_leaves_no_replanned_output(tmp_path):
+    good = tmp_path / "good.mcap"
+    write_session(good)[0].close()
+    data = good.read_bytes()
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
+    target = tmp_path / "out" / "replanned.mcap"
+    target.parent.mkdir()
+    target.write_bytes(b"an earlier output")
+    result = run_tool(plan_main, "--from-mcap", damaged, "--to-mcap", target)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert f"needle-plan: {damaged}: damaged at byte" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert target.read_bytes() == b"an earlier output"
+    assert sorted(target.parent.iterdir()) == [target]  # no temporary file left either
+    into_a_folder = run_tool(plan_main, "--from-mcap", good, "--to-mcap", tmp_path / "out")
+    assert into_a_folder.returncode == 2
+    assert f"{tmp_path / 'out'}: not a regular file" in into_a_folder.stderr
+    replayed = run_tool(replay_main, damaged)
+    assert replayed.returncode == 2
+    assert f"needle-replay: {damaged}: damaged at byte" in replayed.stderr
 
 
 def test_the_qos_yaml_round_trips_and_bad_yaml_is_named():

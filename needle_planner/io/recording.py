@@ -11,17 +11,41 @@ recorder killed without warning leaves a file readable up to its last chunk.
 
 from __future__ import annotations
 
+import io
 import os
 import re
+import stat
+import struct
+import tempfile
 import time
+import zlib
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from mcap.writer import CompressionType, Writer
 
 PRIMITIVES = {
@@ -134,13 +158,34 @@ class Qos:
 
 class RecordingWriter:
     """Writes one MCAP recording; `close()` (also on SIGINT/SIGTERM via the caller) finishes it
-    with its summary and rosbag2 metadata."""
+    with its summary and rosbag2 metadata. Every CRC MCAP has is written: the chunks', the data
+    section's and the summary's.
 
-    def __init__(self, path: str | Path) -> None:
+    In place (the recorder's way), the file grows at `path` as messages come, so a recorder
+    killed without warning leaves it readable up to its last chunk. With `replace_on_close`,
+    it is written to a temporary file in the same directory and renamed onto `path` only when
+    closed: `path` then holds a whole recording or what it held before, and `discard()` (on an
+    error) removes the temporary file."""
+
+    def __init__(self, path: str | Path, *, replace_on_close: bool = False) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stream = self.path.open("wb")
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        if self.path.exists() and not self.path.is_file():
+            raise RecordingError(f"{self.path}: not a regular file; give a file to write to")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if replace_on_close:
+                fd, name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
+                                            suffix=".partial")
+                self._writing = Path(name)
+                self._stream = os.fdopen(fd, "wb")
+            else:
+                self._writing = self.path
+                self._stream = self.path.open("wb")
+        except OSError as error:
+            raise RecordingError(f"{self.path}: cannot write: {error.strerror}") from None
+        self._replace = replace_on_close
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD,
+                              enable_data_crcs=True)
         self._writer.start(profile="ros2", library="needle-record")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str, Qos]] = {}
@@ -178,9 +223,30 @@ class RecordingWriter:
         if self.closed:
             return
         self.closed = True
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": self._metadata()})
-        self._writer.finish()
+        try:
+            self._writer.add_metadata("rosbag2", {"serialized_metadata": self._metadata()})
+            self._writer.finish()
+            if self._replace:
+                self._stream.flush()
+                os.fsync(self._stream.fileno())
+            self._stream.close()
+            if self._replace:
+                os.replace(self._writing, self.path)
+        except OSError as error:
+            self._stream.close()
+            if self._replace:
+                self._writing.unlink(missing_ok=True)
+            raise RecordingError(f"{self.path}: cannot write: {error.strerror}") from None
+
+    def discard(self) -> None:
+        """Stop without a recording: with `replace_on_close`, the temporary file is removed and
+        `path` left as it was; in place, the file is left as far as it was written."""
+        if self.closed:
+            return
+        self.closed = True
         self._stream.close()
+        if self._replace:
+            self._writing.unlink(missing_ok=True)
 
     def _metadata(self) -> str:
         start = self._first or 0
@@ -262,69 +328,279 @@ class Recorded:
     qos: Qos | None
 
 
-def read_recording(path: str | Path, topics: set[str] | None = None,
-                   problems: list[str] | None = None) -> Iterator[Recorded]:
-    """The messages of a recording in log-time order (ours or any rosbag2-style writer's).
+# Record opcodes and how each record's body is parsed (mcap's record classes).
+_PARSERS = {
+    Opcode.HEADER: Header.read, Opcode.FOOTER: Footer.read, Opcode.SCHEMA: Schema.read,
+    Opcode.CHANNEL: Channel.read, Opcode.CHUNK: Chunk.read, Opcode.DATA_END: DataEnd.read,
+    Opcode.STATISTICS: Statistics.read, Opcode.MESSAGE_INDEX: MessageIndex.read,
+    Opcode.CHUNK_INDEX: ChunkIndex.read, Opcode.ATTACHMENT: Attachment.read,
+    Opcode.ATTACHMENT_INDEX: AttachmentIndex.read, Opcode.METADATA: Metadata.read,
+    Opcode.METADATA_INDEX: MetadataIndex.read, Opcode.SUMMARY_OFFSET: SummaryOffset.read,
+}
+_IN_CHUNKS = {Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE}  # what a chunk may hold
+_PREFIX = struct.Struct("<BQ")  # a record's opcode and body length
+_FOOTER_SIZE = _PREFIX.size + 8 + 8 + 4
+CHUNK_LIMIT = 1 << 30  # bytes a chunk may hold decompressed: more is damage, not data
 
-    A file without a summary (a killed recorder) or cut short is read up to its last whole
-    record, and the problem goes to `problems` (naming the file); a file that is not MCAP at all
-    raises RecordingError naming it. A channel that is not `cdr`, or whose type is not installed
-    or is installed with a different definition (its bytes would decode wrongly), is skipped and
-    named in `problems`."""
-    path = Path(path)
-    problems = problems if problems is not None else []
+
+class _CutShort(Exception):
+    """A record runs past the end of the data it is in."""
+
+    def __init__(self, offset: int) -> None:
+        super().__init__(offset)
+        self.offset = offset
+
+
+def _kind_of(mode: int) -> str:
+    kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+             (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+             (stat.S_ISSOCK, "a socket"))
+    return next((name for test, name in kinds if test(mode)), "not a plain file")
+
+
+def _read_regular_file(path: Path) -> bytes:
+    """The bytes of a regular file; RecordingError naming it for anything else. Opened without
+    blocking, so a FIFO is refused rather than waited on, and inspected before it is read."""
     try:
-        stream = path.open("rb")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as error:
         raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
-    with stream:
-        if stream.read(len(MAGIC)) != MAGIC:
-            raise RecordingError(f"{path}: not an MCAP file (no MCAP magic at its start)")
-        stream.seek(0)
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise RecordingError(f"{path}: not a regular file ({_kind_of(mode)})")
+        os.set_blocking(fd, True)
+        with os.fdopen(fd, "rb", closefd=False) as stream:
+            return stream.read()
+    except OSError as error:
+        raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
+    finally:
+        os.close(fd)
+
+
+def _records(data: memoryview, start: int) -> Iterator[tuple[int, int, memoryview]]:
+    """(offset, opcode, body) of each record from `start` to the end of `data`; _CutShort at
+    the offset of a record that runs past it."""
+    offset = start
+    while offset < len(data):
+        if len(data) - offset < _PREFIX.size:
+            raise _CutShort(offset)
+        opcode, length = _PREFIX.unpack_from(data, offset)
+        body = offset + _PREFIX.size
+        if length > len(data) - body:
+            raise _CutShort(offset)
+        yield offset, opcode, data[body: body + length]
+        offset = body + length
+
+
+def _parse(opcode: int, body: memoryview):
+    stream = ReadDataStream(io.BytesIO(body))
+    return Message.read(stream, len(body)) if opcode == Opcode.MESSAGE else \
+        _PARSERS[opcode](stream)
+
+
+class _Contents:
+    """What a walk through a recording found: schemas, channels, messages (channel id, record)
+    in file order, and where it stopped early when it did (a file without its footer)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.messages: list[Message] = []
+        self.statistics: Statistics | None = None
+        self.cut_at: int | None = None
+
+    def damaged(self, what: str, at: int | None = None) -> RecordingError:
+        where = f" at byte {at}" if at is not None else ""
+        return RecordingError(f"{self.path}: damaged{where}: {what}")
+
+    def add(self, record, at: int, name: str) -> None:
+        """A schema, channel or message record, found at byte `at`."""
+        if isinstance(record, Message):
+            if record.channel_id not in self.channels:
+                raise self.damaged(f"a message of channel {record.channel_id}, which no "
+                                   "channel record defines before it", at)
+            self.messages.append(record)
+            return
+        known = self.schemas if isinstance(record, Schema) else self.channels
+        if isinstance(record, Channel) and record.schema_id not in (0, *self.schemas):
+            raise self.damaged(f"channel {record.topic!r} names schema {record.schema_id}, "
+                               "which no schema record defines before it", at)
+        if known.setdefault(record.id, record) != record:
+            raise self.damaged(f"{name} {record.id} is defined twice, differently", at)
+
+    def chunk(self, chunk: Chunk, at: int) -> None:
+        """The records of a chunk, decompressed within its stated size and CRC-checked."""
+        if chunk.uncompressed_size > CHUNK_LIMIT:
+            raise self.damaged(f"a chunk claims {chunk.uncompressed_size} bytes decompressed "
+                               f"(more than {CHUNK_LIMIT})", at)
         try:
-            reader = make_reader(stream)
-            summary = reader.get_summary() if not isinstance(reader, NonSeekingReader) else None
-        except (McapError, ValueError, EOFError) as error:
-            summary = None
-            problems.append(f"{path}: no summary ({error}); reading records in order")
-        if summary is None:
-            stream.seek(0)
-            reader = NonSeekingReader(stream, validate_crcs=True)
-        skipped: set[int] = set()
-        checked: set[int] = set()
+            if chunk.compression == "zstd":
+                # A frame that states its size is decompressed into that much memory.
+                stated = zstandard.frame_content_size(chunk.data)
+                if stated not in (-1, chunk.uncompressed_size):
+                    raise self.damaged(f"a chunk's zstd frame holds {stated} bytes, the chunk "
+                                       f"says {chunk.uncompressed_size}", at)
+                data = zstandard.ZstdDecompressor().decompress(
+                    chunk.data, max_output_size=chunk.uncompressed_size)
+            elif chunk.compression == "":
+                data = chunk.data
+            else:
+                raise self.damaged(f"a chunk with compression {chunk.compression!r} (readable "
+                                   "here: zstd or none)", at)
+        except zstandard.ZstdError as error:
+            raise self.damaged(f"a chunk does not decompress (zstd: {error})", at) from None
+        if len(data) != chunk.uncompressed_size:
+            raise self.damaged(f"a chunk decompresses to {len(data)} bytes, it says "
+                               f"{chunk.uncompressed_size}", at)
+        if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise self.damaged("a chunk's CRC does not match its contents", at)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=summary
-                                                                 is not None):
-                if channel.id in skipped:
+            for inner_at, opcode, body in _records(memoryview(data), 0):
+                if opcode not in _IN_CHUNKS:
+                    raise self.damaged(f"a chunk holds a record of opcode 0x{opcode:02x} at "
+                                       f"byte {inner_at} of its contents", at)
+                self.add(self._parsed(opcode, body, at), at, Opcode(opcode).name.lower())
+        except _CutShort as cut:
+            raise self.damaged(f"a record at byte {cut.offset} of a chunk's contents runs past "
+                               "the chunk's end", at) from None
+
+    def _parsed(self, opcode: int, body: memoryview, at: int):
+        try:
+            return _parse(opcode, body)
+        except (McapError, struct.error, ValueError, OverflowError) as error:
+            raise self.damaged(f"a malformed {Opcode(opcode).name.lower()} record "
+                               f"({type(error).__name__}: {error})", at) from None
+
+    def walk(self, data: bytes) -> None:
+        """Every record of a whole file: the data section (CRC-checked when the file carries
+        its CRC), then the summary (the same), the footer and the end magic. A file without the
+        end magic (a recorder stopped without finishing it, or cut short) is read up to its
+        last whole record (`cut_at`); in a finished file, that is damage."""
+        view = memoryview(data)
+        finished = len(data) > len(MAGIC) and data.endswith(MAGIC)
+        data_crc, in_data, seen_header = zlib.crc32(MAGIC), True, False
+        try:
+            for at, opcode, body in _records(view, len(MAGIC)):
+                if not seen_header and opcode != Opcode.HEADER:
+                    raise self.damaged("the first record is not the MCAP header", at)
+                if opcode not in _PARSERS and opcode != Opcode.MESSAGE:
+                    raise self.damaged(f"a record of unknown opcode 0x{opcode:02x}", at)
+                name = Opcode(opcode).name.lower()
+                if opcode == Opcode.DATA_END and in_data:
+                    in_data = False
+                    stated = self._parsed(opcode, body, at).data_section_crc
+                    if stated != 0 and stated != data_crc:
+                        raise self.damaged("the data section's CRC does not match its contents")
                     continue
-                if topics is not None and channel.topic not in topics:
-                    continue
-                if channel.message_encoding != "cdr" or schema is None:
-                    skipped.add(channel.id)
-                    problems.append(f"{path}: topic {channel.topic}: encoding "
-                                    f"{channel.message_encoding!r} is not cdr; skipped")
-                    continue
-                if channel.id not in checked:
-                    checked.add(channel.id)
-                    why = definition_problem(schema.name, schema.data.decode(errors="replace"))
-                    if why is not None:
-                        skipped.add(channel.id)
-                        problems.append(f"{path}: topic {channel.topic}: {why}; skipped")
-                        continue
-                qos = None
-                if channel.metadata.get("offered_qos_profiles"):
-                    try:
-                        qos = Qos.from_yaml(channel.metadata["offered_qos_profiles"])
-                    except RecordingError as error:
-                        problems.append(f"{path}: topic {channel.topic}: {error}")
-                yield Recorded(channel.topic, schema.name, message.data, message.log_time, qos)
-        except (McapError, ValueError, EOFError, KeyError) as error:
-            problems.append(f"{path}: unreadable after this point ({type(error).__name__}: "
-                            f"{error}); the messages before it were read")
-        if topics is not None and summary is not None:
-            known = {c.topic for c in summary.channels.values()}
-            for topic in sorted(topics - known):
-                problems.append(f"{path}: topic {topic} is not in the recording")
+                if in_data:
+                    data_crc = zlib.crc32(view[at: at + _PREFIX.size + len(body)], data_crc)
+                record = self._parsed(opcode, body, at)
+                if opcode == Opcode.HEADER:
+                    if seen_header:
+                        raise self.damaged("a second MCAP header", at)
+                    seen_header = True
+                elif opcode in _IN_CHUNKS:
+                    self.add(record, at, name)
+                elif opcode == Opcode.CHUNK:
+                    self.chunk(record, at)
+                elif opcode == Opcode.STATISTICS:
+                    self.statistics = record
+                elif opcode == Opcode.FOOTER:
+                    self._footer(record, at, data)
+                    return
+        except _CutShort as cut:
+            if finished or not seen_header:
+                what = "a record" if seen_header else "the MCAP header"
+                raise self.damaged(f"{what} runs past the end of the file "
+                                   f"({len(data)} bytes)", cut.offset) from None
+            self.cut_at = cut.offset
+            return
+        if finished or not seen_header:
+            raise self.damaged("the file ends without its footer" if seen_header
+                               else "the file ends before the MCAP header", len(data))
+        self.cut_at = len(data)
+
+    def _footer(self, footer: Footer, at: int, data: bytes) -> None:
+        end = at + _FOOTER_SIZE
+        if data[end:] != MAGIC:
+            raise self.damaged("the footer is not followed by the MCAP end magic and the end "
+                               "of the file", at)
+        if footer.summary_crc != 0:
+            start = footer.summary_start or at
+            if not at >= start >= len(MAGIC):
+                raise self.damaged(f"the footer places the summary at byte "
+                                   f"{footer.summary_start}", at)
+            if zlib.crc32(memoryview(data)[start: end - 4]) != footer.summary_crc:
+                raise self.damaged("the summary's CRC does not match its contents", start)
+        if self.statistics is not None and self.statistics.message_count != len(self.messages):
+            raise self.damaged(f"the summary counts {self.statistics.message_count} messages, "
+                               f"the file holds {len(self.messages)}")
+
+
+def read_recording(path: str | Path, topics: set[str] | None = None,
+                   problems: list[str] | None = None) -> list[Recorded]:
+    """The messages of a recording in log-time order (ours or any rosbag2-style writer's).
+
+    The whole file is read and checked before any message is returned: the chunks' CRCs, the
+    data section's and the summary's when the file has them, the message count the summary
+    states, and every record's structure. Damage of any kind, a file that is not a regular
+    file, is empty or is not MCAP raises RecordingError naming the file and what is wrong.
+
+    A file without its footer (a recorder stopped without finishing it, or a file cut short) is
+    read up to its last whole record, and that goes to `problems` (naming the file): every
+    message returned is as recorded, the ones after the cut are missing. A channel that is not
+    `cdr`, or whose type is not installed or is installed with a different definition (its bytes
+    would decode wrongly), is skipped and named in `problems`."""
+    path = Path(path)
+    problems = problems if problems is not None else []
+    data = _read_regular_file(path)
+    if not data:
+        raise RecordingError(f"{path}: empty file (0 bytes)")
+    if not data.startswith(MAGIC):
+        raise RecordingError(f"{path}: not an MCAP file (no MCAP magic at its start)")
+    if len(data) == len(MAGIC):
+        raise RecordingError(f"{path}: holds only the MCAP magic (8 bytes): no header, nothing "
+                             "recorded")
+    contents = _Contents(path)
+    contents.walk(data)
+    if contents.cut_at is not None:
+        problems.append(f"{path}: ends at byte {contents.cut_at} of {len(data)} without its "
+                        "footer (a recorder stopped without finishing it, or the file was cut "
+                        f"short); the {len(contents.messages)} messages before were read")
+    result: list[Recorded] = []
+    usable: dict[int, Qos | None] = {}  # channel id -> its QoS, for the channels played
+    for channel_id, channel in sorted(contents.channels.items()):
+        if topics is not None and channel.topic not in topics:
+            continue
+        schema = contents.schemas.get(channel.schema_id)
+        if channel.message_encoding != "cdr" or schema is None:
+            problems.append(f"{path}: topic {channel.topic}: encoding "
+                            f"{channel.message_encoding!r} is not cdr; skipped")
+            continue
+        why = definition_problem(schema.name, schema.data.decode(errors="replace"))
+        if why is not None:
+            problems.append(f"{path}: topic {channel.topic}: {why}; skipped")
+            continue
+        qos = None
+        if channel.metadata.get("offered_qos_profiles"):
+            try:
+                qos = Qos.from_yaml(channel.metadata["offered_qos_profiles"])
+            except RecordingError as error:
+                problems.append(f"{path}: topic {channel.topic}: {error}")
+        usable[channel_id] = qos
+    for message in sorted(contents.messages, key=lambda m: m.log_time):
+        if message.channel_id in usable:
+            channel = contents.channels[message.channel_id]
+            result.append(Recorded(channel.topic, contents.schemas[channel.schema_id].name,
+                                   message.data, message.log_time, usable[message.channel_id]))
+    if topics is not None:
+        known = {c.topic for c in contents.channels.values()}
+        where = "the recording" if contents.cut_at is None else "the part of the recording read"
+        for topic in sorted(topics - known):
+            problems.append(f"{path}: topic {topic} is not in {where}")
+    return result
 
 
 def summary_line(path: str | Path) -> str:

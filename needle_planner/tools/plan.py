@@ -120,12 +120,17 @@ def replan_recording(source: str, target: str, calibration: Path | None,
     problems: list[str] = []
     kinds = {"needle_msgs/msg/WaypointList": WaypointList,
              "needle_msgs/msg/ObstacleArray": ObstacleArray}
-    writer = RecordingWriter(target)
+    try:
+        messages = read_recording(source, None, problems)  # the whole file checked first
+        writer = RecordingWriter(target, replace_on_close=True)
+    except RecordingError as error:
+        print(f"needle-plan: {error}", file=sys.stderr)
+        return 2
     session = ReplanningSession(model)
     settings = PlannerSettings() if mode is None else PlannerSettings(mode=mode)
     obstacles, waypoints, ok = [], None, 0
     try:
-        for message in read_recording(source, None, problems):
+        for message in messages:
             kind = kinds.get(message.type_name)
             if kind is None:
                 continue
@@ -153,12 +158,12 @@ def replan_recording(source: str, target: str, calibration: Path | None,
             writer.add_topic(PLAN.name, PLAN.type_name, PLAN.qos)
             writer.write(PLAN.name, serialize_message(plan_msg(
                 published.plan, published.plan_id, waypoints, obstacles)), message.log_time_ns)
+        writer.close()  # renamed onto the target only now: never a half-written output
     except RecordingError as error:
-        writer.close()
-        Path(target).unlink(missing_ok=True)  # no half-written output
         print(f"needle-plan: {error}", file=sys.stderr)
         return 2
-    writer.close()
+    finally:
+        writer.discard()  # after close(), nothing; on any error, the temporary file goes
     for problem in problems:
         print(f"needle-plan: {problem}", file=sys.stderr)
     plans = session.plan_id

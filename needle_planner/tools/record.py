@@ -5,7 +5,9 @@
 Subscribes to each topic with the QoS its publishers offer (latched topics stay latched on
 replay: the offered QoS goes into the file), writes every message as it arrives (serialized,
 never decoded), flushes at least every second, and on SIGINT or SIGTERM finishes the file and
-prints its path with a summary. Exit status: 0 recorded, 2 usage error or an unknown topic.
+prints its path with a summary. The file grows in place, so a recorder killed without warning
+leaves it readable up to its last chunk. Exit status: 0 recorded, 2 usage error, an unknown
+topic or an output that cannot be written (a directory, a FIFO).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-from needle_planner.io.recording import Qos, RecordingWriter, summary_line
+from needle_planner.io.recording import Qos, RecordingError, RecordingWriter, summary_line
 from needle_planner.ros.spin import stop_on_signals
 from needle_planner.ros.topics import RECORDED, TOPICS, message_class, profile
 
@@ -73,8 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     args, ros_args = parser.parse_known_args(argv)
     output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}.mcap")
+    try:
+        writer = RecordingWriter(output)  # in place: a killed recorder leaves a readable prefix
+    except RecordingError as error:
+        print(f"needle-record: {error}", file=sys.stderr)
+        return 2
     rclpy.init(args=[sys.argv[0], *ros_args])
-    writer = RecordingWriter(output)
     node = RecorderNode(writer)
     stopping = stop_on_signals()
     status = 0
@@ -103,12 +109,16 @@ def main(argv: list[str] | None = None) -> int:
                 if args.duration is not None and time.monotonic() - started >= args.duration:
                     break
     finally:
-        writer.close()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-    if status == 0:
-        print(summary_line(output), flush=True)
+        try:
+            writer.close()
+            if status == 0:
+                print(summary_line(output), flush=True)
+        except RecordingError as error:  # the disk full, the file removed meanwhile
+            print(f"needle-record: {error}", file=sys.stderr)
+            status = 2
     return status
 
 
