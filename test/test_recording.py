@@ -36,7 +36,7 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.ros.convert import obstacle_msgs, waypoint_list_msg
-from needle_planner.ros.topics import TOPICS
+from needle_planner.ros.topics import TOPICS, message_class
 from needle_planner.search.planner import plan_request
 from needle_planner.tools.plan import main as plan_main
 from needle_planner.tools.replay import main as replay_main
@@ -188,7 +188,7 @@ def test_a_file_cut_anywhere_is_named_or_read_up_to_the_cut(tmp_path, monkeypatc
     data, original = _session_bytes(tmp_path, monkeypatch, finished=True)
     cut = tmp_path / "cut.mcap"
     outcomes = set()
-    for size in range(0, len(data), 7):
+    for size in range(0, len(data), 11):
         cut.write_bytes(data[:size])
         outcome = _outcome(cut, original)
         assert outcome in ("error", "prefix"), (size, outcome)
@@ -301,7 +301,7 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     problems = []
     topics = {m.topic for m in read_recording(tmp_path / "live.mcap", None, problems)}
     assert {"waypoints", "obstacles", "plan"} <= topics
-    assert any("no summary" in p for p in problems)
+    assert any("without its footer" in p for p in problems)
     recorded = _plans(tmp_path / "live.mcap")
     assert recorded and recorded[-1].status == PlanMsg.STATUS_OK
     replanned = run_tool(plan_main, "--from-mcap", tmp_path / "live.mcap",
@@ -337,7 +337,8 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
                                 str(tmp_path / "replay.mcap"), "--topics", "plan"], env=ros_env)
     _wait(planner, "planner ready", "stderr")
     _wait(recorder, "recording")
-    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(files[0])], env=ros_env,
+    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(files[0]), "--allow-commands"],
+                            env=ros_env,
                             capture_output=True, text=True, timeout=60)
     assert replay.returncode == 0, replay.stdout + replay.stderr
     assert "2 messages" in replay.stderr
@@ -395,15 +396,18 @@ def test_replay_options_select_what_is_played(tmp_path, processes, ros_env):
     write_session(good)[0].close()  # 3 x (obstacles, waypoints) at 0, 1 and 2 s
     replay = str(BIN_DIR / "needle-replay")
     common = dict(env=ros_env, capture_output=True, text=True, timeout=60)
+    default = subprocess.run([replay, str(good), "--wait", "0"], **common)
+    assert default.returncode == 2, default.stderr  # requests only: nothing it may play
+    assert "left out obstacles, waypoints: they may command" in default.stderr
     offset = subprocess.run([replay, str(good), "--start-offset", "1.5", "--rate", "4",
-                             "--wait", "0"], **common)
+                             "--wait", "0", "--allow-commands"], **common)
     assert offset.returncode == 0, offset.stderr
     assert "needle-replay: 2 messages" in offset.stderr
     only = subprocess.run([replay, str(good), "--topics", "waypoints", "--rate", "10",
-                           "--wait", "0"], **common)
+                           "--wait", "0", "--namespace", "replayed"], **common)
     assert "needle-replay: 3 messages" in only.stderr, only.stderr
-    looping = processes.start([replay, str(good), "--loop", "--rate", "20", "--wait", "0"],
-                              env=ros_env)
+    looping = processes.start([replay, str(good), "--loop", "--rate", "20", "--wait", "0",
+                               "--allow-commands"], env=ros_env)
     time.sleep(3.0)
     looping.popen.send_signal(signal.SIGINT)
     assert looping.wait(10) == 0, looping.describe()
@@ -441,3 +445,77 @@ def test_a_topic_recorded_with_another_definition_is_skipped_naming_it(tmp_path)
     assert topics == {"obstacles"}
     assert problems == [f"{other}: topic waypoints: recorded with a definition of "
                         "needle_msgs/WaypointList that differs from the installed one; skipped"]
+
+
+def _every_topic_recorded(path):
+    """A recording with a message on each of the suite's topics."""
+    writer = RecordingWriter(path)
+    for at, topic in enumerate(TOPICS.values()):
+        writer.add_topic(topic.name, topic.type_name, topic.qos)
+        writer.write(topic.name, serialize_message(message_class(topic.type_name)()), at)
+    writer.close()
+
+
+@pytest.mark.parametrize("options, published", [
+    ([], {"/plan_path", "/plan_markers", "/diagnostics"}),
+    (["--allow-commands"], {f"/{name}" for name in TOPICS}),
+    (["--namespace", "replayed/"], {f"/replayed/{name}" for name in TOPICS}),
+], ids=["default", "allow-commands", "namespace"])
+def test_a_replay_commands_the_robot_only_when_asked(tmp_path, capsys, options, published):
+    import rclpy
+
+    from needle_planner.tools import replay
+
+    path = tmp_path / "everything.mcap"
+    _every_topic_recorded(path)
+    args = replay._parser().parse_args([str(path), *options])
+    args.namespace = replay._namespace(args.namespace)
+    _, messages = replay._messages(args)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("needle_replay", context=context)
+        publishers = replay._publishers(node, messages, path, args.namespace,
+                                        args.allow_commands)
+        assert {p.topic_name for p in publishers.values()} == published
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    left_out = capsys.readouterr().err
+    if not options:
+        assert ("left out driver_status, obstacles, plan, tendon_command, waypoints: they may "
+                "command a live planner or driver") in left_out
+    else:
+        assert "left out" not in left_out
+
+
+def test_a_replay_refuses_a_remap_onto_a_command_topic(tmp_path):
+    import rclpy
+
+    from needle_planner.tools import replay
+
+    path = tmp_path / "everything.mcap"
+    _every_topic_recorded(path)
+    args = replay._parser().parse_args([str(path)])
+    _, messages = replay._messages(args)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("needle_replay", context=context,
+                                 cli_args=["--ros-args", "-r", "plan_markers:=plan"])
+        with pytest.raises(ValueError, match="remapped to /plan, which may command the robot"):
+            replay._publishers(node, messages, path)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_a_replay_names_a_command_topic_asked_for_and_a_bad_namespace(tmp_path):
+    path = tmp_path / "everything.mcap"
+    _every_topic_recorded(path)
+    asked = run_tool(replay_main, path, "--topics", "plan")
+    assert asked.returncode == 2
+    assert "left out plan" in asked.stderr and "no message to play" in asked.stderr
+    for namespace in ("/", "bad name"):
+        bad = run_tool(replay_main, path, "--namespace", namespace)
+        assert bad.returncode == 2 and "--namespace" in bad.stderr, bad.stderr

@@ -11,6 +11,7 @@ recorder killed without warning leaves a file readable up to its last chunk.
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import re
@@ -103,9 +104,11 @@ def _used_types(text: str, package: str) -> list[str]:
     return used
 
 
+@functools.lru_cache(maxsize=256)
 def message_definition(type_name: str) -> str:
     """The `ros2msg` schema text of a type (`pkg/msg/Type`): its definition, then each type it
-    uses once, depth first, as rosbag2 writes it."""
+    uses once, depth first, as rosbag2 writes it (read once per process: the installed
+    packages do not change under a running tool)."""
     text = _definition_text(type_name)
     parts, seen = [text.rstrip("\n")], {type_name}
     pending = _used_types(text, type_name.split("/")[0])
@@ -145,6 +148,7 @@ class Qos:
         }], sort_keys=False)
 
     @staticmethod
+    @functools.lru_cache(maxsize=256)  # a recording repeats a few profiles on every channel
     def from_yaml(text: str) -> Qos:
         """The first profile of an offered_qos_profiles YAML; RecordingError when unreadable."""
         try:

@@ -41,6 +41,12 @@ TOPICS = {topic.name: topic for topic in (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH,
 RECORDED = (WAYPOINTS, OBSTACLES, PLAN, TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)
 # The driver's std_srvs/Trigger services, by the Driver method each calls.
 DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
+# Topics that only show what happened (views, reports): no node of the suite acts on them, so a
+# replay publishes them by default. Every other topic is, or may be, a command: the requests
+# make a planner plan, a plan makes a driver arm (or fault, mid-insertion), driver_status is
+# where a planner replans from, tendon_command is the actuator's commands; a topic not in this
+# table may be any of those for a node we do not know.
+VIEWS = (PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS)
 
 
 def profile(qos: Qos, depth: int | None = None) -> QoSProfile:
