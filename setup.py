@@ -17,6 +17,7 @@ setup(
             + glob("config/*.csv"),
         ),
         ("share/" + PACKAGE + "/config/scenarios", glob("config/scenarios/*.yaml")),
+        ("share/" + PACKAGE + "/config/sros2", glob("config/sros2/*.xml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

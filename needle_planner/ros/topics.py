@@ -49,6 +49,42 @@ DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
 VIEWS = (PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS)
 
 
+@dataclass(frozen=True)
+class Interfaces:
+    """What one node of the suite uses on DDS beyond what every node has (IMPLICIT_*): the
+    topics it publishes and subscribes to, the services it offers and those it calls. The
+    SROS2 policy (config/sros2/policy.xml, from `needle_planner.ros.sros2`) grants exactly
+    this; test/test_sros2.py checks it against what each node creates."""
+
+    node: str  # its node name, in the root namespace; its enclave is /needle/<node>
+    publishes: tuple[Topic, ...] = ()
+    subscribes: tuple[Topic, ...] = ()
+    replies: tuple[str, ...] = ()  # services it offers
+    requests: tuple[str, ...] = ()  # services it calls
+
+
+# Every rclpy node's own: its log, its parameter events and its parameter services.
+IMPLICIT_PUBLISHES = ("rosout", "parameter_events")
+IMPLICIT_REPLIES = tuple(f"~/{name}" for name in (
+    "describe_parameters", "get_parameter_types", "get_parameters", "get_type_description",
+    "list_parameters", "set_parameters", "set_parameters_atomically"))
+
+# Every node the suite starts, with what it uses: the recorder its default topics (--topics
+# others need a policy of their own), the replay its default, the views (with --allow-commands
+# or --namespace it needs an enclave that may publish what it plays).
+NODES = (
+    Interfaces("planner", publishes=(PLAN, PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS),
+               subscribes=(WAYPOINTS, OBSTACLES, DRIVER_STATUS)),
+    Interfaces("driver", publishes=(TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS),
+               subscribes=(PLAN,), replies=DRIVER_SERVICES),
+    Interfaces("console", publishes=(WAYPOINTS, OBSTACLES), subscribes=(PLAN,)),
+    Interfaces("demo_operator", publishes=(WAYPOINTS,),
+               subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN), requests=("start",)),
+    Interfaces("needle_record", subscribes=RECORDED),
+    Interfaces("needle_replay", publishes=VIEWS),
+)
+
+
 def profile(qos: Qos, depth: int | None = None) -> QoSProfile:
     """The rclpy QoS profile of `qos` (keep last, `depth` or its own)."""
     return QoSProfile(
