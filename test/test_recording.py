@@ -213,6 +213,31 @@ def test_files_that_are_no_recording_are_refused_naming_them(tmp_path):
             read_recording(path)
 
 
+def test_a_recording_expanding_past_the_read_limit_is_refused(tmp_path, monkeypatch):
+    path = tmp_path / "session.mcap"
+    write_session(path, count=30)[0].close()
+    monkeypatch.setattr(recording, "READ_LIMIT", path.stat().st_size)  # zstd: more inside
+    with pytest.raises(RecordingError, match=f"^{path}: its chunks hold more than"):
+        read_recording(path)
+    monkeypatch.setattr(recording, "READ_LIMIT", path.stat().st_size - 1)
+    with pytest.raises(RecordingError, match=f"^{path}: larger than"):
+        read_recording(path)
+
+
+def test_an_output_that_is_no_regular_file_is_refused_without_waiting(tmp_path):
+    from needle_planner.tools.record import main as record_main
+
+    fifo = tmp_path / "fifo.mcap"
+    os.mkfifo(fifo)  # opened for writing, it would wait for a reader
+    for target in (fifo, tmp_path):
+        for replace_on_close in (False, True):
+            with pytest.raises(RecordingError, match=f"^{target}: not a regular file"):
+                RecordingWriter(target, replace_on_close=replace_on_close)
+        result = run_tool(record_main, "--output", target)
+        assert result.returncode == 2
+        assert f"needle-record: {target}: not a regular file" in result.stderr
+
+
 def test_a_damaged_recording_leaves_no_replanned_output(tmp_path):
     good = tmp_path / "good.mcap"
     write_session(good)[0].close()

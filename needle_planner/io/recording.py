@@ -344,7 +344,10 @@ _PARSERS = {
 _IN_CHUNKS = {Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE}  # what a chunk may hold
 _PREFIX = struct.Struct("<BQ")  # a record's opcode and body length
 _FOOTER_SIZE = _PREFIX.size + 8 + 8 + 4
-CHUNK_LIMIT = 1 << 30  # bytes a chunk may hold decompressed: more is damage, not data
+CHUNK_LIMIT = 256 << 20  # bytes a chunk may hold decompressed: more is damage, not data
+# Bytes of a file, and of its messages decompressed, a reader takes into memory at most: a
+# session of hours is tens of MB; a small file must not expand into all of the memory.
+READ_LIMIT = 1 << 30
 
 
 class _CutShort(Exception):
@@ -373,9 +376,12 @@ def _read_regular_file(path: Path) -> bytes:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
             raise RecordingError(f"{path}: not a regular file ({_kind_of(mode)})")
+        if os.fstat(fd).st_size > READ_LIMIT:
+            raise RecordingError(f"{path}: larger than the {READ_LIMIT >> 20} MiB a recording "
+                                 "may be to be read here")
         os.set_blocking(fd, True)
         with os.fdopen(fd, "rb", closefd=False) as stream:
-            return stream.read()
+            return stream.read()  # a recording still being written: what is there now
     except OSError as error:
         raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
     finally:
@@ -414,6 +420,7 @@ class _Contents:
         self.messages: list[Message] = []
         self.statistics: Statistics | None = None
         self.cut_at: int | None = None
+        self.decompressed = 0  # bytes of chunk contents so far
 
     def damaged(self, what: str, at: int | None = None) -> RecordingError:
         where = f" at byte {at}" if at is not None else ""
@@ -439,6 +446,11 @@ class _Contents:
         if chunk.uncompressed_size > CHUNK_LIMIT:
             raise self.damaged(f"a chunk claims {chunk.uncompressed_size} bytes decompressed "
                                f"(more than {CHUNK_LIMIT})", at)
+        self.decompressed += chunk.uncompressed_size
+        if self.decompressed > READ_LIMIT:
+            raise RecordingError(f"{self.path}: its chunks hold more than the "
+                                 f"{READ_LIMIT >> 20} MiB a recording may hold decompressed to "
+                                 "be read here")
         try:
             if chunk.compression == "zstd":
                 # A frame that states its size is decompressed into that much memory.
