@@ -404,9 +404,14 @@ def _records(data: memoryview, start: int) -> Iterator[tuple[int, int, memoryvie
 
 
 def _parse(opcode: int, body: memoryview):
+    """A record from its body, which it must fill: bytes left over are where a damaged length
+    swallowed the records after it."""
     stream = ReadDataStream(io.BytesIO(body))
-    return Message.read(stream, len(body)) if opcode == Opcode.MESSAGE else \
+    record = Message.read(stream, len(body)) if opcode == Opcode.MESSAGE else \
         _PARSERS[opcode](stream)
+    if stream.count != len(body):
+        raise ValueError(f"{len(body) - stream.count} bytes after its fields")
+    return record
 
 
 class _Contents:
@@ -524,6 +529,8 @@ class _Contents:
                 elif opcode == Opcode.STATISTICS:
                     self.statistics = record
                 elif opcode == Opcode.FOOTER:
+                    if in_data:
+                        raise self.damaged("the footer comes before the data end record", at)
                     self._footer(record, at, data)
                     return
         except _CutShort as cut:
