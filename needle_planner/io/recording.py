@@ -5,8 +5,13 @@ Written as rosbag2's MCAP storage writes them: profile `ros2`, one `ros2msg` sch
 whose text is the type's .msg definition followed by every type it uses (`MSG: pkg/Type`
 sections, found in the installed packages' share/ directories), channels with `cdr` payloads
 and `offered_qos_profiles` metadata (rosbag2's YAML, so latched topics stay latched on replay),
-and a `rosbag2` metadata record at the end. Chunks are written at least every second, so a
-recorder killed without warning leaves a file readable up to its last chunk.
+and a `rosbag2` metadata record at the end, with every CRC MCAP has. Chunks are written at
+least every second, so a recorder killed without warning leaves a file readable up to its last
+chunk.
+
+Read back whole and checked before any message is used (`read_recording`): every record walked
+with mcap's record classes, every CRC the file carries compared, any damage a RecordingError
+naming the file, the byte and what is wrong.
 """
 
 from __future__ import annotations
