@@ -1,6 +1,7 @@
 """Damaged recordings (run on demand, not by pytest):
 
     source scripts/env.sh && python bench/bench_recording_damage.py [--messages 40] [--seed 13]
+                                                                    [--mcap-library]
 
 A recording by the suite's writer (RecordingWriter, a chunk per message: obstacles and
 waypoints of config/scenarios/obstacles.yaml, alternating), finished and as a killed recorder
@@ -11,6 +12,9 @@ and the file cut at every length; each copy is read with read_recording and coun
   prefix   the original's first messages, unchanged, and a problem naming where the file ends
   changed  anything else (a silent change: must be 0)
   crash    any other exception (must be 0)
+With --mcap-library, the finished file's flips are read instead with the mcap library's own
+reader, `make_reader(stream, validate_crcs=True).iter_messages()`, for comparison ("error":
+any exception).
 """
 
 from __future__ import annotations
@@ -68,14 +72,44 @@ def _outcome(path: Path, original) -> str:
     return "same" if found == original else "changed"
 
 
+def _library_outcome(path: Path, original) -> str:
+    from mcap.reader import make_reader
+
+    try:
+        with path.open("rb") as stream:
+            found = [(channel.topic, message.data, message.log_time) for _, channel, message
+                     in make_reader(stream, validate_crcs=True).iter_messages()]
+    except Exception:  # noqa: BLE001 - any exception is the library noticing
+        return "error"
+    return "same" if found == [(m.topic, m.data, m.log_time_ns) for m in original] \
+        else "changed"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--messages", type=int, default=40)
     parser.add_argument("--seed", type=int, default=13)
+    parser.add_argument("--mcap-library", action="store_true",
+                        help="read the finished file's flips with mcap's make_reader instead")
     args = parser.parse_args()
     rng = random.Random(args.seed)
     bad = 0
     with tempfile.TemporaryDirectory() as folder:
+        if args.mcap_library:
+            path = Path(folder) / "original.mcap"
+            _session(path, args.messages, True)
+            data, original = path.read_bytes(), read_recording(path)
+            copy = Path(folder) / "copy.mcap"
+            flips = Counter()
+            for position in range(len(data)):
+                flipped = bytearray(data)
+                flipped[position] ^= rng.randrange(1, 256)
+                copy.write_bytes(flipped)
+                flips[_library_outcome(copy, original)] += 1
+            print(f"finished, mcap's make_reader(validate_crcs=True): {len(data)} bytes, "
+                  f"{len(original)} messages")
+            print(f"  {len(data)} single-byte flips: {dict(sorted(flips.items()))}")
+            return 0
         for finished in (True, False):
             path = Path(folder) / "original.mcap"
             _session(path, args.messages, finished)
