@@ -3,6 +3,9 @@ and a killed recorder, with the installed tools as processes over DDS (marked in
 
 from __future__ import annotations
 
+import os
+import random
+import re
 import signal
 import subprocess
 import time
@@ -33,7 +36,7 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.ros.convert import obstacle_msgs, waypoint_list_msg
-from needle_planner.ros.topics import TOPICS
+from needle_planner.ros.topics import TOPICS, message_class
 from needle_planner.search.planner import plan_request
 from needle_planner.tools.plan import main as plan_main
 from needle_planner.tools.replay import main as replay_main
@@ -135,6 +138,129 @@ def test_bad_files_and_topics_are_named(tmp_path):
     assert problems == [f"{path}: topic nonexistent is not in the recording"]
 
 
+def _session_bytes(tmp_path, monkeypatch, finished: bool) -> tuple[bytes, list]:
+    """A recording by the suite's writer, a chunk per message, finished or as a killed recorder
+    leaves it; its bytes and its messages as read back."""
+    monkeypatch.setattr(recording, "FLUSH_PERIOD", 0.0)
+    path = tmp_path / "original.mcap"
+    writer, _, _ = write_session(path, count=4)
+    if finished:
+        writer.close()
+    else:
+        writer._stream.flush()
+    return path.read_bytes(), read_recording(path)
+
+
+def _outcome(path, original) -> str:
+    """What reading a damaged copy gives: "error" (RecordingError naming it), "prefix" (the
+    first messages, unchanged, and a problem naming the file and where it ends), "same" or
+    "changed"."""
+    problems = []
+    try:
+        found = read_recording(path, None, problems)
+    except RecordingError as error:
+        assert str(error).startswith(f"{path}: "), error
+        return "error"
+    cut = any(p.startswith(f"{path}: ends at byte") for p in problems)
+    if found == original[:len(found)] and cut:
+        return "prefix"
+    return "same" if found == original else "changed"
+
+
+@pytest.mark.parametrize("finished", [True, False], ids=["finished", "killed recorder"])
+def test_a_flipped_byte_is_named_never_a_silent_change(tmp_path, monkeypatch, finished):
+    data, original = _session_bytes(tmp_path, monkeypatch, finished)
+    assert len(original) == 8
+    damaged = tmp_path / "damaged.mcap"
+    rng = random.Random(13)
+    outcomes = []
+    for position in rng.sample(range(len(data)), 400):
+        flipped = bytearray(data)
+        flipped[position] ^= rng.randrange(1, 256)
+        damaged.write_bytes(flipped)
+        outcomes.append((position, _outcome(damaged, original)))
+    assert [o for o in outcomes if o[1] == "changed"] == []
+    if finished:  # every byte is under a CRC: the chunks', the data section's, the summary's
+        assert {o for _, o in outcomes} == {"error"}
+
+
+def test_a_file_cut_anywhere_is_named_or_read_up_to_the_cut(tmp_path, monkeypatch):
+    data, original = _session_bytes(tmp_path, monkeypatch, finished=True)
+    cut = tmp_path / "cut.mcap"
+    outcomes = set()
+    for size in range(0, len(data), 11):
+        cut.write_bytes(data[:size])
+        outcome = _outcome(cut, original)
+        assert outcome in ("error", "prefix"), (size, outcome)
+        outcomes.add(outcome)
+    assert outcomes == {"error", "prefix"}  # before its header an error, after it a prefix
+
+
+def test_files_that_are_no_recording_are_refused_naming_them(tmp_path):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    magic = tmp_path / "magic.mcap"
+    magic.write_bytes(recording.MAGIC)
+    fifo = tmp_path / "fifo.mcap"
+    os.mkfifo(fifo)  # opened without waiting for a writer, then refused
+    folder = tmp_path / "folder.mcap"
+    folder.mkdir()
+    for path, text in ((empty, "empty file"), (magic, "holds only the MCAP magic"),
+                       (fifo, "not a regular file (a FIFO)"),
+                       (folder, "not a regular file (a directory)"),
+                       ("/dev/zero", "not a regular file (a character device)")):
+        with pytest.raises(RecordingError, match=f"^{path}: {re.escape(text)}"):
+            read_recording(path)
+
+
+def test_a_recording_expanding_past_the_read_limit_is_refused(tmp_path, monkeypatch):
+    path = tmp_path / "session.mcap"
+    write_session(path, count=30)[0].close()
+    monkeypatch.setattr(recording, "READ_LIMIT", path.stat().st_size)  # zstd: more inside
+    with pytest.raises(RecordingError, match=f"^{path}: its chunks hold more than"):
+        read_recording(path)
+    monkeypatch.setattr(recording, "READ_LIMIT", path.stat().st_size - 1)
+    with pytest.raises(RecordingError, match=f"^{path}: larger than"):
+        read_recording(path)
+
+
+def test_an_output_that_is_no_regular_file_is_refused_without_waiting(tmp_path):
+    from needle_planner.tools.record import main as record_main
+
+    fifo = tmp_path / "fifo.mcap"
+    os.mkfifo(fifo)  # opened for writing, it would wait for a reader
+    for target in (fifo, tmp_path):
+        for replace_on_close in (False, True):
+            with pytest.raises(RecordingError, match=f"^{target}: not a regular file"):
+                RecordingWriter(target, replace_on_close=replace_on_close)
+        result = run_tool(record_main, "--output", target)
+        assert result.returncode == 2
+        assert f"needle-record: {target}: not a regular file" in result.stderr
+
+
+def test_a_damaged_recording_leaves_no_replanned_output(tmp_path):
+    good = tmp_path / "good.mcap"
+    write_session(good)[0].close()
+    data = good.read_bytes()
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
+    target = tmp_path / "out" / "replanned.mcap"
+    target.parent.mkdir()
+    target.write_bytes(b"an earlier output")
+    result = run_tool(plan_main, "--from-mcap", damaged, "--to-mcap", target)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert f"needle-plan: {damaged}: damaged at byte" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert target.read_bytes() == b"an earlier output"
+    assert sorted(target.parent.iterdir()) == [target]  # no temporary file left either
+    into_a_folder = run_tool(plan_main, "--from-mcap", good, "--to-mcap", tmp_path / "out")
+    assert into_a_folder.returncode == 2
+    assert f"{tmp_path / 'out'}: not a regular file" in into_a_folder.stderr
+    replayed = run_tool(replay_main, damaged)
+    assert replayed.returncode == 2
+    assert f"needle-replay: {damaged}: damaged at byte" in replayed.stderr
+
+
 def test_the_qos_yaml_round_trips_and_bad_yaml_is_named():
     for qos in (Qos(1, True, True), Qos(10, False, False)):
         assert Qos.from_yaml(qos.to_yaml()) == qos
@@ -200,7 +326,7 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     problems = []
     topics = {m.topic for m in read_recording(tmp_path / "live.mcap", None, problems)}
     assert {"waypoints", "obstacles", "plan"} <= topics
-    assert any("no summary" in p for p in problems)
+    assert any("without its footer" in p for p in problems)
     recorded = _plans(tmp_path / "live.mcap")
     assert recorded and recorded[-1].status == PlanMsg.STATUS_OK
     replanned = run_tool(plan_main, "--from-mcap", tmp_path / "live.mcap",
@@ -236,7 +362,8 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
                                 str(tmp_path / "replay.mcap"), "--topics", "plan"], env=ros_env)
     _wait(planner, "planner ready", "stderr")
     _wait(recorder, "recording")
-    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(files[0])], env=ros_env,
+    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(files[0]), "--allow-commands"],
+                            env=ros_env,
                             capture_output=True, text=True, timeout=60)
     assert replay.returncode == 0, replay.stdout + replay.stderr
     assert "2 messages" in replay.stderr
@@ -294,15 +421,18 @@ def test_replay_options_select_what_is_played(tmp_path, processes, ros_env):
     write_session(good)[0].close()  # 3 x (obstacles, waypoints) at 0, 1 and 2 s
     replay = str(BIN_DIR / "needle-replay")
     common = dict(env=ros_env, capture_output=True, text=True, timeout=60)
+    default = subprocess.run([replay, str(good), "--wait", "0"], **common)
+    assert default.returncode == 2, default.stderr  # requests only: nothing it may play
+    assert "left out obstacles, waypoints: they may command" in default.stderr
     offset = subprocess.run([replay, str(good), "--start-offset", "1.5", "--rate", "4",
-                             "--wait", "0"], **common)
+                             "--wait", "0", "--allow-commands"], **common)
     assert offset.returncode == 0, offset.stderr
     assert "needle-replay: 2 messages" in offset.stderr
     only = subprocess.run([replay, str(good), "--topics", "waypoints", "--rate", "10",
-                           "--wait", "0"], **common)
+                           "--wait", "0", "--namespace", "replayed"], **common)
     assert "needle-replay: 3 messages" in only.stderr, only.stderr
-    looping = processes.start([replay, str(good), "--loop", "--rate", "20", "--wait", "0"],
-                              env=ros_env)
+    looping = processes.start([replay, str(good), "--loop", "--rate", "20", "--wait", "0",
+                               "--allow-commands"], env=ros_env)
     time.sleep(3.0)
     looping.popen.send_signal(signal.SIGINT)
     assert looping.wait(10) == 0, looping.describe()
@@ -340,3 +470,77 @@ def test_a_topic_recorded_with_another_definition_is_skipped_naming_it(tmp_path)
     assert topics == {"obstacles"}
     assert problems == [f"{other}: topic waypoints: recorded with a definition of "
                         "needle_msgs/WaypointList that differs from the installed one; skipped"]
+
+
+def _every_topic_recorded(path):
+    """A recording with a message on each of the suite's topics."""
+    writer = RecordingWriter(path)
+    for at, topic in enumerate(TOPICS.values()):
+        writer.add_topic(topic.name, topic.type_name, topic.qos)
+        writer.write(topic.name, serialize_message(message_class(topic.type_name)()), at)
+    writer.close()
+
+
+@pytest.mark.parametrize("options, published", [
+    ([], {"/plan_path", "/plan_markers", "/diagnostics"}),
+    (["--allow-commands"], {f"/{name}" for name in TOPICS}),
+    (["--namespace", "replayed/"], {f"/replayed/{name}" for name in TOPICS}),
+], ids=["default", "allow-commands", "namespace"])
+def test_a_replay_commands_the_robot_only_when_asked(tmp_path, capsys, options, published):
+    import rclpy
+
+    from needle_planner.tools import replay
+
+    path = tmp_path / "everything.mcap"
+    _every_topic_recorded(path)
+    args = replay._parser().parse_args([str(path), *options])
+    args.namespace = replay._namespace(args.namespace)
+    _, messages = replay._messages(args)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("needle_replay", context=context)
+        publishers = replay._publishers(node, messages, path, args.namespace,
+                                        args.allow_commands)
+        assert {p.topic_name for p in publishers.values()} == published
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    left_out = capsys.readouterr().err
+    if not options:
+        assert ("left out driver_status, obstacles, plan, tendon_command, waypoints: they may "
+                "command a live planner or driver") in left_out
+    else:
+        assert "left out" not in left_out
+
+
+def test_a_replay_refuses_a_remap_onto_a_command_topic(tmp_path):
+    import rclpy
+
+    from needle_planner.tools import replay
+
+    path = tmp_path / "everything.mcap"
+    _every_topic_recorded(path)
+    args = replay._parser().parse_args([str(path)])
+    _, messages = replay._messages(args)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("needle_replay", context=context,
+                                 cli_args=["--ros-args", "-r", "plan_markers:=plan"])
+        with pytest.raises(ValueError, match="remapped to /plan, which may command the robot"):
+            replay._publishers(node, messages, path)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_a_replay_names_a_command_topic_asked_for_and_a_bad_namespace(tmp_path):
+    path = tmp_path / "everything.mcap"
+    _every_topic_recorded(path)
+    asked = run_tool(replay_main, path, "--topics", "plan")
+    assert asked.returncode == 2
+    assert "left out plan" in asked.stderr and "no message to play" in asked.stderr
+    for namespace in ("/", "bad name"):
+        bad = run_tool(replay_main, path, "--namespace", namespace)
+        assert bad.returncode == 2 and "--namespace" in bad.stderr, bad.stderr

@@ -41,6 +41,48 @@ TOPICS = {topic.name: topic for topic in (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH,
 RECORDED = (WAYPOINTS, OBSTACLES, PLAN, TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)
 # The driver's std_srvs/Trigger services, by the Driver method each calls.
 DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
+# Topics that only show what happened (views, reports): no node of the suite acts on them, so a
+# replay publishes them by default. Every other topic is, or may be, a command: the requests
+# make a planner plan, a plan makes a driver arm (or fault, mid-insertion), driver_status is
+# where a planner replans from, tendon_command is the actuator's commands; a topic not in this
+# table may be any of those for a node we do not know.
+VIEWS = (PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS)
+
+
+@dataclass(frozen=True)
+class Interfaces:
+    """What one node of the suite uses on DDS beyond what every node has (IMPLICIT_*): the
+    topics it publishes and subscribes to, the services it offers and those it calls. The
+    SROS2 policy (config/sros2/policy.xml, from `needle_planner.ros.sros2`) grants exactly
+    this; test/test_sros2.py checks it against what each node creates."""
+
+    node: str  # its node name, in the root namespace; its enclave is /needle/<node>
+    publishes: tuple[Topic, ...] = ()
+    subscribes: tuple[Topic, ...] = ()
+    replies: tuple[str, ...] = ()  # services it offers
+    requests: tuple[str, ...] = ()  # services it calls
+
+
+# Every rclpy node's own: its log, its parameter events and its parameter services.
+IMPLICIT_PUBLISHES = ("rosout", "parameter_events")
+IMPLICIT_REPLIES = tuple(f"~/{name}" for name in (
+    "describe_parameters", "get_parameter_types", "get_parameters", "get_type_description",
+    "list_parameters", "set_parameters", "set_parameters_atomically"))
+
+# Every node the suite starts, with what it uses: the recorder its default topics (--topics
+# others need a policy of their own), the replay its default, the views (with --allow-commands
+# or --namespace it needs an enclave that may publish what it plays).
+NODES = (
+    Interfaces("planner", publishes=(PLAN, PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS),
+               subscribes=(WAYPOINTS, OBSTACLES, DRIVER_STATUS)),
+    Interfaces("driver", publishes=(TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS),
+               subscribes=(PLAN,), replies=DRIVER_SERVICES),
+    Interfaces("console", publishes=(WAYPOINTS, OBSTACLES), subscribes=(PLAN,)),
+    Interfaces("demo_operator", publishes=(WAYPOINTS,),
+               subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN), requests=("start",)),
+    Interfaces("needle_record", subscribes=RECORDED),
+    Interfaces("needle_replay", publishes=VIEWS),
+)
 
 
 def profile(qos: Qos, depth: int | None = None) -> QoSProfile:
