@@ -588,7 +588,8 @@ def dense_check(segments, request: PlanRequest, model: ForceModel) -> list[str]:
         samples.append(points.T)
         where += [(i, v) for v in s]
         end = (points[:, -1], rotation @ _rz(seg.curvature * seg.length))
-        if request.dimensions == 2 and (seg.twist != 0.0 or np.max(np.abs(points[2])) > 1e-9):
+        if request.dimensions == 2 and (seg.twist != 0.0 or
+                                        np.max(np.abs(points[2])) > POSITION_TOLERANCE):
             problems.append(f"dense: segment {i}: leaves the plane of a 2D plan")
     points = np.concatenate(samples)
     cursor = 0
