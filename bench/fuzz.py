@@ -47,8 +47,9 @@ Each case is one of
 A table per target (cases, each class, the slowest case and the largest resident memory), then
 for each failing class up to 5 reproducers, shortest first (the text ones shrunk by deleting
 lines or bytes while the failure stays the same), written to --out (default ./fuzz-out, which
-the harness makes git-ignored by a `.gitignore` of its own). Exit 1 when any case is a crash,
-hang, memory, bad_ok or unnamed.
+the harness makes git-ignored by a `.gitignore` of its own) with summary.json and cases.jsonl
+(every case's label, class and time). Exit 1 when any case is a crash, hang, memory, bad_ok or
+unnamed.
 """
 
 from __future__ import annotations
@@ -431,7 +432,7 @@ def scenario_case(index: int, rng: random.Random) -> Case:
     params = {"mode": rng.choice((None, None, None, mode))}
     if kind == "calibration" and special:
         params["calibration_special"] = special
-    return Case("scenario", index, label, files, params)
+    return Case("scenario", index, f"{label}, {params['mode'] or mode}", files, params)
 
 
 def duplicate_keys(text: bytes) -> str | None:
@@ -1251,7 +1252,6 @@ def write_reproducer(out: Path, case: Case, outcome: Outcome, seed: int) -> Path
 
 def _preview(case: Case) -> str:
     if case.files:
-        name, body = min(case.files.items(), key=lambda item: len(item[1]))
         name = max(case.files, key=lambda n: len(case.files[n]))
         body = case.files[name]
         text = body[:160].decode("utf-8", "backslashreplace").replace("\n", "\\n")
@@ -1263,12 +1263,11 @@ def schedule(targets: list[str], cases: int) -> list[tuple[str, int]]:
     """`cases` (target, index) pairs, the targets interleaved by weight."""
     weights = [TARGETS[t].weight for t in targets]
     counts, order = Counter(), []
-    for n in range(cases):
+    for _ in range(cases):
         target = min(targets, key=lambda t: (counts[t] / weights[targets.index(t)],
                                              targets.index(t)))
         order.append((target, counts[target]))
         counts[target] += 1
-        del n
     return order
 
 
@@ -1349,6 +1348,13 @@ def main(argv: list[str] | None = None) -> int:
                       f"{outcome.detail[:300]}\n  {_preview(small)}\n  -> {folder}")
                 summary.append({"target": target, "class": kind, "index": case.index,
                                 "where": outcome.where, "folder": str(folder)})
+    with (args.out / "cases.jsonl").open("w") as listing:  # every case, for counting by label
+        for target, found in results.items():
+            for case, outcome in found:
+                listing.write(json.dumps({"target": target, "index": case.index,
+                                          "label": case.label, "class": outcome.kind,
+                                          "where": outcome.where,
+                                          "seconds": round(outcome.seconds, 3)}) + "\n")
     (args.out / "summary.json").write_text(json.dumps(
         {"seed": args.seed, "cases": args.cases,
          "counts": {t: Counter(o.kind for _, o in f) for t, f in results.items()},
