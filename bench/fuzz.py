@@ -25,7 +25,8 @@ Seeded and in-process: each case is generated in this process from (seed, target
   can          needle_driver.protocol's decoders on frames: valid frames with bits flipped,
                forged with a good checksum, other lengths, random and extended IDs.
   recording    io.recording.read_recording on damaged copies of a real recording written
-               with RecordingWriter (closed, and left open as a killed recorder leaves it).
+               with RecordingWriter (closed, and left open as a killed recorder leaves it; the
+               same bytes on every run).
 
 Each case is one of
   ok        the entry point answered; the harness then checks the answer itself: a plan with
@@ -980,8 +981,14 @@ def real_recordings() -> dict[str, tuple[bytes, list]]:
 
     request = replace(load_scenario(SCENARIO_DIR / "obstacles.yaml").request, mode="lookahead")
     plan = plan_request(request, load_calibration(default_calibration_path()))
+    plan = replace(plan, metrics=replace(plan.metrics, planning_time_s=0.0))  # the same bytes
     waypoints = waypoint_list_msg(request)
     obstacles = ObstacleArray(obstacles=obstacle_msgs(request))
+    canonical = _canonical_cdr()
+
+    def write(writer, topic: str, message, stamp: int) -> None:
+        writer.write(topic, canonical(serialize_message(message), TOPICS[topic].type_name), stamp)
+
     period, recording.FLUSH_PERIOD = recording.FLUSH_PERIOD, 0.0
     try:
         with tempfile.TemporaryDirectory() as scratch:
@@ -993,10 +1000,10 @@ def real_recordings() -> dict[str, tuple[bytes, list]]:
                 for i in range(4):
                     waypoints.header.stamp.sec = i
                     stamp = 1_000_000_000 * i
-                    writer.write("obstacles", serialize_message(obstacles), stamp)
-                    writer.write("waypoints", serialize_message(waypoints), stamp + 1)
-                    writer.write("plan", serialize_message(
-                        plan_msg(plan, i + 1, waypoints, obstacles.obstacles)), stamp + 2)
+                    write(writer, "obstacles", obstacles, stamp)
+                    write(writer, "waypoints", waypoints, stamp + 1)
+                    write(writer, "plan", plan_msg(plan, i + 1, waypoints, obstacles.obstacles),
+                          stamp + 2)
                 if name == "closed":
                     writer.close()
                 else:
@@ -1006,6 +1013,23 @@ def real_recordings() -> dict[str, tuple[bytes, list]]:
     finally:
         recording.FLUSH_PERIOD = period
     return _RECORDINGS
+
+
+def _canonical_cdr():
+    """(bytes, type name) -> the same message's CDR with zeroed padding (rclpy leaves the
+    padding bytes uninitialised, so its bytes differ from run to run), through rosbags."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from needle_planner.io.recording import _share_dirs
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    folder = next(d for d in (s / "needle_msgs" / "msg" for s in _share_dirs()) if d.is_dir())
+    types = {}
+    for path in sorted(folder.glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"needle_msgs/msg/{path.stem}"))
+    store.register(types)
+    return lambda data, type_name: bytes(store.serialize_cdr(
+        store.deserialize_cdr(data, type_name), type_name))
 
 
 def _record(message) -> tuple:
