@@ -118,7 +118,13 @@ class Protocol:
             raise ProtocolError(f"{name}: {len(data)} bytes, expected {message.length}")
         if data[-1] != frame_checksum(message.frame_id, data):
             raise ProtocolError(f"{name}: bad checksum 0x{data[-1]:02x}")
-        return message.decode(data, decode_choices=False)
+        values = message.decode(data, decode_choices=False)
+        for signal in message.signals:  # a good checksum over a value the DBC does not allow
+            value = values[signal.name]
+            low, high = signal.minimum, signal.maximum
+            if (low is not None and value < low) or (high is not None and value > high):
+                raise ProtocolError(f"{name}.{signal.name}: {value:g} outside [{low:g}, {high:g}]")
+        return values
 
     def command(self, force: float, depth: float, twist: float, mode: int, counter: int):
         return self._encode(

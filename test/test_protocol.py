@@ -71,6 +71,29 @@ def test_corrupted_frames_are_rejected():
         PROTOCOL.decode_status(command)
 
 
+def test_a_frame_with_a_good_checksum_over_a_value_outside_the_dbc_is_rejected():
+    """TendonForce is 16 bits of 1 mN: the bits hold up to 32.767 N, the DBC allows 12 N."""
+    frame = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
+    data = bytearray(frame.data)
+    data[0:2] = (17950).to_bytes(2, "little", signed=True)
+    data[-1] = frame_checksum(0x100, bytes(data))
+    forged = can.Message(arbitration_id=0x100, data=data, is_extended_id=False)
+    with pytest.raises(ProtocolError,
+                       match=r"NeedleCommand.TendonForce: 17.95 outside \[-12, 12\]"):
+        PROTOCOL.decode_command(forged)
+
+
+@pytest.mark.parametrize("change", ["extended", "remote"])
+def test_extended_and_remote_frames_are_never_decoded(change):
+    frame = PROTOCOL.status(1.0, 0.01, 0.0, 1, 0, 3)
+    if change == "extended":
+        frame.is_extended_id = True
+    else:
+        frame.is_remote_frame = True
+    with pytest.raises(ProtocolError, match=change):
+        PROTOCOL.decode_status(frame)
+
+
 def test_checksum_covers_the_frame_id():
     frame = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
     data = bytes(frame.data)
