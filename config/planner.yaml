@@ -14,3 +14,10 @@ planner:
                                   # of the driver (>= insertion speed x status period + planning)
     driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state
     detour_warning_ratio: 1.5     # a plan longer than this times the waypoint polyline: WARN
+    # Request limits (needle_planner/model/limits.py; needle-plan uses the same defaults):
+    workspace_radius: 0.3         # m: every waypoint and obstacle vertex within this of the entry
+    max_plan_length: 1.0          # m: a longer waypoint polyline refused, a longer plan infeasible
+    max_waypoints: 100            # waypoints in one request
+    max_obstacles: 100            # obstacles in one request
+    max_obstacle_vertices: 100    # vertices of one obstacle
+    planning_time_limit: 5.0      # s: a search still running then is stopped, the plan infeasible

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 
 from needle_planner.model.driver_state import INSERTED, DriverState
 from needle_planner.model.force_model import ForceModel
+from needle_planner.model.limits import RequestLimits
 from needle_planner.model.objective import CostWeights
 from needle_planner.model.plan import (
     MODES,
@@ -161,15 +162,16 @@ class ReplanningSession:
         return TakeOver(status.plan_id, plan, waypoints, min(depth, plan.metrics.length))
 
     def plan(self, request: PlanRequest | InputError, now: float,
-             settings: PlannerSettings) -> Published:
+             settings: PlannerSettings, limits: RequestLimits | None = None) -> Published:
         """Plan the latest request (or answer the InputError its message gave) in the settings'
-        mode: from the entry, or as a continuation of the executing plan. Never raises: a
-        planner defect answers invalid_input and carries its traceback."""
+        mode, within `limits` (None: the defaults): from the entry, or as a continuation of the
+        executing plan. Never raises: a planner defect answers invalid_input and carries its
+        traceback."""
         self.requests += 1
         take_over = self.take_over(now, settings)
         defect = ""
         try:
-            plan = self._plan(request, take_over, settings)
+            plan = self._plan(request, take_over, settings, limits or RequestLimits())
         except Exception:  # a defect must not take the planner down; say so loudly instead
             defect = traceback.format_exc()
             plan = failed(STATUS_INVALID_INPUT, "internal planner error (see the planner log)")
@@ -188,7 +190,8 @@ class ReplanningSession:
         self.plan_id += 1
         return Published(self.plan_id, failed(STATUS_INVALID_INPUT, reason))
 
-    def _plan(self, request, take_over: TakeOver | None, settings: PlannerSettings) -> Plan:
+    def _plan(self, request, take_over: TakeOver | None, settings: PlannerSettings,
+              limits: RequestLimits) -> Plan:
         if self.model is None:
             return failed(STATUS_INVALID_INPUT, self.calibration_error)
         if isinstance(request, InputError):
@@ -196,6 +199,6 @@ class ReplanningSession:
         request = replace(request, mode=settings.mode)
         budget = settings.budget(request.dimensions, take_over is not None)
         if take_over is None:
-            return plan_request(request, self.model, settings.weights(), budget)
+            return plan_request(request, self.model, settings.weights(), budget, limits)
         return plan_continuation(take_over.plan.segments, take_over.waypoints, take_over.depth,
-                                 request, self.model, settings.weights(), budget)
+                                 request, self.model, settings.weights(), budget, limits)

@@ -150,8 +150,9 @@ def test_every_planned_path_keeps_the_margin(steps, placements):
     request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), 0.03, margin=0.0005,
                           obstacles=tuple(obstacles))
     plan = plan_request(request, MODEL)
-    if not plan.ok:
-        assert plan.status == STATUS_INFEASIBLE and plan.reason.startswith("waypoints[")
+    if not plan.ok:  # no leg clear of the obstacles; or a plan that loops past the longest
+        assert plan.status == STATUS_INFEASIBLE
+        assert plan.reason.startswith(("waypoints[", "the plan found is")), plan.reason
         return
     assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
     hulls = [Polygon(tuple(convex_hull([v[:2] for v in o]))) for o in obstacles]
@@ -203,5 +204,5 @@ def test_a_non_convex_vertex_set_is_taken_as_its_hull_and_the_plan_says_so():
 
 def test_without_obstacles_nothing_changes():
     plain = plan_request(BASE, MODEL)
-    far = ((0.5, 0.5, 0.0), (0.51, 0.5, 0.0), (0.5, 0.51, 0.0))
+    far = ((0.2, 0.2, 0.0), (0.21, 0.2, 0.0), (0.2, 0.21, 0.0))
     assert plan_request(replace(BASE, obstacles=(far,)), MODEL).segments == plain.segments

@@ -12,6 +12,7 @@ from needle_planner.io.scenario import load_scenario, parse_scenario
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import ForceModel, load_calibration
+from needle_planner.model.limits import RequestLimits
 from needle_planner.model.plan import (
     STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
@@ -22,6 +23,7 @@ from needle_planner.search.planner import plan_request
 from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())
+LONG_PLANS = RequestLimits(max_plan_length=100.0)
 SCENARIOS = sorted((default_calibration_path().parent / "scenarios").glob("*.yaml"))
 GOOD = PlanRequest(
     entry_position=(0.0, 0.0, 0.0),
@@ -134,7 +136,8 @@ waypoint_steps = st.lists(
 @given(waypoint_steps, st.floats(0.01, 0.05), st.floats(-math.pi, math.pi))
 @settings(max_examples=300, deadline=None)
 def test_random_sequences_plan_and_verify(steps, min_radius, entry_heading):
-    """Any sequence of distinct waypoints gets a verified plan: 2D has no infeasible free case."""
+    """Any sequence of distinct waypoints gets a verified plan: 2D has no infeasible free case
+    (the look-ahead's loops can exceed the default longest plan: not what this is about)."""
     x, y, heading, points = 0.0, 0.0, entry_heading, []
     for distance, turn in steps:
         heading += turn
@@ -146,7 +149,7 @@ def test_random_sequences_plan_and_verify(steps, min_radius, entry_heading):
         waypoints=tuple(points),
         min_radius=min_radius,
     )
-    assert_verified(request, plan_request(request, MODEL))
+    assert_verified(request, plan_request(request, MODEL, limits=LONG_PLANS))
 
 
 def test_calibration_file_key_errors(tmp_path: Path):

@@ -10,6 +10,7 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path, scenarios_dir
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
+from needle_planner.model.limits import RequestLimits
 from needle_planner.model.plan import STATUS_INVALID_INPUT, InputError
 from needle_planner.replanning import RECENT_PLANS, PlannerSettings, ReplanningSession
 from needle_planner.search.planner import plan_request
@@ -115,17 +116,18 @@ def test_bad_input_a_bad_calibration_and_a_defect_are_answered_not_raised(monkey
 def test_the_settings_mode_and_weights_are_what_is_planned_with(monkeypatch):
     seen = []
 
-    def planned(request, model, weights, budget):
-        seen.append((request.mode, weights, budget))
-        return plan_request(request, model, weights, budget)
+    def planned(request, model, weights, budget, limits):
+        seen.append((request.mode, weights, budget, limits))
+        return plan_request(request, model, weights, budget, limits)
 
     monkeypatch.setattr("needle_planner.replanning.plan_request", planned)
     settings = replace(SETTINGS, mode="optimal", insertion_force=0.7, twist_cost=0.05,
                        anytime_budget_2d=0.04, replan_budget=0.01)
+    limits = RequestLimits(max_waypoints=7)
     session = ReplanningSession(MODEL)
-    first = session.plan(REQUEST, 0.0, settings)
-    ((mode, weights, budget),) = seen
-    assert mode == "optimal" and budget == 0.04
+    first = session.plan(REQUEST, 0.0, settings, limits)
+    ((mode, weights, budget, used),) = seen
+    assert mode == "optimal" and budget == 0.04 and used == limits
     assert (weights.insertion_force, weights.curvature_change, weights.twist) == (
         0.7, settings.curvature_change_cost, 0.05)
     # During an insertion the search is cut to replan_budget.

@@ -6,13 +6,14 @@ import yaml
 from conftest import REPO_ROOT
 
 from needle_driver.config import DriverConfig, DriverSetup
+from needle_planner.model.limits import RequestLimits
 from needle_planner.model.settings import SettingError, check_value, specs
 from needle_planner.replanning import PlannerSettings
 
 
 @pytest.mark.parametrize("file, node, classes", [
     ("driver.yaml", "driver", (DriverSetup, DriverConfig)),
-    ("planner.yaml", "planner", (PlannerSettings,)),
+    ("planner.yaml", "planner", (PlannerSettings, RequestLimits)),
 ])
 def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, classes):
     values = yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node]["ros__parameters"]
@@ -29,6 +30,9 @@ def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, cl
     (DriverSetup, "simulate_actuator", "yes", "simulate_actuator: expected bool"),
     (PlannerSettings, "mode", "bogus", "mode: expected one of anytime, lookahead, optimal"),
     (PlannerSettings, "twist_cost", -1.0, "twist_cost: -1.0 is outside [0, 100]"),
+    (RequestLimits, "workspace_radius", 0.0, "workspace_radius: 0.0 is outside [0.001, 10]"),
+    (RequestLimits, "max_waypoints", 1.5, "max_waypoints: expected int"),
+    (RequestLimits, "planning_time_limit", float("inf"), "planning_time_limit: must be finite"),
 ])
 def test_a_value_out_of_its_spec_is_refused_naming_it(cls, name, value, named):
     with pytest.raises(SettingError, match=named.replace("[", r"\[").replace("]", r"\]")):

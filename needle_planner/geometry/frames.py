@@ -117,6 +117,16 @@ def cross(a, b) -> tuple[float, float, float]:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+def unit_vector(vector) -> tuple[float, ...]:
+    """A finite, non-zero `vector` scaled to length 1. Divided first by its largest component,
+    it neither overflows nor underflows where the sum of squares would ([1e308, 1e308],
+    [1e-300, 0]), nor loses the precision of a subnormal one ([5e-324, 5e-324])."""
+    largest = max(abs(c) for c in vector)
+    scaled = [c / largest for c in vector]
+    norm = math.hypot(*scaled)
+    return tuple(c / norm for c in scaled)
+
+
 def entry_frame(direction: tuple[float, float, float]) -> Matrix:
     """The tip frame at the entry (columns: tangent x, bending side y, normal z in world axes).
 
@@ -125,8 +135,7 @@ def entry_frame(direction: tuple[float, float, float]) -> Matrix:
     is vertical, z is world +x made perpendicular instead. The plan's first twist turns the
     ribbon from this frame.
     """
-    norm = math.sqrt(sum(c * c for c in direction))
-    x = [c / norm for c in direction]
+    x = unit_vector(direction)
     up = (0.0, 0.0, 1.0) if abs(x[2]) < 1.0 - 1e-9 else (1.0, 0.0, 0.0)
     along = sum(u * c for u, c in zip(up, x, strict=True))
     z = [u - along * c for u, c in zip(up, x, strict=True)]

@@ -1,8 +1,9 @@
 """Scenario files (YAML; JSON is valid YAML), format of ARCHITECTURE.md.
 
-Parsing checks structure and types and names the key of every error; the values themselves
-(finite, distinct waypoints, positive radius, ...) are checked by `planner.validate_request`, the
-same checks the planner node applies to a WaypointList.
+Parsing checks structure and types and names the key of every error (every number finite and
+within the float range); the values themselves (distinct waypoints, positive radius, within the
+request limits, ...) are checked by `search.validate.validate_request`, the same checks the
+planner node applies to a WaypointList.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 
 from needle_planner.model.objective import CostWeights
 from needle_planner.model.plan import MODES, InputError, PlanRequest, Vector3
-from needle_planner.model.yaml_files import load_yaml_file
+from needle_planner.model.yaml_files import load_yaml_file, shown, shown_key, yaml_number
 
 TOP_KEYS = {"needle", "entry", "waypoints", "obstacles", "margin", "calibration", "cost", "mode"}
 REQUIRED_TOP_KEYS = ("needle", "entry", "waypoints")
@@ -27,14 +28,12 @@ class Scenario:
 
 
 def _number(value: object, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{key}: expected a number, got {value!r}")
-    return float(value)
+    return yaml_number(value, key, InputError)
 
 
 def _vector(value: object, key: str, dimensions: int | None) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) not in (2, 3):
-        raise InputError(f"{key}: expected [x, y] or [x, y, z], got {value!r}")
+        raise InputError(f"{key}: expected [x, y] or [x, y, z], got {shown(value)}")
     if dimensions is not None and len(value) != dimensions:
         raise InputError(f"{key}: expected {dimensions} coordinates like the entry position")
     return tuple(_number(v, f"{key}[{i}]") for i, v in enumerate(value))
@@ -42,11 +41,11 @@ def _vector(value: object, key: str, dimensions: int | None) -> tuple[float, ...
 
 def _mapping(value: object, key: str, allowed: set[str], required: tuple[str, ...]) -> dict:
     if not isinstance(value, dict):
-        raise InputError(f"{key}: expected a mapping, got {value!r}")
+        raise InputError(f"{key}: expected a mapping, got {shown(value)}")
     for name in value:
         if name not in allowed:
             prefix = f"{key}." if key else ""
-            raise InputError(f"{prefix}{name}: unknown key")
+            raise InputError(f"{prefix}{shown_key(name)}: unknown key")
     for name in required:
         if name not in value:
             prefix = f"{key}." if key else ""
@@ -62,7 +61,8 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
     """A Scenario from parsed YAML; raises InputError naming the offending key."""
     if not isinstance(data, dict):
         raise InputError(
-            f"scenario: expected a mapping with keys {', '.join(REQUIRED_TOP_KEYS)}, got {data!r}"
+            f"scenario: expected a mapping with keys {', '.join(REQUIRED_TOP_KEYS)}, got "
+            f"{shown(data)}"
         )
     top = _mapping(data, "", TOP_KEYS, REQUIRED_TOP_KEYS)
     needle = _mapping(top["needle"], "needle", {"min_radius"}, ("min_radius",))
@@ -72,13 +72,13 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
     direction = _vector(entry["direction"], "entry.direction", dimensions)
     waypoints = top["waypoints"]
     if not isinstance(waypoints, list):
-        raise InputError(f"waypoints: expected a list of points, got {waypoints!r}")
+        raise InputError(f"waypoints: expected a list of points, got {shown(waypoints)}")
     points = tuple(
         _to_3d(_vector(p, f"waypoints[{i}]", dimensions)) for i, p in enumerate(waypoints)
     )
-    obstacles = top.get("obstacles") or []
+    obstacles = top.get("obstacles", [])  # absent: none; 0, false, '' or null are errors
     if not isinstance(obstacles, list):
-        raise InputError(f"obstacles: expected a list, got {obstacles!r}")
+        raise InputError(f"obstacles: expected a list of obstacles, got {shown(obstacles)}")
     hulls = []
     for i, obstacle in enumerate(obstacles):
         key = f"obstacles[{i}]"
@@ -93,7 +93,7 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
         )
     mode = top.get("mode", "anytime")
     if mode not in MODES:
-        raise InputError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        raise InputError(f"mode: expected one of {', '.join(MODES)}, got {shown(mode)}")
     weights = CostWeights()
     if "cost" in top:
         cost = _mapping(top["cost"], "cost", {"insertion_force", "curvature_change", "twist"}, ())
@@ -105,7 +105,8 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
     calibration = None
     if "calibration" in top:
         if not isinstance(top["calibration"], str):
-            raise InputError(f"calibration: expected a file path, got {top['calibration']!r}")
+            raise InputError(f"calibration: expected a file path, got "
+                             f"{shown(top['calibration'])}")
         calibration = Path(top["calibration"])
         if base_dir is not None and not calibration.is_absolute():
             calibration = base_dir / calibration

@@ -13,9 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from needle_planner.model.yaml_files import load_yaml_file
+from needle_planner.model.yaml_files import load_yaml_file, shown, yaml_number
 
 REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
+# The least curvature (1/m) a calibration must reach, and a needle's bound allow: a bending
+# radius of 1 km. Below it an arc is a line to within the planner's tolerances over the
+# workspace, and the constructions' arithmetic (an arc's length 2 alpha / k) loses its meaning.
+LEAST_CURVATURE = 1e-3
 OPTIONAL_KEYS = ("example", "fit")
 
 
@@ -66,6 +70,11 @@ class ForceModel:
                 )
         if self.curvature(self.max_force) <= 0.0:
             raise CalibrationError("a, b, c: the model gives no positive curvature in range")
+        if self.curvature(self.max_force) < LEAST_CURVATURE:
+            raise CalibrationError(
+                f"a, b, c: the largest curvature in range, {self.curvature(self.max_force):.6g} "
+                f"1/m, is below {LEAST_CURVATURE:g} 1/m (a bending radius of "
+                f"{1.0 / LEAST_CURVATURE:g} m)")
 
     def slope(self, force: float) -> float:
         """dk/dF (1/(m N)) at `force` (N)."""
@@ -129,28 +138,24 @@ def load_calibration(path: str | Path) -> ForceModel:
     data = load_yaml_file(path, CalibrationError, "the calibration")
     if not isinstance(data, dict):
         raise CalibrationError(f"{path}: a calibration is a mapping of keys {REQUIRED_KEYS}")
-    unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS))
+    unknown = sorted(map(str, set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS)))
     if unknown:
-        raise CalibrationError(f"{path}: unknown key {unknown[0]!r}")
+        raise CalibrationError(f"{path}: unknown key {shown(unknown[0])}")
     missing = [key for key in REQUIRED_KEYS if key not in data]
     if missing:
         raise CalibrationError(f"{path}: missing key {missing[0]!r}")
     force_range = data["force_range"]
     if not (isinstance(force_range, list) and len(force_range) == 2):
         raise CalibrationError(f"{path}: force_range: must be [min, max] in N")
-    for key in ("a", "b", "c", "max_force"):
-        if isinstance(data[key], bool) or not isinstance(data[key], (int, float)):
-            raise CalibrationError(f"{path}: {key}: must be a number, got {data[key]!r}")
-    if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in force_range):
-        raise CalibrationError(f"{path}: force_range: must be two numbers in N")
     try:
+        numbers = {key: yaml_number(data[key], key, CalibrationError)
+                   for key in ("a", "b", "c", "max_force")}
+        low, high = (yaml_number(v, f"force_range[{i}]", CalibrationError)
+                     for i, v in enumerate(force_range))
         return ForceModel(
-            a=float(data["a"]),
-            b=float(data["b"]),
-            c=float(data["c"]),
-            force_min=float(force_range[0]),
-            force_max=float(force_range[1]),
-            max_force=float(data["max_force"]),
+            **numbers,
+            force_min=low,
+            force_max=high,
             source=str(data["source"]),
             example=bool(data.get("example", False)),
         )

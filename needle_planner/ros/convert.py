@@ -9,7 +9,12 @@ from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from needle_msgs.msg import Segment as SegmentMsg
 
-from needle_planner.geometry.frames import quaternion_to_matrix, rotate, yaw_quaternion
+from needle_planner.geometry.frames import (
+    quaternion_to_matrix,
+    rotate,
+    unit_vector,
+    yaw_quaternion,
+)
 from needle_planner.model.plan import (
     STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
@@ -125,10 +130,9 @@ def obstacle_msgs(request: PlanRequest) -> list[Obstacle]:
 
 def _quaternion_from_x_axis(direction) -> tuple[float, float, float, float]:
     """The shortest rotation taking +x to `direction` (a non-zero vector)."""
-    norm = math.sqrt(sum(c * c for c in direction))
-    if norm == 0.0 or not math.isfinite(norm):
+    if not any(direction) or not all(map(math.isfinite, direction)):
         return (0.0, 0.0, 0.0, 0.0)  # rejected by the planner as "not a unit quaternion"
-    x, y, z = (c / norm for c in direction)
+    x, y, z = unit_vector(direction)
     if x < -1.0 + 1e-12:
         return (0.0, 0.0, 1.0, 0.0)
     w = math.sqrt((1.0 + x) / 2.0)

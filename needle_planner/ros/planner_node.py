@@ -18,6 +18,7 @@ from visualization_msgs.msg import MarkerArray
 
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import CalibrationError, load_calibration
+from needle_planner.model.limits import RequestLimits
 from needle_planner.model.plan import InputError
 from needle_planner.model.settings import SettingError
 from needle_planner.replanning import PlannerSettings, Published, ReplanningSession
@@ -41,6 +42,7 @@ class PlannerNode(Node):
     def __init__(self, **node_options) -> None:
         super().__init__("planner", **node_options)
         parameters.declare(self, PlannerSettings)
+        parameters.declare(self, RequestLimits)
         calibration = self.get_parameter("calibration_file").value or str(
             default_calibration_path()
         )
@@ -89,8 +91,10 @@ class PlannerNode(Node):
 
     def replan(self) -> None:
         msg, obstacles = self.waypoints, list(self.obstacles.obstacles)
+        limits = RequestLimits()
         try:
             settings = parameters.read(self, PlannerSettings)
+            limits = parameters.read(self, RequestLimits)
         except SettingError as error:
             published = self.session.refuse(f"parameter {error}")
         else:
@@ -98,7 +102,7 @@ class PlannerNode(Node):
                 request = request_from_msg(msg, obstacles)
             except InputError as error:
                 request = error
-            published = self.session.plan(request, self.seconds(), settings)
+            published = self.session.plan(request, self.seconds(), settings, limits)
         if published.defect:
             self.get_logger().error("planning failed:\n" + published.defect)
         detour = self.get_parameter("detour_warning_ratio").value
@@ -107,7 +111,12 @@ class PlannerNode(Node):
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())
         step = self.get_parameter("path_step").value
         self.path_pub.publish(path_msg(published.plan, header, step))
-        self.marker_pub.publish(markers_msg(published.plan, header, msg.points, obstacles, step))
+        # A request over the limits is drawn without its waypoints and obstacles.
+        within = (len(msg.points) <= limits.max_waypoints
+                  and len(obstacles) <= limits.max_obstacles
+                  and all(len(o.vertices) <= limits.max_obstacle_vertices for o in obstacles))
+        self.marker_pub.publish(markers_msg(published.plan, header, msg.points if within else [],
+                                            obstacles if within else [], step))
         self.publish_diagnostics(published, detour)
 
     def publish_diagnostics(self, published: Published, detour_ratio: float) -> None:

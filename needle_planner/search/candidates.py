@@ -41,9 +41,9 @@ BACKTRACK = 4
 DISTINCT_EXIT = math.radians(5.0)
 
 
-def plan_legs(count: int, options):
+def plan_legs(count: int, options, out_of_time=lambda: False):
     """The chosen option of each of `count` waypoints in order, or NoSolution naming the
-    waypoint not reached.
+    waypoint not reached (or the one it had got to when `out_of_time()` said to stop).
 
     `options(i, state, reasons)` yields the options (result, end state) of the leg to waypoint
     i from `state` (None: the entry), best first, and appends why to `reasons` when it has none.
@@ -56,6 +56,8 @@ def plan_legs(count: int, options):
     if option is None:
         return NoSolution(f"waypoints[0]: {reasons[-1]}")
     for i in range(count - 1):
+        if out_of_time():
+            return NoSolution(f"waypoints[{i + 1}]: out of planning time before reaching it")
         for _ in range(BACKTRACK):
             next_reasons: list[str] = []
             upcoming = options(i + 1, option[1], next_reasons)

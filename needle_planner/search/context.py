@@ -16,8 +16,9 @@ class PlanningContext:
     """The curvature bounds (1/m), the objective (the plan cost) and the collision checker:
     a PlanarChecker in the plane being searched (a 2D request's, or a 3D leg's bending plane),
     a SpatialChecker for a 3D request as a whole; how long an anytime search may improve on
-    the look-ahead's plan once that is found (s; inf: to the end), and when it must stop
-    (time.perf_counter() seconds: inf until `improving` starts the clock)."""
+    the look-ahead's plan once that is found (s; inf: to the end), and when the search must
+    stop (time.perf_counter() seconds): the request's planning time limit, and once `improving`
+    starts the clock, the budget from then if that comes first."""
 
     bounds: CurvatureBounds
     objective: Objective
@@ -26,8 +27,9 @@ class PlanningContext:
     deadline: float = math.inf
 
     def improving(self) -> PlanningContext:
-        """The context of the improvement that starts now: its deadline the budget from now."""
-        return replace(self, deadline=time.perf_counter() + self.budget)
+        """The context of the improvement that starts now: its deadline the budget from now, or
+        the planning time limit's if that comes first."""
+        return replace(self, deadline=min(self.deadline, time.perf_counter() + self.budget))
 
     def out_of_time(self) -> bool:
         return time.perf_counter() > self.deadline

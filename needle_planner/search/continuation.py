@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from needle_planner.geometry.frames import quaternion_to_matrix, rotate
+from needle_planner.geometry.frames import quaternion_to_matrix, rotate, unit_vector
 from needle_planner.model.plan import InputError, PlanRequest, Segment
 from needle_planner.primitives.legs import MIN_PIECE
 from needle_planner.verify import POSITION_TOLERANCE, passage_depths
@@ -26,7 +26,7 @@ def passed_waypoints(executing, executed_waypoints, depth: float, request: PlanR
     first = executing[0]
     if math.dist(first.position, request.entry_position) > POSITION_TOLERANCE:
         raise InputError("entry.position: differs from the entry of the plan being executed")
-    direction = tuple(c / math.hypot(*request.entry_direction) for c in request.entry_direction)
+    direction = unit_vector(request.entry_direction)
     tangent = rotate(quaternion_to_matrix(first.orientation), (1.0, 0.0, 0.0))
     if math.dist(direction, tangent) > 1e-7:
         raise InputError("entry.direction: differs from the entry of the plan being executed")

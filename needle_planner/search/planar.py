@@ -55,4 +55,4 @@ def look_ahead_legs(context: PlanningContext, start: Pose2D, previous_curvature,
         for legs in leg_candidates(context, pose, points[i], following, previous, reasons):
             yield legs, (legs[-1].end, legs[-1].pieces[-1][0])
 
-    return plan_legs(len(points), options)
+    return plan_legs(len(points), options, context.out_of_time)

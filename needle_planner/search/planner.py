@@ -11,6 +11,10 @@ plan with the whole-plan search (search.optimal in 2D, search.rollout in 3D) to 
 best plan found by then: the plan takes the look-ahead's time (milliseconds; more where
 obstacles stand in the way), the budget at most (and what the step in hand needs to finish),
 then verification. Whatever the mode, the plan is never costlier than the look-ahead's.
+
+Every request keeps within its RequestLimits (model.limits): one beyond them is invalid_input,
+naming the field; a search still running at the planning time limit stops and the request is
+infeasible ("planning time limit ..."), as is a plan longer than the longest allowed.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from needle_planner.geometry.frames import Frame, Pose2D, entry_frame
 from needle_planner.geometry.segments import segment_end
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.force_model import ForceModel
+from needle_planner.model.limits import RequestLimits
 from needle_planner.model.objective import CostWeights, Objective, curvature_changes
 from needle_planner.model.plan import (
     STATUS_INFEASIBLE,
@@ -55,12 +60,13 @@ ANYTIME_BUDGET = {2: 0.05, 3: 0.15}
 
 def plan_request(
     request: PlanRequest, model: ForceModel, weights: CostWeights | None = None,
-    budget: float | None = None,
+    budget: float | None = None, limits: RequestLimits | None = None,
 ) -> Plan:
     """Plan a request; the plan is verified before it is returned, whatever its status.
-    `budget`: s the anytime mode may improve on the look-ahead (None: ANYTIME_BUDGET)."""
+    `budget`: s the anytime mode may improve on the look-ahead (None: ANYTIME_BUDGET);
+    `limits`: what the request may ask (None: the defaults)."""
     return _plan(request, Objective(model, weights or CostWeights()), time.perf_counter(),
-                 budget=budget)
+                 budget=budget, limits=limits or RequestLimits())
 
 
 def plan_continuation(
@@ -71,6 +77,7 @@ def plan_continuation(
     model: ForceModel,
     weights: CostWeights | None = None,
     budget: float | None = None,
+    limits: RequestLimits | None = None,
 ) -> Plan:
     """Replan during an insertion: a plan for `request` that repeats the executing plan's
     segments up to `depth` (m of insertion: where the needle will be when the new plan takes
@@ -79,18 +86,20 @@ def plan_continuation(
     unchanged at the head of the request's, and the entry must be the same; the plan's
     splice_depth is `depth`. Verified as a whole, like any plan."""
     started = time.perf_counter()
+    limits = limits or RequestLimits()
     try:
-        validate_request(request)
+        validate_request(request, limits)
         passed = passed_waypoints(executing, executed_waypoints, depth, request)
     except InputError as error:
         return failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started)
     plan = _plan(request, Objective(model, weights or CostWeights()), started,
-                 truncated(executing, depth), passed, budget)
+                 truncated(executing, depth), passed, budget, limits)
     return replace(plan, splice_depth=depth) if plan.ok else plan
 
 
 def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
-          passed: int = 0, budget: float | None = None) -> Plan:
+          passed: int = 0, budget: float | None = None,
+          limits: RequestLimits | None = None) -> Plan:
     """The plan of a request from its entry, or after `prefix` (segments from the entry) through
     the waypoints from index `passed` on; verified, with its metrics."""
 
@@ -98,7 +107,8 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         return time.perf_counter() - started
 
     try:
-        validate_request(request)
+        limits = limits or RequestLimits()
+        validate_request(request, limits)
         shapes, notes = shapes_of(request)
         check_clear_of_obstacles(request, shapes)
     except InputError as error:
@@ -109,14 +119,20 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
     allowed = math.inf
     if request.mode == "anytime":
         allowed = ANYTIME_BUDGET[request.dimensions] if budget is None else budget
+    deadline = started + limits.planning_time_limit
     if request.dimensions == 3:
         context = PlanningContext(bounds, objective,
-                                  SpatialChecker(tuple(shapes), request.margin), allowed)
+                                  SpatialChecker(tuple(shapes), request.margin), allowed,
+                                  deadline)
         segments = plan_3d(context, start, previous, waypoints, request.mode)
     else:
         context = PlanningContext(bounds, objective,
-                                  PlanarChecker.in_world(shapes, request.margin), allowed)
+                                  PlanarChecker.in_world(shapes, request.margin), allowed,
+                                  deadline)
         segments = plan_2d(context, start, previous, waypoints, request.mode)
+    if time.perf_counter() > deadline:
+        return failed(STATUS_INFEASIBLE, f"planning time limit of {limits.planning_time_limit:g}"
+                      f" s reached before the {request.mode} search ended", elapsed())
     if isinstance(segments, NoSolution):
         reason = segments.reason
         if passed:  # name waypoints as the request does, not from the first one left
@@ -124,6 +140,10 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
                             reason)
         return failed(STATUS_INFEASIBLE, reason, elapsed())
     segments = [*prefix, *segments]
+    length = sum(s.length for s in segments)
+    if length > limits.max_plan_length:
+        return failed(STATUS_INFEASIBLE, f"the plan found is {length:.3f} m long, beyond the "
+                      f"longest plan {limits.max_plan_length:.3f} m", elapsed())
     problems = verify_plan(segments, request, bounds)
     if problems:
         # A planner defect, never expected: refuse rather than publish an unverified plan.

@@ -34,7 +34,7 @@ def plan_3d(context: PlanningContext, entry: Frame, previous_curvature: float | 
         after = points[i + 2] if i + 2 < len(points) else None
         return leg_options(context, frame, previous, points[i], following, after, reasons)
 
-    legs = plan_legs(len(points), options)
+    legs = plan_legs(len(points), options, context.out_of_time)
     if mode in ("optimal", "anytime"):  # anytime: within the context's budget from here
         context = context.improving()
         # The program over exit tangents first (it removes the look-ahead's loops), then the

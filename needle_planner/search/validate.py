@@ -1,25 +1,48 @@
-"""Checks of a request's values before anything is planned; InputError names the first bad one."""
+"""Checks of a request's values before anything is planned; InputError names the first bad one.
+
+Besides finite numbers and distinct waypoints, a request must keep within its RequestLimits
+(model.limits): its size, a workspace about the entry, a waypoint polyline no longer than the
+longest plan. The sizes are checked before any value is looked at, so an oversized request costs
+no more than its length to refuse; every coordinate bounded, no arithmetic of the planner or the
+verifier overflows or underflows.
+"""
 
 from __future__ import annotations
 
 import math
 
 from needle_planner.collision.checker import keeps_margin
-from needle_planner.model.plan import MODES, InputError, PlanRequest
+from needle_planner.model.force_model import LEAST_CURVATURE
+from needle_planner.model.limits import RequestLimits
+from needle_planner.model.plan import MODES, InputError, PlanRequest, polyline_length
 
 # Two waypoints closer than this (m) are taken as the same point: 1 um is far below the
 # needle's positioning accuracy and far above rounding.
 COINCIDENT = 1e-6
+# The entry lies within this (m) of the frame's origin: coordinates keep a resolution of 1e-13 m
+# there, far below the verifier's tolerance (1e-7 m).
+FRAME_RADIUS = 1000.0
 
 
-def validate_request(request: PlanRequest) -> None:
-    """Raise InputError naming the first bad value of the request."""
-    if not (math.isfinite(request.min_radius) and request.min_radius > 0.0):
+def validate_request(request: PlanRequest, limits: RequestLimits | None = None) -> None:
+    """Raise InputError naming the first bad value of the request, or the first it asks beyond
+    `limits` (None: the defaults)."""
+    limits = limits or RequestLimits()
+    _check_sizes(request, limits)
+    if not (math.isfinite(request.min_radius) and 0.0 < request.min_radius):
         raise InputError(
             f"needle.min_radius: must be a positive length in m, got {request.min_radius}"
         )
+    if request.min_radius > 1.0 / LEAST_CURVATURE:
+        raise InputError(
+            f"needle.min_radius: {request.min_radius:.6g} m is beyond "
+            f"{1.0 / LEAST_CURVATURE:g} m, the largest bending radius the planner works with"
+        )
     if not (math.isfinite(request.margin) and request.margin >= 0.0):
         raise InputError(f"margin: must be a non-negative length in m, got {request.margin}")
+    if request.margin >= limits.workspace_radius:
+        raise InputError(f"margin: {request.margin:.6g} m is not below the workspace radius "
+                         f"{limits.workspace_radius:.3f} m")
     if request.mode not in MODES:
         raise InputError(f"mode: expected one of {', '.join(MODES)}, got {request.mode!r}")
     for key, vector in (
@@ -27,19 +50,26 @@ def validate_request(request: PlanRequest) -> None:
         ("entry.direction", request.entry_direction),
     ):
         if not all(math.isfinite(c) for c in vector):
-            raise InputError(f"{key}: not finite: {list(vector)}")
-    if math.hypot(*request.entry_direction) == 0.0:
+            raise InputError(f"{key}: not finite: {_shown(vector)}")
+    if math.hypot(*request.entry_position) > FRAME_RADIUS:
+        raise InputError(f"entry.position: {_metres(math.hypot(*request.entry_position))} m "
+                         f"from the frame's origin, beyond {FRAME_RADIUS:g} m")
+    # Any other finite vector has a direction: geometry.frames.unit_vector, which the planner
+    # and the verifier use, finds it without overflow or underflow.
+    if not any(request.entry_direction):
         raise InputError("entry.direction: the zero vector has no direction")
-    if not request.waypoints:
-        raise InputError("waypoints: the list is empty; a plan needs at least one waypoint")
     previous = request.entry_position
     for i, point in enumerate(request.waypoints):
-        if not all(math.isfinite(c) for c in point):
-            raise InputError(f"waypoints[{i}]: not finite: {list(point)}")
+        key = f"waypoints[{i}]"
+        _check_in_workspace(key, point, request, limits)
         if math.dist(point, previous) < COINCIDENT:
             what = "the entry position" if i == 0 else f"waypoints[{i - 1}]"
-            raise InputError(f"waypoints[{i}]: coincides with {what}")
+            raise InputError(f"{key}: coincides with {what}")
         previous = point
+    length = polyline_length(request)
+    if length > limits.max_plan_length:
+        raise InputError(f"waypoints: the path through them is at least {_metres(length)} m long, "
+                         f"beyond the longest plan {limits.max_plan_length:.3f} m")
     planar = request.dimensions == 2
     if planar and any(p[2] != 0.0 for p in (request.entry_position, *request.waypoints)):
         raise InputError("waypoints: z != 0 in a 2D scenario")
@@ -49,10 +79,45 @@ def validate_request(request: PlanRequest) -> None:
         if not vertices:
             raise InputError(f"obstacles[{j}].vertices: empty; an obstacle needs a vertex")
         for k, vertex in enumerate(vertices):
-            if not all(math.isfinite(c) for c in vertex):
-                raise InputError(f"obstacles[{j}].vertices[{k}]: not finite: {list(vertex)}")
+            key = f"obstacles[{j}].vertices[{k}]"
+            _check_in_workspace(key, vertex, request, limits)
             if planar and vertex[2] != 0.0:
-                raise InputError(f"obstacles[{j}].vertices[{k}]: z != 0 in a 2D scenario")
+                raise InputError(f"{key}: z != 0 in a 2D scenario")
+
+
+def _check_sizes(request: PlanRequest, limits: RequestLimits) -> None:
+    if not request.waypoints:
+        raise InputError("waypoints: the list is empty; a plan needs at least one waypoint")
+    for key, count, most in (
+        ("waypoints", len(request.waypoints), limits.max_waypoints),
+        ("obstacles", len(request.obstacles), limits.max_obstacles),
+    ):
+        if count > most:
+            raise InputError(f"{key}: {count} of them, beyond the limit of {most}")
+    for j, vertices in enumerate(request.obstacles):
+        if len(vertices) > limits.max_obstacle_vertices:
+            raise InputError(f"obstacles[{j}].vertices: {len(vertices)} of them, beyond the "
+                             f"limit of {limits.max_obstacle_vertices}")
+
+
+def _check_in_workspace(key: str, point, request: PlanRequest, limits: RequestLimits) -> None:
+    """InputError naming `key` when `point` is not finite or lies beyond the workspace."""
+    if not all(math.isfinite(c) for c in point):
+        raise InputError(f"{key}: not finite: {_shown(point)}")
+    distance = math.dist(point, request.entry_position)
+    if not distance <= limits.workspace_radius:
+        raise InputError(f"{key}: {_metres(distance)} m from the entry, beyond the workspace "
+                         f"radius {limits.workspace_radius:.3f} m")
+
+
+def _metres(length: float) -> str:
+    """A length (m) for a message: to the mm, or to 4 digits when that would be long."""
+    return f"{length:.3f}" if length < 1e6 else f"{length:.4g}"
+
+
+def _shown(vector) -> str:
+    """A vector for a message, each coordinate to 6 significant digits."""
+    return "[" + ", ".join(f"{c:.6g}" for c in vector) + "]"
 
 
 def check_clear_of_obstacles(request: PlanRequest, shapes) -> None:

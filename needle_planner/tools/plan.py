@@ -7,6 +7,10 @@ The second form replans every WaypointList of a recording (with the obstacles re
 it) with no ROS graph running, and writes the requests and the new plans to a recording, for
 regression runs. Exit status: 0 when every scenario or request planned, 1 when any was invalid
 or infeasible, 2 on usage errors or an unreadable recording.
+
+Requests are held to the default RequestLimits (needle_planner.model.limits), the planner
+node's defaults: a workspace of 0.3 m about the entry, plans of at most 1 m, 100 waypoints, 100
+obstacles of at most 100 vertices, 5 s of planning. One file's failure never stops the others.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from dataclasses import replace
 from pathlib import Path
 
@@ -37,7 +42,17 @@ from needle_planner.search.planner import plan_request
 def plan_scenario_file(
     path: str, mode: str | None = None, calibration: Path | None = None
 ) -> tuple[PlanRequest | None, Plan]:
-    """Load, plan and verify one scenario file; bad input becomes an invalid_input plan."""
+    """Load, plan and verify one scenario file; bad input becomes an invalid_input plan (and a
+    planner defect too, its traceback on stderr, so that the next file is still planned)."""
+    try:
+        return _plan_scenario_file(path, mode, calibration)
+    except Exception:  # a defect: say so loudly, and go on with the other files
+        print(f"needle-plan: {path}: internal planner error:\n{traceback.format_exc()}",
+              file=sys.stderr)
+        return None, failed(STATUS_INVALID_INPUT, "internal planner error (see stderr)")
+
+
+def _plan_scenario_file(path: str, mode: str | None, calibration: Path | None):
     try:
         scenario = load_scenario(path)
     except InputError as error:

@@ -27,6 +27,7 @@ from needle_planner.geometry.frames import (
     quaternion_to_matrix,
     rot_x,
     rotate,
+    unit_vector,
 )
 from needle_planner.geometry.segments import segment_end
 from needle_planner.model.bounds import CurvatureBounds
@@ -98,8 +99,7 @@ def verify_plan(
     first = segments[0]
     if math.dist(first.position, request.entry_position) > POSITION_TOLERANCE:
         problems.append("segment 0 does not start at the entry position")
-    norm = math.sqrt(sum(c * c for c in request.entry_direction))
-    direction = [c / norm for c in request.entry_direction]
+    direction = unit_vector(request.entry_direction)
     tangent = rotate(quaternion_to_matrix(first.orientation), (1.0, 0.0, 0.0))
     dot = sum(a * b for a, b in zip(direction, tangent, strict=True))
     if math.acos(max(-1.0, min(1.0, dot))) > ANGLE_TOLERANCE:
