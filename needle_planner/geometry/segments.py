@@ -37,7 +37,7 @@ def segment_end(segment) -> tuple[tuple[float, float, float], Matrix]:
 def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float], tuple]]:
     """(position m, orientation quaternion) at most `step` (m) apart along a segment, both ends
     included."""
-    count = max(1, math.ceil(segment.length / step))
+    count = max(1, math.ceil(segment.length / step)) if math.isfinite(step) else 1
     samples = []
     for i in range(count + 1):
         s = segment.length * i / count
@@ -48,3 +48,13 @@ def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float
             )
         )
     return samples
+
+
+def sample_plan(segments, step: float, most: int) -> list[list[tuple[tuple[float, float, float],
+                                                                 tuple]]]:
+    """Each segment's samples (sample_segment) at most `step` (m) apart, or, where the plan is
+    too long for `most` samples that way, evenly spread along it so that it has at most `most`
+    and each segment's ends: whatever a plan's length, what is drawn of it stays bounded."""
+    total = sum(segment.length for segment in segments)
+    spacing = max(step, total / most) if math.isfinite(total) else math.inf
+    return [sample_segment(segment, spacing) for segment in segments]

@@ -1,5 +1,11 @@
 """What RViz and Foxglove show of a plan: nav_msgs/Path poses along it and a MarkerArray of the
-waypoints, the obstacles and the segments coloured by curvature."""
+waypoints, the obstacles and the segments coloured by curvature.
+
+The path has poses at most `path_step` apart, but never more than MOST_POSES in all (and each
+segment's two ends): beyond MOST_POSES x path_step of plan (2 m at the default 0.5 mm, twice
+the longest plan allowed by default) they are spread evenly instead. The segment markers are
+sampled the same way.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +18,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from needle_planner.collision.polygon import Polygon
 from needle_planner.collision.polyhedron import polyhedron_hull
-from needle_planner.geometry.segments import sample_segment
+from needle_planner.geometry.segments import sample_plan
 from needle_planner.model.plan import Plan
 from needle_planner.ros.convert import point_msg, pose_msg
 
@@ -25,18 +31,25 @@ def curvature_colour(curvature: float, limit: float) -> ColorRGBA:
     return ColorRGBA(r=0.7 * (1.0 + t), g=0.7 * (1.0 + t), b=0.7 - 0.3 * t, a=1.0)
 
 
+# Most poses of a plan's path (and points of its segment markers), each segment's ends aside.
+MOST_POSES = 4000
+
+
 def path_msg(plan: Plan, header: Header, step: float) -> Path:
-    """The plan's poses at most `step` (m) apart."""
+    """The plan's poses at most `step` (m) apart, at most MOST_POSES of them (the module
+    docstring)."""
     path = Path(header=header)
-    for segment in plan.segments:
-        for position, orientation in sample_segment(segment, step):
+    for samples in sample_plan(plan.segments, step, MOST_POSES):
+        for position, orientation in samples:
             path.poses.append(PoseStamped(header=header, pose=pose_msg(position, orientation)))
     return path
 
 
 def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> MarkerArray:
     """Markers replacing the previous ones: the waypoints (geometry_msgs/Point), the obstacles
-    (needle_msgs/Obstacle) and the segments coloured by curvature, sampled every `step` (m)."""
+    (needle_msgs/Obstacle) and the segments coloured by curvature, sampled every `step` (m),
+    at most MOST_POSES points in all (the module docstring). The caller leaves out waypoints
+    and obstacles beyond the request limits."""
     markers = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
     waypoints = Marker(header=header, ns="waypoints", id=0, type=Marker.SPHERE_LIST)
     waypoints.scale.x = waypoints.scale.y = waypoints.scale.z = 0.0015
@@ -47,12 +60,13 @@ def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> M
     for j, obstacle in enumerate(obstacles):
         markers.markers.append(obstacle_marker(header, j, obstacle))
     limit = plan.metrics.max_curvature
-    for i, segment in enumerate(plan.segments):
+    samples = sample_plan(plan.segments, step, MOST_POSES)
+    for i, (segment, points) in enumerate(zip(plan.segments, samples, strict=True)):
         line = Marker(header=header, ns="segments", id=i, type=Marker.LINE_STRIP)
         line.scale.x = 0.0005
         line.pose.orientation.w = 1.0
         line.color = curvature_colour(segment.curvature, limit)
-        line.points = [point_msg(p) for p, _ in sample_segment(segment, step)]
+        line.points = [point_msg(p) for p, _ in points]
         markers.markers.append(line)
     return markers
 

@@ -15,10 +15,14 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noq
 
 from needle_planner.collision.polygon import Polygon, convex_hull, offset_corners  # noqa: E402
 from needle_planner.collision.polyhedron import polyhedron_hull  # noqa: E402
-from needle_planner.geometry.segments import sample_segment  # noqa: E402
+from needle_planner.geometry.frames import unit_vector  # noqa: E402
+from needle_planner.geometry.segments import sample_plan  # noqa: E402
 from needle_planner.model.plan import Plan, PlanRequest  # noqa: E402
 
 SAMPLE_STEP = 0.0002  # m between drawn points
+# Most drawn points of one plan (each segment's ends aside): beyond SAMPLE_STEP x MOST_POINTS
+# (1 m) of plan they are spread evenly, so no plan makes a figure slow or large.
+MOST_POINTS = 5000
 
 
 def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> None:
@@ -56,11 +60,12 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
                 axis.add_patch(PolygonPatch([(x * 1e3, y * 1e3) for x, y in ring], closed=True,
                                             fill=False, edgecolor="0.4", linestyle=":",
                                             linewidth=0.8))
-        (ex, ey, _), (dx, dy, _) = request.entry_position, request.entry_direction
-        norm = math.hypot(dx, dy) or 1.0
+        (ex, ey, _) = request.entry_position
+        dx, dy = unit_vector(request.entry_direction[:2]) if any(request.entry_direction) \
+            else (0.0, 0.0)
         axis.annotate(
             "",
-            xy=(ex * 1e3 + 5 * dx / norm, ey * 1e3 + 5 * dy / norm),
+            xy=(ex * 1e3 + 5 * dx, ey * 1e3 + 5 * dy),
             xytext=(ex * 1e3, ey * 1e3),
             arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.5},
         )
@@ -130,12 +135,13 @@ def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: 
 
 
 def _curvature_lines(plan, dimensions: int):
-    """The plan sampled every SAMPLE_STEP as line pieces in mm (x, y or x, y, z), and the
-    curvature of each piece's segment, for a line collection coloured by curvature."""
+    """The plan sampled every SAMPLE_STEP (at most MOST_POINTS points) as line pieces in mm
+    (x, y or x, y, z), and the curvature of each piece's segment, for a line collection
+    coloured by curvature."""
     lines, colours = [], []
-    for segment in plan.segments:
-        points = [tuple(c * 1e3 for c in p[:dimensions])
-                  for p, _ in sample_segment(segment, SAMPLE_STEP)]
+    samples = sample_plan(plan.segments, SAMPLE_STEP, MOST_POINTS)
+    for segment, sampled in zip(plan.segments, samples, strict=True):
+        points = [tuple(c * 1e3 for c in p[:dimensions]) for p, _ in sampled]
         lines += list(zip(points, points[1:], strict=False))
         colours += [segment.curvature] * (len(points) - 1)
     return lines, colours
