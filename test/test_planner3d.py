@@ -106,8 +106,8 @@ def test_3d_plans_keep_the_margin_from_polyhedra(steps, placements):
     request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), 0.03, margin=0.0005,
                           obstacles=tuple(obstacles), dimensions=3)
     plan = plan_request(request, MODEL)
-    if not plan.ok:
-        assert plan.reason.startswith("waypoints["), plan.reason
+    if not plan.ok:  # no leg clear of the obstacles; or a plan that loops past the longest
+        assert plan.reason.startswith(("waypoints[", "the plan found is")), plan.reason
         return
     hulls = [polyhedron_hull(o) for o in obstacles]
     sampled = min(point_distance_3d(h, p) for s in plan.segments

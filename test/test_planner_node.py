@@ -108,6 +108,12 @@ def test_bad_input_is_answered_and_the_planner_keeps_running(processes, ros_env,
         ("zero entry orientation", {"orientation": [0.0, 0.0, 0.0, 0.0]}, "entry.orientation"),
         ("min_radius 0", {"min_radius": 0.0}, "min_radius"),
         ("min_radius -1", {"min_radius": -1.0}, "min_radius"),
+        # Issue 13: a waypoint 1 km ahead was planned (1,000 m) and its path stalled the node.
+        ("waypoint 1 km ahead", {"points": [[1000.0, 0.0, 0.0]]},
+         "waypoints[0]: 1000.000 m from the entry, beyond the workspace radius 0.300 m"),
+        ("waypoint at 1e300", {"points": points[:1] + [[1e300, 1e300, 0.0]]}, "waypoints[1]"),
+        ("10,000 waypoints", {"points": [[1e-4 * (i + 1), 0.0, 0.0] for i in range(10000)]},
+         "waypoints: 10000 of them, beyond the limit of 100"),
     ]
     requests = [{**base, **fields} for _, fields, _ in cases] + [base]
     plans, summary = run_planner_session(processes, ros_env, tmp_path, requests)

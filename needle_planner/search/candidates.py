@@ -56,9 +56,9 @@ def plan_legs(count: int, options, out_of_time=lambda: False):
     if option is None:
         return NoSolution(f"waypoints[0]: {reasons[-1]}")
     for i in range(count - 1):
-        if out_of_time():
-            return NoSolution(f"waypoints[{i + 1}]: out of planning time before reaching it")
         for _ in range(BACKTRACK):
+            if out_of_time():
+                return NoSolution(f"waypoints[{i + 1}]: out of planning time before reaching it")
             next_reasons: list[str] = []
             upcoming = options(i + 1, option[1], next_reasons)
             following = next(upcoming, None)
@@ -96,7 +96,8 @@ class _DistinctExits:
 
 class _CornerRoutes:
     """Legs through the roadmap's corner routes from `pose` to `goal`, next-best after
-    next-best, at each of EXTRA_OFFSETS; made as they are asked for. `tried` counts routes."""
+    next-best, at each of EXTRA_OFFSETS; made as they are asked for, none once the context is
+    out of time. `tried` counts routes."""
 
     def __init__(self, context: PlanningContext, pose: Pose2D, goal, following, previous):
         self.context, self.pose, self.goal = context, pose, goal
@@ -107,8 +108,12 @@ class _CornerRoutes:
         pose, goal, context = self.pose, self.goal, self.context
         reach = REACH * max(math.dist((pose.x, pose.y), goal), 2.0 / context.bounds.arc_max)
         for extra in EXTRA_OFFSETS:
+            if context.out_of_time():
+                return
             graph = VisibilityGraph(context.checker, (pose.x, pose.y), goal, extra, reach)
             for route in graph.routes(context.objective, ROUTES_PER_OFFSET):
+                if context.out_of_time():
+                    return
                 self.tried += 1
                 legs = _leg_through(context, pose, route[1:], self.following, self.previous)
                 if not isinstance(legs, NoSolution):
