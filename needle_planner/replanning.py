@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 from needle_planner.model.driver_state import INSERTED, DriverState
 from needle_planner.model.force_model import ForceModel
 from needle_planner.model.limits import RequestLimits
-from needle_planner.model.objective import CostWeights
+from needle_planner.model.objective import MOST_WEIGHT, CostWeights
 from needle_planner.model.plan import (
     MODES,
     STATUS_INVALID_INPUT,
@@ -44,13 +44,13 @@ class PlannerSettings:
         read_only=True)
     insertion_force: float = setting(
         _DEFAULTS.insertion_force, "Force to advance the needle through tissue (N), for the "
-        "work cost", low=0.0, high=100.0)
+        "work cost", low=0.0, high=MOST_WEIGHT)
     curvature_change_cost: float = setting(
         _DEFAULTS.curvature_change, "Cost of one curvature change (J) when choosing between "
-        "paths", low=0.0, high=100.0)
+        "paths", low=0.0, high=MOST_WEIGHT)
     twist_cost: float = setting(
         _DEFAULTS.twist, "Cost of one twist of the ribbon (J) when choosing between paths",
-        low=0.0, high=100.0)
+        low=0.0, high=MOST_WEIGHT)
     path_step: float = setting(0.0005, "Spacing of the poses in plan_path (m)", low=1e-5,
                                high=0.01)
     mode: str = setting("anytime", "Planning mode: anytime (the look-ahead improved toward the "

@@ -110,6 +110,8 @@ HOSTILE_FILES = [
      "obstacles[0].vertices: 101 of them, beyond the limit of 100"),
     ("margin as wide as the workspace", GOOD + "margin: 0.3\n",
      "margin: 0.3 m is not below the workspace radius 0.300 m"),
+    ("cost weight 1e308", GOOD + "cost:\n  insertion_force: 1e308\n",
+     "cost.insertion_force: must lie in [0, 100], got 1e+308"),
     ("entry 1e6 m from the origin", GOOD.replace("position: [0.0, 0.0]", "position: [1e6, 0.0]"),
      "entry.position: 1e+06 m from the frame's origin, beyond 1000 m"),
 ]

@@ -8,11 +8,10 @@ planner node applies to a WaypointList.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from needle_planner.model.objective import CostWeights
+from needle_planner.model.objective import MOST_WEIGHT, CostWeights
 from needle_planner.model.plan import MODES, InputError, PlanRequest, Vector3
 from needle_planner.model.yaml_files import load_yaml_file, shown, shown_key, yaml_number
 
@@ -99,8 +98,8 @@ def parse_scenario(data: object, base_dir: Path | None = None) -> Scenario:
         cost = _mapping(top["cost"], "cost", {"insertion_force", "curvature_change", "twist"}, ())
         values = {name: _number(value, f"cost.{name}") for name, value in cost.items()}
         for name, value in values.items():
-            if not (math.isfinite(value) and value >= 0.0):
-                raise InputError(f"cost.{name}: must be a finite number >= 0, got {value}")
+            if not 0.0 <= value <= MOST_WEIGHT:
+                raise InputError(f"cost.{name}: must lie in [0, {MOST_WEIGHT:g}], got {value:g}")
         weights = CostWeights(**values)
     calibration = None
     if "calibration" in top:

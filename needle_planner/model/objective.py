@@ -19,6 +19,10 @@ import numpy as np
 
 from needle_planner.model.force_model import ForceModel
 
+# The largest weight of the cost (N or J): far above any sensible choice, and small enough that
+# no plan's cost overflows.
+MOST_WEIGHT = 100.0
+
 
 @dataclass(frozen=True)
 class CostWeights:
