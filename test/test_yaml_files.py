@@ -4,6 +4,7 @@ are not regular or too large. The LibYAML and pure Python parsers give the same 
 
 from __future__ import annotations
 
+import json
 import os
 
 import pytest
@@ -34,7 +35,9 @@ def answer(text: str, loader) -> tuple[str, object]:
 
 
 def test_libyaml_is_used_when_present():
-    assert LOADERS[0].__name__ == ("CLoader" if hasattr(yaml, "CParser") else "PythonLoader")
+    # The pinned PyYAML wheel has LibYAML: both loaders are compared here.
+    assert yaml.__with_libyaml__
+    assert [loader.__name__ for loader in LOADERS] == ["CLoader", "PythonLoader"]
 
 
 @pytest.mark.parametrize("path", BUNDLED, ids=lambda p: p.name)
@@ -87,18 +90,22 @@ def test_deep_nesting_is_refused_before_it_is_parsed_to_its_end():
         assert answer(text, loader)[0] == "refused"
 
 
+TEXT = st.characters(blacklist_categories=("Cs", "Cc", "Zl", "Zp"))
+
+
 @given(st.recursive(
     st.none() | st.booleans() | st.integers(-10**30, 10**30)
-    | st.floats(allow_nan=False) | st.text(max_size=8),
+    | st.floats(allow_nan=False, allow_infinity=False) | st.text(TEXT, max_size=8),
     lambda children: st.lists(children, max_size=4)
-    | st.dictionaries(st.text(max_size=6), children, max_size=4),
+    | st.dictionaries(st.text(TEXT, max_size=6), children, max_size=4),
     max_leaves=20))
 @settings(max_examples=150, deadline=None)
-def test_both_loaders_agree_on_any_dumped_document(document):
-    text = yaml.safe_dump({"d": document})
-    answers = [answer(text, loader) for loader in LOADERS]
-    assert all(a == answers[0] for a in answers)
-    assert answers[0] == ("data", {"d": document})
+def test_both_loaders_read_any_json_document_as_json_does(document):
+    # JSON is YAML (json's escapes of astral characters as surrogate pairs aside, which YAML
+    # does not read; they are left as UTF-8 here).
+    for text in (json.dumps({"d": document}, ensure_ascii=False),
+                 json.dumps({"d": document}, ensure_ascii=False, indent=1)):
+        assert [answer(text, loader) for loader in LOADERS] == [("data", json.loads(text))] * 2
 
 
 @given(st.text(alphabet=st.sampled_from("ab:-[]{},&*!'\" \n1e.#<"), max_size=40))

@@ -157,9 +157,10 @@ class PythonLoader(Reader, Scanner, Parser, _CheckedComposer, _CheckedConstructo
 
 LOADERS = [PythonLoader]
 
-if hasattr(yaml, "CParser"):
+if yaml.__with_libyaml__:
+    from yaml._yaml import CParser
 
-    class CLoader(yaml.CParser, _CheckedComposer, _CheckedConstructor, _Resolver):
+    class CLoader(CParser, _CheckedComposer, _CheckedConstructor, _Resolver):
         """The checked loader on LibYAML's events (its own composer left unused)."""
 
         get_node = _CheckedComposer.get_node
@@ -167,7 +168,7 @@ if hasattr(yaml, "CParser"):
         get_single_node = _CheckedComposer.get_single_node
 
         def __init__(self, stream) -> None:
-            yaml.CParser.__init__(self, stream)
+            CParser.__init__(self, stream)
             _CheckedComposer.__init__(self)
             _CheckedConstructor.__init__(self)
             _Resolver.__init__(self)
