@@ -50,6 +50,7 @@ def test_a_planned_plan_passes():
         (tamper(0, position=(0.0, 1e-6, 0.0)), "does not start at the entry position"),
         (tamper(0, length=-0.001), "segment 0: length"),
         (tamper(4, curvature=math.nan), "segment 4: non-finite"),
+        (tamper(2, length=1e308), "segment 2: its turn, curvature times length, is not finite"),
         (tamper(2, curvature=40.0), "exceeds 1/min_radius"),
         (tamper(1, twist=0.1), "twist in a 2D plan"),
         (tamper(5, position=(*PLAN.segments[5].position[:2], 0.001)), "leaves the xy plane"),

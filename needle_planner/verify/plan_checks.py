@@ -91,6 +91,8 @@ def verify_plan(
             problems.append(f"segment {i}: non-finite value")
         elif seg.length <= 0.0:
             problems.append(f"segment {i}: length {seg.length} m is not positive")
+        elif not math.isfinite(seg.curvature * seg.length):
+            problems.append(f"segment {i}: its turn, curvature times length, is not finite")
         elif not _is_unit(seg.orientation):
             problems.append(f"segment {i}: orientation is not a unit quaternion")
     if problems:
