@@ -123,6 +123,9 @@ SCENARIO_NAMES = re.compile(
     r"|\b(?:needle\.min_radius|entry\.position|entry\.direction|cost\.\w+)"
     r"|\b(?:needle|entry|waypoints|obstacles|margin|cost|calibration|mode|scenario):"
     r"|: (?:unknown|missing) key\b"  # `KEY: unknown key` names the key, whatever it is
+    # the request limit that refused it (model.limits: a parameter of the node)
+    r"|\b(?:workspace_radius|max_plan_length|max_waypoints|max_obstacles"
+    r"|max_obstacle_vertices|planning_time_limit)\b"
 )
 # A verdict's problems: `segment 3`, `joint 2`, `waypoint 1`, the last waypoint, the entry.
 VERDICT_NAMES = re.compile(r"\b(?:segment|joint|waypoint) \d+\b|\bthe last waypoint\b|"

@@ -100,7 +100,7 @@ HOSTILE_FILES = [
      "waypoints: 10000 of them, beyond the limit of 100"),
     ("a zigzag longer than the longest plan",
      waypoints(*(f"[{0.005 * (i + 1)}, {0.1 * (i % 2)}]" for i in range(20))),
-     "waypoints: the path through them is at least 1.907 m long, beyond the longest plan 1.000 m"),
+     "waypoints: the path through them is at least 1.907 m long, beyond max_plan_length 1.000 m"),
     ("obstacle vertex far away", GOOD + "obstacles:\n  - vertices: [[5.0, 0.0], [5.0, 0.1], "
      "[5.1, 0.0]]\n", "obstacles[0].vertices[0]: 5.000 m from the entry"),
     ("too many obstacles", GOOD + "obstacles:\n" + "  - vertices: [[0.1, 0.1]]\n" * 101,
@@ -193,7 +193,7 @@ def test_a_plan_longer_than_the_longest_is_infeasible():
     request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03)
     plan = plan_request(request, MODEL)
     assert plan.status == STATUS_INFEASIBLE
-    assert plan.reason == "the plan found is 1.469 m long, beyond the longest plan 1.000 m"
+    assert plan.reason == "the plan found is 1.469 m long, beyond max_plan_length 1.000 m"
     assert plan_request(request, MODEL, limits=RequestLimits(max_plan_length=2.0)).ok
 
 
@@ -202,7 +202,7 @@ def test_a_search_past_the_planning_time_limit_is_stopped_and_infeasible():
     request = replace(load_scenario(SCENARIOS / "twisting_3d.yaml").request, mode="optimal")
     plan = plan_request(request, MODEL, limits=RequestLimits(planning_time_limit=0.01))
     assert plan.status == STATUS_INFEASIBLE
-    assert plan.reason == ("planning time limit of 0.01 s reached before the optimal search "
+    assert plan.reason == ("planning_time_limit of 0.01 s reached before the optimal search "
                            "ended")
     assert plan_request(request, MODEL).ok
 

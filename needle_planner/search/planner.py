@@ -131,7 +131,7 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
                                   deadline)
         segments = plan_2d(context, start, previous, waypoints, request.mode)
     if time.perf_counter() > deadline:
-        return failed(STATUS_INFEASIBLE, f"planning time limit of {limits.planning_time_limit:g}"
+        return failed(STATUS_INFEASIBLE, f"planning_time_limit of {limits.planning_time_limit:g}"
                       f" s reached before the {request.mode} search ended", elapsed())
     if isinstance(segments, NoSolution):
         reason = segments.reason
@@ -142,8 +142,8 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
     segments = [*prefix, *segments]
     length = sum(s.length for s in segments)
     if length > limits.max_plan_length:
-        return failed(STATUS_INFEASIBLE, f"the plan found is {length:.3f} m long, beyond the "
-                      f"longest plan {limits.max_plan_length:.3f} m", elapsed())
+        return failed(STATUS_INFEASIBLE, f"the plan found is {length:.3f} m long, beyond "
+                      f"max_plan_length {limits.max_plan_length:.3f} m", elapsed())
     problems = verify_plan(segments, request, bounds)
     if problems:
         # A planner defect, never expected: refuse rather than publish an unverified plan.

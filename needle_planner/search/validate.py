@@ -69,7 +69,7 @@ def validate_request(request: PlanRequest, limits: RequestLimits | None = None) 
     length = polyline_length(request)
     if length > limits.max_plan_length:
         raise InputError(f"waypoints: the path through them is at least {_metres(length)} m long, "
-                         f"beyond the longest plan {limits.max_plan_length:.3f} m")
+                         f"beyond max_plan_length {limits.max_plan_length:.3f} m")
     planar = request.dimensions == 2
     if planar and any(p[2] != 0.0 for p in (request.entry_position, *request.waypoints)):
         raise InputError("waypoints: z != 0 in a 2D scenario")
