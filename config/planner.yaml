@@ -14,6 +14,7 @@ planner:
                                   # of the driver (>= insertion speed x status period + planning)
     driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state
     detour_warning_ratio: 1.5     # a plan longer than this times the waypoint polyline: WARN
+    trusted_driver: /driver       # driver_status counts only while this node is its one publisher
     # Request limits (needle_planner/model/limits.py; needle-plan uses the same defaults):
     workspace_radius: 0.3         # m: every waypoint and obstacle vertex within this of the entry
     max_plan_length: 1.0          # m: a longer waypoint polyline refused, a longer plan infeasible

@@ -75,25 +75,6 @@ class _Health:
     late: int = 0  # status frames in a row read more than status_timeout after they arrived
 
 
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not known yet
-
-
-def plan_source_problem(publishers: list[str], trusted: str) -> str | None:
-    """Why a plan on a topic with these publishers (nodes' full names) cannot be attributed to
-    the `trusted` node (None when it can: that node is the one publisher; or `trusted` is
-    empty). A message carries no publisher identity here, so any other publisher makes every
-    plan on the topic unattributable."""
-    if not trusted:
-        return None
-    others = sorted({p for p in publishers if p != trusted})
-    if not publishers:
-        return f"no publisher of plans is known yet (trusted_planner {trusted})"
-    if others:
-        return (f"plans are published by {', '.join(others)} besides trusted_planner {trusted}; "
-                "none can be attributed")
-    return None
-
-
 class Driver:
     """The safety state machine over a CAN bus. Thread-safe: `tick()` runs in the command loop,
     the other methods come from service callbacks."""

@@ -77,6 +77,10 @@ class PlannerSettings:
     detour_warning_ratio: float = setting(
         DETOUR_WARNING_RATIO, "A plan longer than this times the waypoint polyline is reported "
         "as a detour (a WARN diagnostic) before anyone drives it", low=1.0, high=100.0)
+    trusted_driver: str = setting(
+        "/driver", "The node whose driver_status counts (namespace and name): a status is "
+        "ignored while any other node publishes driver_status; empty: any publisher (no "
+        "protection)", read_only=True)
 
     def __post_init__(self) -> None:
         check_settings(self)

@@ -1,10 +1,10 @@
 """An operator stand-in for test_driver_node: python operator_client.py STEPS.json
 
-Runs a list of steps (publish a scenario's waypoints, wait for a driver state or a progress,
-call a Trigger service, forge a plan or send a huge one from this node, spin, mark), records
-every tendon_command and driver_status it receives, and prints one JSON line at the end: the
-events of the steps (with how many commands and statuses had arrived by then), the commands,
-the statuses and the last plan it saw.
+Runs a list of steps (publish a scenario's waypoints, wait for a driver state, a progress or plans,
+call a Trigger service, forge a plan, a huge plan or a driver_status from this node, spin,
+mark), records every tendon_command and driver_status it receives, and prints one JSON line at
+the end: the events of the steps (with how many commands and statuses had arrived by then), the
+commands, the statuses and the last plan it saw.
 """
 import json
 import sys
@@ -93,6 +93,11 @@ for step in steps:
             report(3, f"service {name} did not answer within {timeout} s")
         answer = future.result()
         event("call", name=name, success=answer.success, message=answer.message)
+    elif "wait_plans" in step:  # until this many plans have arrived
+        count = int(step["wait_plans"])
+        if not spin_until(lambda count=count: len(plans) >= count, timeout):
+            report(3, f"{len(plans)} plans within {timeout} s, not {count}")
+        event("wait_plans")
     elif "forge_plan" in step:  # the last plan seen, again, under another id, from this node
         if not plans:
             report(3, "no plan to forge")
@@ -111,6 +116,18 @@ for step in steps:
             report(3, "nobody subscribes to plans")
         publisher.publish(huge)
         event("huge_plan")
+    elif "forge_status" in step:  # an EXECUTING driver_status of the last plan, from here
+        if not plans:
+            report(3, "no plan to forge a status of")
+        status_pub = node.create_publisher(DriverStatus, DRIVER_STATUS.name,
+                                           profile(DRIVER_STATUS.qos))
+        if not spin_until(lambda p=status_pub: p.get_subscription_count() > 0, timeout):
+            report(3, "nobody subscribes to driver_status")
+        forged_status = DriverStatus(state=DriverState.EXECUTING, plan_id=plans[-1].plan_id,
+                                     commanded_depth=float(step["forge_status"]))
+        forged_status.header.stamp = node.get_clock().now().to_msg()
+        status_pub.publish(forged_status)
+        event("forge_status")
     elif "spin" in step:
         spin_until(lambda: False, float(step["spin"]))
         event("spin")

@@ -329,8 +329,8 @@ def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes,
         stop_cleanly(proc)
     after = report["statuses"][marks(report)["after"]["statuses"] - 1]
     assert after[0] == EXECUTING and after[2] == 0 and after[5] != 999, after
-    assert re.search(r"plan 999 ignored: plans are published by /test_operator besides "
-                     r"trusted_planner /planner", driver.stderr()), driver.describe()
+    assert re.search(r"plan 999 ignored: plan is published by /test_operator besides the "
+                     r"trusted /planner", driver.stderr()), driver.describe()
 
 
 def test_a_plan_over_the_size_limit_is_refused_before_it_is_read(processes, ros_env, tmp_path):
@@ -351,6 +351,32 @@ def test_a_plan_over_the_size_limit_is_refused_before_it_is_read(processes, ros_
     assert faulted and "plan 4242 refused: 20000 segments, more than max_plan_segments 1000" \
         in faulted[0][3], faulted[:1]
     assert calls(report)["stop"]["success"]
+
+
+def test_a_driver_status_from_another_node_than_the_trusted_driver_is_ignored(
+        processes, ros_env, tmp_path):
+    """Another node says the driver executes the planner's plan at 20 mm: the planner cannot
+    attribute it to /driver, so the moved request is planned from the entry, not continued."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    planner = processes.start([BIN_DIR / "planner", "--ros-args", "--params-file",
+                               PLANNER_PARAMS], env=env, name="planner")
+    text = GENTLE.read_text()
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(text.replace("[0.080, 0.009]", "[0.080, 0.011]"))
+    assert moved.read_text() != text
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_plans": 1, "timeout": 20},
+        {"forge_status": 0.02},
+        {"spin": 0.3},
+        {"publish": str(moved)},
+        {"wait_plans": 2, "timeout": 20},
+    ], [planner])
+    stop_cleanly(planner)
+    assert len(report["plans"]) == 2, report["plans"]
+    assert report["plans"][-1][2] == 0, report["plans"]  # continues no plan
+    assert re.search(r"driver_status ignored: driver_status is published by /test_operator "
+                     r"besides the trusted /driver", planner.stderr()), planner.describe()
 
 
 def test_pause_holds_the_depth_and_resume_goes_on(processes, ros_env, tmp_path):

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from needle_driver.bus import TappedBus
 from needle_driver.codes import CommandMode
 from needle_driver.config import DriverConfig
-from needle_driver.driver import Driver, plan_source_problem
+from needle_driver.driver import Driver
 from needle_driver.loop import Inbox
 from needle_driver.protocol import AliveCounter, Protocol
 from needle_driver.simulator import SendFaults
@@ -694,19 +694,6 @@ def test_a_send_refused_past_its_retries_is_a_fault(rig):
     assert f"send failed {CONFIG.send_retries + 1} times" in r.driver.status.fault
     r.tick()  # the bus takes frames again: the safe stop goes out
     assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
-
-
-@pytest.mark.parametrize("publishers, trusted, problem", [
-    (["/planner"], "/planner", None),
-    (["/planner", "/planner"], "/planner", None),
-    (["/planner", "/needle_replay"], "/planner", "/needle_replay besides trusted_planner"),
-    ([], "/planner", "no publisher of plans is known"),
-    (["/_NODE_NAME_UNKNOWN_"], "/planner", "_NODE_NAME_UNKNOWN_ besides"),
-    (["/anyone"], "", None),
-])
-def test_plans_are_taken_only_from_the_trusted_planner(publishers, trusted, problem):
-    found = plan_source_problem(publishers, trusted)
-    assert (found is None) if problem is None else (problem in found)
 
 
 def test_the_inbox_hands_over_the_newest_and_says_which_it_dropped():

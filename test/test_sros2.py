@@ -1,5 +1,6 @@
 """The SROS2 policy: config/sros2/policy.xml grants each node exactly what the topic table says
-it uses, and each node creates exactly that (in-process, in a ROS domain of its own)."""
+it uses, and each node creates exactly that (in-process, in a ROS domain of its own); and,
+without SROS2, whose messages a node takes."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from conftest import REPO_ROOT
 
 from needle_planner.ros import sros2
-from needle_planner.ros.topics import NODES, RECORDED, TOPICS, message_class
+from needle_planner.ros.topics import NODES, PLAN, RECORDED, TOPICS, message_class, source_problem
 
 POLICY = REPO_ROOT / "config" / "sros2" / "policy.xml"
 # setup.py's entry points by the node each starts; needle-plan and needle-calibrate start none.
@@ -103,3 +104,19 @@ def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch
         assert _used(operator.node, "demo_operator") == expected["demo_operator"]
     finally:
         operator.close()
+
+
+@pytest.mark.parametrize("publishers, trusted, problem", [
+    (["/planner"], "/planner", None),
+    (["/planner", "/planner"], "/planner", None),
+    (["/planner", "/needle_replay"], "/planner",
+     "plan is published by /needle_replay besides the trusted /planner"),
+    ([], "/planner", "no publisher of plan is known"),
+    (["/_NODE_NAME_UNKNOWN_"], "/planner", "_NODE_NAME_UNKNOWN_ besides"),
+    (["/anyone"], "", None),
+])
+def test_a_message_is_attributed_only_while_the_trusted_node_is_the_one_publisher(
+        publishers, trusted, problem):
+    """The nodes' check of whose plans (driver) or driver_status (planner) they take."""
+    found = source_problem(PLAN, publishers, trusted)
+    assert (found is None) if problem is None else (problem in found)

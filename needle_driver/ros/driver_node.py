@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 from needle_driver.bus import BusError, TappedBus, open_bus, open_can_log
 from needle_driver.codes import Fault
 from needle_driver.config import DriverConfig, DriverSetup
-from needle_driver.driver import UNKNOWN_NODE, Driver, plan_source_problem
+from needle_driver.driver import Driver
 from needle_driver.loop import CommandLoop, Inbox
 from needle_driver.protocol import Protocol, ProtocolError
 from needle_driver.simulator import ActuatorSimulator
@@ -41,7 +41,10 @@ from needle_planner.ros.topics import (
     DRIVER_STATUS,
     PLAN,
     TENDON_COMMAND,
+    UNKNOWN_NODE,
     profile,
+    publishers_of,
+    source_problem,
 )
 
 GRAPH_GRACE = 1.0  # s a plan waits for the graph to name a publisher it does not know yet
@@ -147,15 +150,12 @@ class DriverNode(Node):
             self.get_logger().warn(message)
 
     def _plan_source_problem(self) -> str | None:
-        """plan_source_problem for the plan topic's publishers now; a publisher whose node the
-        graph does not name yet (just discovered) is waited for, GRAPH_GRACE at most."""
+        """topics.source_problem for the plan topic now; a publisher whose node the graph does
+        not name yet (just discovered) is waited for, GRAPH_GRACE at most."""
         deadline = time.monotonic() + GRAPH_GRACE
         while True:
-            publishers = [
-                f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-                for info in self.get_publishers_info_by_topic(PLAN.name)
-            ]
-            problem = plan_source_problem(publishers, self.driver_setup.trusted_planner)
+            publishers = publishers_of(self, PLAN)
+            problem = source_problem(PLAN, publishers, self.driver_setup.trusted_planner)
             settled = publishers and not any(p.endswith(UNKNOWN_NODE) for p in publishers)
             if problem is None or settled or time.monotonic() > deadline:
                 return problem

@@ -32,8 +32,11 @@ from needle_planner.ros.topics import (
     PLAN,
     PLAN_MARKERS,
     PLAN_PATH,
+    UNKNOWN_NODE,
     WAYPOINTS,
     profile,
+    publishers_of,
+    source_problem,
 )
 from needle_planner.ros.views import markers_msg, path_msg
 
@@ -57,6 +60,8 @@ class PlannerNode(Node):
                 f"calibration {calibration} holds example values, not a device calibration"
             )
         self.session = ReplanningSession(model, error)
+        self.trusted_driver = self.get_parameter("trusted_driver").value
+        self.statuses_ignored, self.ignored_reason = 0, ""
         self.waypoints: WaypointList | None = None
         self.obstacles: ObstacleArray = ObstacleArray()
 
@@ -84,6 +89,20 @@ class PlannerNode(Node):
             self.replan()
 
     def on_driver_status(self, msg: DriverStatus) -> None:
+        """The driver's state, where replanning starts from; ignored (and said so, once per
+        cause) unless the trusted driver is driver_status' one publisher."""
+        publishers = publishers_of(self, DRIVER_STATUS)
+        problem = source_problem(DRIVER_STATUS, publishers, self.trusted_driver)
+        if problem:
+            self.statuses_ignored += 1
+            # A publisher just discovered has no node name yet: not worth an ERROR.
+            news = problem != self.ignored_reason and not any(
+                p.endswith(UNKNOWN_NODE) for p in publishers)
+            if news:
+                self.get_logger().error(f"driver_status ignored: {problem}")
+            self.ignored_reason = problem
+            return
+        self.ignored_reason = ""
         self.session.driver_status(msg.state, msg.plan_id, msg.commanded_depth, self.seconds())
 
     def seconds(self) -> float:
@@ -140,6 +159,7 @@ class PlannerNode(Node):
                 KeyValue(key="planning_time_s", value=f"{plan.metrics.planning_time_s:.6f}"),
                 KeyValue(key="continues_plan_id", value=str(continues)),
                 KeyValue(key="splice_depth_m", value=f"{plan.splice_depth:.6f}"),
+                KeyValue(key="driver_statuses_ignored", value=str(self.statuses_ignored)),
             ],
         )
         array = DiagnosticArray(status=[status])

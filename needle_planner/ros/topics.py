@@ -112,3 +112,31 @@ def message_class(type_name: str):
         return getattr(module, name)
     except (ImportError, AttributeError):
         raise ValueError(f"message type {type_name} is not installed") from None
+
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not known yet
+
+
+def publishers_of(node, topic: Topic) -> list[str]:
+    """The full names (namespace/name) of the nodes publishing `topic`, from the graph."""
+    return [f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            for info in node.get_publishers_info_by_topic(topic.name)]
+
+
+def source_problem(topic: Topic, publishers: list[str], trusted: str) -> str | None:
+    """Why a message on `topic`, whose publishers (full node names) are these, cannot be
+    attributed to the `trusted` node (None when it can: that node is the one publisher; or
+    `trusted` is empty, no check). An rclpy message carries no publisher identity, so any other
+    publisher makes every message on the topic unattributable. Node names are not
+    authenticated without SROS2: this guards against mistakes (a replay, a second node), not
+    attackers."""
+    if not trusted:
+        return None
+    if not publishers:
+        return f"no publisher of {topic.name} is known yet (trusted: {trusted})"
+    others = sorted({p for p in publishers if p != trusted})
+    if others:
+        return (f"{topic.name} is published by {', '.join(others)} besides the trusted "
+                f"{trusted}; no message on it can be attributed")
+    return None
+
