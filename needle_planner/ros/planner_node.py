@@ -24,7 +24,7 @@ from needle_planner.model.settings import SettingError
 from needle_planner.replanning import PlannerSettings, Published, ReplanningSession
 from needle_planner.ros import parameters
 from needle_planner.ros.convert import obstacle_vertices, plan_msg, request_from_msg
-from needle_planner.ros.spin import spin_until_stopped
+from needle_planner.ros.spin import Stopping, interruptible, spin_until_stopped
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_STATUS,
@@ -121,7 +121,12 @@ class PlannerNode(Node):
                 request = request_from_msg(msg, obstacles)
             except InputError as error:
                 request = error
-            published = self.session.plan(request, self.seconds(), settings, limits)
+            try:
+                with interruptible():  # a SIGINT or SIGTERM stops a long search at once
+                    published = self.session.plan(request, self.seconds(), settings, limits)
+            except Stopping:
+                self.get_logger().info("shutting down: the plan in hand is abandoned")
+                return
         if published.defect:
             self.get_logger().error("planning failed:\n" + published.defect)
         detour = self.get_parameter("detour_warning_ratio").value

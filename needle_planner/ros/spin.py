@@ -3,22 +3,50 @@
 rclpy's own SIGINT handler raises KeyboardInterrupt wherever the main thread is. Inside one of
 rclpy's C++ calls (taking a message off a busy topic) that surfaces as a RuntimeError, and the
 process dies with a traceback instead of shutting down. These handlers only take note, and the
-spin loop stops between callbacks.
+spin loop stops between callbacks; inside `interruptible()` work (planning: pure Python, up to
+the planning time limit) they stop it at once, raising Stopping there.
 """
 
 from __future__ import annotations
 
+import contextlib
 import signal
 
 import rclpy
+
+
+class Stopping(BaseException):
+    """SIGINT or SIGTERM arrived during interruptible work: the process is shutting down.
+    A BaseException, so no `except Exception` on the way swallows it."""
+
+
+_interruptible = [False]
+
+
+@contextlib.contextmanager
+def interruptible():
+    """Work that a SIGINT or SIGTERM (with the handlers of stop_on_signals) stops at once by
+    raising Stopping inside it, rather than after it: call it from the main thread only."""
+    _interruptible[0] = True
+    try:
+        yield
+    finally:
+        _interruptible[0] = False
 
 
 def stop_on_signals() -> list[int]:
     """Install SIGINT and SIGTERM handlers (after rclpy.init) that append the signal to the
     list returned: it is non-empty once the process was asked to stop."""
     stopping: list[int] = []
+
+    def note(signum, frame) -> None:
+        stopping.append(signum)
+        if _interruptible[0]:
+            _interruptible[0] = False  # once: the clean-up after it is not interrupted
+            raise Stopping
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stopping.append(signum))
+        signal.signal(sig, note)
     return stopping
 
 
