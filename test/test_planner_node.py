@@ -122,6 +122,8 @@ def test_bad_input_is_answered_and_the_planner_keeps_running(processes, ros_env,
         assert plan["status"] == "invalid_input", f"{what}: {plan}"
         assert field in plan["reason"], f"{what}: reason {plan['reason']!r} does not name {field}"
         assert plan["segments"] == [], what
+    # The request over the limits is echoed without its 10,000 waypoints; the others in full.
+    assert [p["echoed_waypoints"] for p in plans[-3:-1]] == [2, 0]
     good = plans[-1]
     assert good["status"] == "ok", good["reason"]
     assert good["segments"]

@@ -130,17 +130,20 @@ class PlannerNode(Node):
         if published.defect:
             self.get_logger().error("planning failed:\n" + published.defect)
         detour = self.get_parameter("detour_warning_ratio").value
-        self.plan_pub.publish(plan_msg(published.plan, published.plan_id, msg, obstacles,
+        # A request over the limits is echoed and drawn without its waypoints and obstacles:
+        # its refusal says what was wrong, and a huge echo would be refused unread downstream.
+        within = (len(msg.points) <= limits.max_waypoints
+                  and len(obstacles) <= limits.max_obstacles
+                  and all(len(o.vertices) <= limits.max_obstacle_vertices for o in obstacles))
+        points, obstacles = (msg.points, obstacles) if within else ([], [])
+        echo = msg if within else WaypointList(header=msg.header, entry=msg.entry,
+                                               min_radius=msg.min_radius, margin=msg.margin)
+        self.plan_pub.publish(plan_msg(published.plan, published.plan_id, echo, obstacles,
                                        published.continues))
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())
         step = self.get_parameter("path_step").value
         self.path_pub.publish(path_msg(published.plan, header, step))
-        # A request over the limits is drawn without its waypoints and obstacles.
-        within = (len(msg.points) <= limits.max_waypoints
-                  and len(obstacles) <= limits.max_obstacles
-                  and all(len(o.vertices) <= limits.max_obstacle_vertices for o in obstacles))
-        self.marker_pub.publish(markers_msg(published.plan, header, msg.points if within else [],
-                                            obstacles if within else [], step))
+        self.marker_pub.publish(markers_msg(published.plan, header, points, obstacles, step))
         self.publish_diagnostics(published, detour)
 
     def publish_diagnostics(self, published: Published, detour_ratio: float) -> None:
