@@ -146,7 +146,7 @@ def fifo(tmp_path):
 
 
 @pytest.mark.parametrize("calibration, named", [
-    (lambda tmp_path: "/dev/zero", "/dev/zero: cannot read the calibration: a device"),
+    (lambda tmp_path: "/dev/zero", "/dev/zero: cannot read the calibration: a character device"),
     (fifo, "cannot read the calibration: a FIFO, not a regular file"),
     (lambda tmp_path: tmp_path, "cannot read the calibration: a directory"),
     (lambda tmp_path: write(tmp_path / "tiny_b.yaml", CALIBRATION.format(b="1e-30")),

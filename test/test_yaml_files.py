@@ -153,6 +153,6 @@ def test_what_is_not_a_regular_file_is_refused_without_blocking(tmp_path, kind, 
 
 
 def test_a_device_is_refused_without_being_read():
-    with pytest.raises(InputError, match="/dev/zero: cannot read the scenario: a device"):
+    with pytest.raises(InputError, match="/dev/zero: cannot read the scenario: a character device"):
         load("/dev/zero")
 

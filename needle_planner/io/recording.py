@@ -20,7 +20,6 @@ import functools
 import io
 import os
 import re
-import stat
 import struct
 import tempfile
 import time
@@ -53,6 +52,8 @@ from mcap.records import (
     SummaryOffset,
 )
 from mcap.writer import CompressionType, Writer
+
+from needle_planner.model.files import FileTooLarge, NotARegularFile, read_regular_file
 
 PRIMITIVES = {
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
@@ -363,34 +364,18 @@ class _CutShort(Exception):
         self.offset = offset
 
 
-def _kind_of(mode: int) -> str:
-    kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
-             (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-             (stat.S_ISSOCK, "a socket"))
-    return next((name for test, name in kinds if test(mode)), "not a plain file")
-
-
 def _read_regular_file(path: Path) -> bytes:
-    """The bytes of a regular file; RecordingError naming it for anything else. Opened without
-    blocking, so a FIFO is refused rather than waited on, and inspected before it is read."""
+    """The bytes of a regular file of at most READ_LIMIT; RecordingError naming it otherwise
+    (model.files: a FIFO is refused, not waited on)."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        return read_regular_file(path, READ_LIMIT)
+    except NotARegularFile as error:
+        raise RecordingError(f"{path}: not a regular file ({error.kind})") from None
+    except FileTooLarge:
+        raise RecordingError(f"{path}: larger than the {READ_LIMIT >> 20} MiB a recording may "
+                             "be to be read here") from None
     except OSError as error:
-        raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
-    try:
-        mode = os.fstat(fd).st_mode
-        if not stat.S_ISREG(mode):
-            raise RecordingError(f"{path}: not a regular file ({_kind_of(mode)})")
-        if os.fstat(fd).st_size > READ_LIMIT:
-            raise RecordingError(f"{path}: larger than the {READ_LIMIT >> 20} MiB a recording "
-                                 "may be to be read here")
-        os.set_blocking(fd, True)
-        with os.fdopen(fd, "rb", closefd=False) as stream:
-            return stream.read()  # a recording still being written: what is there now
-    except OSError as error:
-        raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
-    finally:
-        os.close(fd)
+        raise RecordingError(f"{path}: cannot read: {error.strerror or error}") from None
 
 
 def _records(data: memoryview, start: int) -> Iterator[tuple[int, int, memoryview]]:

@@ -18,10 +18,8 @@ anchors.
 from __future__ import annotations
 
 import math
-import os
 import re
 import reprlib
-import stat
 from pathlib import Path
 
 import yaml
@@ -33,6 +31,8 @@ from yaml.parser import Parser
 from yaml.reader import Reader
 from yaml.resolver import Resolver
 from yaml.scanner import Scanner
+
+from needle_planner.model.files import read_regular_file
 
 # Largest file read (bytes): a scenario at every request limit's maximum is well below it.
 MAX_FILE_BYTES = 1 << 20
@@ -182,37 +182,12 @@ def load_yaml(text: str, loader=LOADERS[0]):
     return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeConstructor subclass
 
 
-def read_file_bytes(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
-    """The bytes of a regular file of at most `limit` bytes; OSError otherwise, without waiting
-    on a FIFO or reading a device."""
-    descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    try:
-        mode = os.fstat(descriptor).st_mode
-        if not stat.S_ISREG(mode):
-            kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
-                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
-                    else "a socket" if stat.S_ISSOCK(mode) else "not a file")
-            raise OSError(f"{kind}, not a regular file")
-        chunks, size = [], 0
-        while size <= limit:
-            chunk = os.read(descriptor, limit + 1 - size)
-            if not chunk:
-                break
-            chunks.append(chunk)
-            size += len(chunk)
-        if size > limit:
-            raise OSError(f"larger than the limit of {limit} bytes")
-        return b"".join(chunks)
-    finally:
-        os.close(descriptor)
-
-
 def load_yaml_file(path: Path, error: type[ValueError], what: str = "it"):
     """Parse a YAML file; `error` (naming the file, and the line and column or the byte offset
     of what is wrong) when it cannot be read, is not UTF-8 or not accepted YAML. `what` the file
     is, for the message ("cannot read a calibration: ...")."""
     try:
-        data = read_file_bytes(path)
+        data = read_regular_file(path, MAX_FILE_BYTES)
     except OSError as failure:
         raise error(f"{path}: cannot read {what}: {failure.strerror or failure}") from None
     try:
