@@ -40,6 +40,17 @@ INSTALL_PREFIX = REPO_ROOT / "install"
 BIN_DIR = INSTALL_PREFIX / "needle_planner" / "lib" / "needle_planner"
 VENV = Path(sys.prefix)
 LOOPBACK_PROFILE = REPO_ROOT / "config" / "fastdds_loopback.xml"
+# A small valid 2D scenario file, for tests that change one thing in it.
+GOOD_SCENARIO = """\
+needle:
+  min_radius: 0.03
+entry:
+  position: [0.0, 0.0]
+  direction: [1.0, 0.0]
+waypoints:
+  - [0.02, 0.003]
+  - [0.04, 0.006]
+"""
 assert LOOPBACK_PROFILE.is_file(), f"missing Fast DDS loopback profile {LOOPBACK_PROFILE}"
 
 # Everything from the XML profile: SYSTEM_DEFAULT keeps rmw_fastrtps from adding transports of

@@ -9,7 +9,14 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from conftest import BIN_DIR, REPO_ROOT, SESSION_DOMAIN_ID, overlay_env, run_tool
+from conftest import (
+    BIN_DIR,
+    GOOD_SCENARIO,
+    REPO_ROOT,
+    SESSION_DOMAIN_ID,
+    overlay_env,
+    run_tool,
+)
 
 from needle_planner.tools.plan import main
 
@@ -23,16 +30,6 @@ METRIC_KEYS = {
 }
 STATUSES = {"ok", "invalid_input", "infeasible"}
 
-GOOD_SCENARIO = """\
-needle:
-  min_radius: 0.03
-entry:
-  position: [0.0, 0.0]
-  direction: [1.0, 0.0]
-waypoints:
-  - [0.02, 0.003]
-  - [0.04, 0.006]
-"""
 
 # Arcs need |k| >= 40 1/m (c = 40 at F = 0) but the needle allows at most 1/0.03 = 33.3 1/m.
 HIGH_CALIBRATION = """\

@@ -12,6 +12,7 @@ import os
 from dataclasses import replace
 
 import pytest
+from conftest import GOOD_SCENARIO as GOOD
 from conftest import REPO_ROOT, run_tool
 
 from needle_planner.geometry.frames import yaw_quaternion
@@ -34,16 +35,6 @@ from needle_planner.verify import verify_plan
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIOS = REPO_ROOT / "config" / "scenarios"
-GOOD = """\
-needle:
-  min_radius: 0.03
-entry:
-  position: [0.0, 0.0]
-  direction: [1.0, 0.0]
-waypoints:
-  - [0.02, 0.003]
-  - [0.04, 0.006]
-"""
 CALIBRATION = """\
 source: test
 a: 0.0
