@@ -1,5 +1,11 @@
 # The planner's answer to one WaypointList. A plan whose status is not STATUS_OK has no segments
 # and a reason naming the offending waypoint, key or leg.
+#
+# Limits of the driver (its parameters, defaults in brackets): it arms a plan only while its
+# trusted_planner [/planner] is this topic's one publisher; a plan of more than
+# max_plan_segments [1000] segments, or whose serialized message exceeds 4 MiB, is refused (a
+# FAULT) before it is read; one longer than max_plan_length [0.2 m] or the DBC's insertion
+# range after its checks.
 
 uint8 STATUS_OK = 0
 uint8 STATUS_INVALID_INPUT = 1
