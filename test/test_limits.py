@@ -213,11 +213,11 @@ def long_plan(length: float, pieces: int = 1) -> Plan:
 @pytest.mark.parametrize("length, pieces", [(1000.0, 1), (1809.0, 300), (1e-3, 2)])
 def test_a_plans_samples_are_bounded_whatever_its_length(length, pieces):
     samples = sample_plan(long_plan(length, pieces).segments, 0.0005, 4000)
-    count = sum(len(s) for s in samples)
+    count = sum(len(positions) for positions, _ in samples)
     assert count <= 4000 + 2 * pieces
     if length < 1.0:  # short plans keep the step
         assert count == sum(math.ceil(length / pieces / 0.0005) + 1 for _ in range(pieces))
-    ends = [s[-1][0][0] for s in samples]
+    ends = [positions[-1][0] for positions, _ in samples]
     assert ends[-1] == pytest.approx(length)
 
 

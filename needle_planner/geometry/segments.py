@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from needle_planner.geometry.frames import (
     Matrix,
     matmul,
@@ -50,11 +52,37 @@ def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float
     return samples
 
 
-def sample_plan(segments, step: float, most: int) -> list[list[tuple[tuple[float, float, float],
-                                                                 tuple]]]:
-    """Each segment's samples (sample_segment) at most `step` (m) apart, or, where the plan is
-    too long for `most` samples that way, evenly spread along it so that it has at most `most`
-    and each segment's ends: whatever a plan's length, what is drawn of it stays bounded."""
-    total = sum(segment.length for segment in segments)
+def sample_plan(segments, step: float, most: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each segment's samples as sample_segment spaces them, at most `step` (m) apart, or, where
+    the plan is too long for `most` samples that way, evenly spread along it so that it has at
+    most `most` and each segment's ends: whatever a plan's length, what is drawn of it stays
+    bounded. Per segment (positions (n, 3) m, orientations (n, 4) quaternions x, y, z, w),
+    computed for all samples at once with numpy, from the same segment formula."""
+    if not segments:
+        return []
+    lengths = np.array([seg.length for seg in segments], dtype=float)
+    total = float(lengths.sum())
     spacing = max(step, total / most) if math.isfinite(total) else math.inf
-    return [sample_segment(segment, spacing) for segment in segments]
+    counts = np.maximum(1, np.ceil(lengths / spacing)).astype(int) if math.isfinite(spacing) \
+        else np.ones(len(segments), dtype=int)
+    each = counts + 1  # samples of each segment, both ends
+    owner = np.repeat(np.arange(len(segments)), each)
+    within = np.arange(int(each.sum())) - np.repeat(np.cumsum(each) - each, each)
+    arc = lengths[owner] * within / counts[owner]
+    k = np.array([seg.curvature for seg in segments], dtype=float)[owner]
+    turn = k * arc
+    straight = k == 0.0
+    safe = np.where(straight, 1.0, k)
+    local = np.stack([np.where(straight, arc, np.sin(turn) / safe),
+                      np.where(straight, 0.0, (1.0 - np.cos(turn)) / safe),
+                      np.zeros_like(arc)], axis=1)
+    q = np.array([seg.orientation for seg in segments], dtype=float)
+    rotations = np.array([quaternion_to_matrix(tuple(row)) for row in q])
+    positions = np.array([seg.position for seg in segments], dtype=float)[owner] + \
+        np.einsum("nij,nj->ni", rotations[owner], local)
+    ax, ay, az, aw = q[owner].T  # q * yaw(turn): the orientation turned about its z
+    bz, bw = np.sin(turn / 2.0), np.cos(turn / 2.0)
+    orientations = np.stack([ax * bw + ay * bz, -ax * bz + ay * bw, aw * bz + az * bw,
+                             aw * bw - az * bz], axis=1)
+    bounds = np.cumsum(each)[:-1]
+    return list(zip(np.split(positions, bounds), np.split(orientations, bounds), strict=True))

@@ -38,7 +38,9 @@ from needle_planner.ros.topics import (
     publishers_of,
     source_problem,
 )
-from needle_planner.ros.views import markers_msg, path_msg
+from needle_planner.ros.views import markers_msg, path_cdr
+
+MARKER_PERIOD = 0.05  # s: plan_markers at most this often, for the latest plan
 
 
 class PlannerNode(Node):
@@ -69,6 +71,8 @@ class PlannerNode(Node):
         self.path_pub = self.create_publisher(Path, PLAN_PATH.name, profile(PLAN_PATH.qos))
         self.marker_pub = self.create_publisher(MarkerArray, PLAN_MARKERS.name,
                                                 profile(PLAN_MARKERS.qos))
+        self.pending_markers = None
+        self.create_timer(MARKER_PERIOD, self.publish_markers)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
                                                      profile(DIAGNOSTICS.qos))
         self.create_subscription(WaypointList, WAYPOINTS.name, self.on_waypoints,
@@ -142,9 +146,17 @@ class PlannerNode(Node):
                                        published.continues))
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())
         step = self.get_parameter("path_step").value
-        self.path_pub.publish(path_msg(published.plan, header, step))
-        self.marker_pub.publish(markers_msg(published.plan, header, points, obstacles, step))
+        self.path_pub.publish(path_cdr(published.plan, header, step))
+        # Markers are the slow view (a Marker per segment, a Point per sample): built from a
+        # timer, for the latest plan only, so a request arriving now is not queued behind them.
+        self.pending_markers = (published.plan, header, points, obstacles, step)
         self.publish_diagnostics(published, detour)
+
+    def publish_markers(self) -> None:
+        """The latest plan's markers, if they are not out yet (plans in between are skipped)."""
+        if self.pending_markers is not None:
+            pending, self.pending_markers = self.pending_markers, None
+            self.marker_pub.publish(markers_msg(*pending))
 
     def publish_diagnostics(self, published: Published, detour_ratio: float) -> None:
         plan, continues = published.plan, published.continues

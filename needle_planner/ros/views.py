@@ -10,9 +10,10 @@ sampled the same way.
 from __future__ import annotations
 
 import math
+import struct
 
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path
+import numpy as np
+from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -20,7 +21,9 @@ from needle_planner.collision.polygon import Polygon
 from needle_planner.collision.polyhedron import polyhedron_hull
 from needle_planner.geometry.segments import sample_plan
 from needle_planner.model.plan import Plan
-from needle_planner.ros.convert import point_msg, pose_msg
+from needle_planner.ros.convert import point_msg
+
+CDR_LE = b"\x00\x01\x00\x00"  # the encapsulation header of little-endian CDR
 
 
 def curvature_colour(curvature: float, limit: float) -> ColorRGBA:
@@ -35,14 +38,36 @@ def curvature_colour(curvature: float, limit: float) -> ColorRGBA:
 MOST_POSES = 4000
 
 
-def path_msg(plan: Plan, header: Header, step: float) -> Path:
-    """The plan's poses at most `step` (m) apart, at most MOST_POSES of them (the module
-    docstring)."""
-    path = Path(header=header)
-    for samples in sample_plan(plan.segments, step, MOST_POSES):
-        for position, orientation in samples:
-            path.poses.append(PoseStamped(header=header, pose=pose_msg(position, orientation)))
-    return path
+def path_cdr(plan: Plan, header: Header, step: float) -> bytes:
+    """The plan's nav_msgs/Path, serialized (CDR, little endian, as rclpy publishes raw): its
+    poses at most `step` (m) apart, at most MOST_POSES of them (the module docstring), each
+    stamped with `header`. Built in bulk from sample_plan's arrays: a few ms for MOST_POSES
+    poses, where building PoseStamped messages one by one took 40 us each."""
+    if plan.segments:
+        samples = sample_plan(plan.segments, step, MOST_POSES)
+        poses = np.concatenate([np.hstack([p, q]) for p, q in samples])
+    else:
+        poses = np.zeros((0, 7))
+    frame = header.frame_id.encode("utf-8") + b"\0"
+    stamp = struct.pack("<iI", header.stamp.sec, header.stamp.nanosec)
+    stamped = stamp + struct.pack("<I", len(frame)) + frame  # every pose's own header
+    body = bytearray(stamped)
+    body += bytes(-len(body) % 4) + struct.pack("<I", len(poses))
+
+    def pose_offset(start: int) -> int:  # where a PoseStamped's 7 doubles begin after `start`
+        return start + len(stamped) + (-(start + len(stamped)) % 8)
+
+    for row in poses[:1]:  # the first pose: the sequence may leave it 4 bytes off 8
+        start = len(body)
+        body += stamped + bytes(pose_offset(start) - start - len(stamped))
+        body += row.astype("<f8").tobytes()
+    if len(poses) > 1:  # the others all start 8-aligned (a pose ends so): one layout for all
+        doubles = pose_offset(0)
+        block = np.zeros((len(poses) - 1, doubles + 56), dtype=np.uint8)
+        block[:, :len(stamped)] = np.frombuffer(stamped, dtype=np.uint8)
+        block[:, doubles:] = np.ascontiguousarray(poses[1:], dtype="<f8").view(np.uint8)
+        body += block.tobytes()
+    return CDR_LE + bytes(body)
 
 
 def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> MarkerArray:
@@ -61,12 +86,12 @@ def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> M
         markers.markers.append(obstacle_marker(header, j, obstacle))
     limit = plan.metrics.max_curvature
     samples = sample_plan(plan.segments, step, MOST_POSES)
-    for i, (segment, points) in enumerate(zip(plan.segments, samples, strict=True)):
+    for i, (segment, (positions, _)) in enumerate(zip(plan.segments, samples, strict=True)):
         line = Marker(header=header, ns="segments", id=i, type=Marker.LINE_STRIP)
         line.scale.x = 0.0005
         line.pose.orientation.w = 1.0
         line.color = curvature_colour(segment.curvature, limit)
-        line.points = [point_msg(p) for p, _ in points]
+        line.points = [Point(x=x, y=y, z=z) for x, y, z in positions.tolist()]
         markers.markers.append(line)
     return markers
 

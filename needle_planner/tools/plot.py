@@ -140,8 +140,8 @@ def _curvature_lines(plan, dimensions: int):
     coloured by curvature."""
     lines, colours = [], []
     samples = sample_plan(plan.segments, SAMPLE_STEP, MOST_POINTS)
-    for segment, sampled in zip(plan.segments, samples, strict=True):
-        points = [tuple(c * 1e3 for c in p[:dimensions]) for p, _ in sampled]
+    for segment, (positions, _) in zip(plan.segments, samples, strict=True):
+        points = [tuple(p) for p in (positions[:, :dimensions] * 1e3).tolist()]
         lines += list(zip(points, points[1:], strict=False))
         colours += [segment.curvature] * (len(points) - 1)
     return lines, colours
