@@ -102,6 +102,16 @@ def run_client(processes, env, tmp_path, steps, nodes) -> dict:
     return report
 
 
+def started_to(progress: float, timeout: float = 10.0) -> list:
+    """Client steps: the gentle scenario published, armed, started, inserted to `progress`."""
+    return [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_progress": progress, "timeout": timeout},
+    ]
+
+
 def mid_insertion_change(tmp_path, old: str, new: str, progress: float, *then) -> list:
     """Client steps: the gentle scenario started, then at `progress` republished with waypoint
     `old` (its YAML text) at `new`, then the steps `then`."""
@@ -110,10 +120,7 @@ def mid_insertion_change(tmp_path, old: str, new: str, progress: float, *then) -
     moved = tmp_path / "moved.yaml"
     moved.write_text(text.replace(old, new))
     return [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"call": "start"},
-        {"wait_progress": progress, "timeout": 15},
+        *started_to(progress, timeout=15),
         {"publish": str(moved)},
         *then,
     ]
@@ -264,10 +271,7 @@ def test_emergency_stop_during_execution(processes, ros_env, tmp_path):
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}",
                         "-p", f"can_log:={can_log}")
     report = run_client(processes, env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"call": "start"},
-        {"wait_progress": 0.2, "timeout": 10},
+        *started_to(0.2),
         {"mark": "estop"},
         {"call": "emergency_stop"},
         {"wait_state": "FAULT", "timeout": 5},
@@ -316,10 +320,7 @@ def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes,
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
     report = run_client(processes, env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"call": "start"},
-        {"wait_progress": 0.1, "timeout": 10},
+        *started_to(0.1),
         {"forge_plan": 999},
         {"spin": 1.5},
         {"mark": "after"},
@@ -383,10 +384,7 @@ def test_pause_holds_the_depth_and_resume_goes_on(processes, ros_env, tmp_path):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
     report = run_client(processes, env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"call": "start"},
-        {"wait_progress": 0.2, "timeout": 10},
+        *started_to(0.2),
         {"call": "pause"},
         {"wait_state": "PAUSED", "timeout": 5},
         {"spin": 0.3},
