@@ -2,12 +2,15 @@
 
 The look-ahead's own leg comes first. Where it breaks the margin, the alternatives, each checked
 exactly, are in order: the other legs over the whole cone of exit headings, cheapest window cost
-first; the same after a first tightest arc either way (an S-bend that steps sideways past an
-obstacle); legs through the roadmap's corner routes (search.roadmap), the corners used as
-virtual waypoints, at the margin and with more room. A candidate whose exit heading is within
-DISTINCT_EXIT of one already offered is not offered again: it would fail at the next waypoint
-as that one did. `plan_legs` takes each waypoint's first candidate and backtracks one waypoint
-when the next has none.
+first (where none is clear, the same after a first tightest arc either way: an S-bend that steps
+sideways past an obstacle); legs through the roadmap's corner routes (search.roadmap), the
+corners used as virtual waypoints, at the margin and with more room; then the S-bends, which
+reach exit headings the cone cannot (a waypoint dead ahead has one: straight on). Candidates
+that loop (turn by more than half a turn: at the widest calibrated arc, metres) come after all
+of those, unless the cone's best leg loops, when everything is ranked by cost. A candidate whose
+exit heading is within DISTINCT_EXIT of one already offered is not offered again: it would fail
+at the next waypoint as that one did. `plan_legs` takes each waypoint's first candidate and
+backtracks one waypoint when the next has none, or only one that loops.
 """
 
 from __future__ import annotations
@@ -41,14 +44,15 @@ BACKTRACK = 4
 DISTINCT_EXIT = math.radians(5.0)
 
 
-def plan_legs(count: int, options, out_of_time=lambda: False):
+def plan_legs(count: int, options, out_of_time=lambda: False, loops=lambda option: False):
     """The chosen option of each of `count` waypoints in order, or NoSolution naming the
     waypoint not reached (or the one it had got to when `out_of_time()` said to stop).
 
     `options(i, state, reasons)` yields the options (result, end state) of the leg to waypoint
     i from `state` (None: the entry), best first, and appends why to `reasons` when it has none.
-    Each leg takes its first option; when the next waypoint has none from its end, the leg's
-    next options are tried, up to BACKTRACK of them."""
+    Each leg takes its first option; when the next waypoint has none from its end, or only one
+    that `loops(option)` (a loop can be metres long), the leg's next options are tried, up to
+    BACKTRACK of them, and the first looping one is kept when no other does better."""
     chosen = []
     reasons: list[str] = []
     current = options(0, None, reasons)
@@ -56,22 +60,30 @@ def plan_legs(count: int, options, out_of_time=lambda: False):
     if option is None:
         return NoSolution(f"waypoints[0]: {reasons[-1]}")
     for i in range(count - 1):
-        for _ in range(BACKTRACK):
+        found, fallback = None, None
+        for tried in range(BACKTRACK):
             if out_of_time():
                 return NoSolution(f"waypoints[{i + 1}]: out of planning time before reaching it")
             next_reasons: list[str] = []
             upcoming = options(i + 1, option[1], next_reasons)
             following = next(upcoming, None)
-            if following is not None:
+            # An earlier exit that loops to spare the next leg a loop is no better.
+            if following is not None and not loops(following) and (
+                    tried == 0 or not loops(option)):
+                found = (option, upcoming, following)
                 break
+            if following is not None and fallback is None:
+                fallback = (option, upcoming, following)
             option = next(current, None)
             if option is None:
                 break
-        if following is None:
+        found = found or fallback
+        if found is None:
             return NoSolution(
                 f"waypoints[{i + 1}]: {next_reasons[-1]}, from every exit tried at "
                 f"waypoints[{i}]"
             )
+        option, upcoming, following = found
         chosen.append(option[0])
         current, option = upcoming, following
     chosen.append(option[0])
@@ -121,9 +133,11 @@ class _CornerRoutes:
 
 
 def leg_candidates(context: PlanningContext, pose: Pose2D, goal, following, previous,
-                   reasons: list[str]) -> Iterator[list[Leg]]:
-    """Collision-free legs to `goal` (each a list of legs), best first (the module's order),
-    made as they are asked for; appends the reason to `reasons` when none is left."""
+                   reasons: list[str], loops_last: bool = False) -> Iterator[list[Leg]]:
+    """Collision-free legs to `goal` (each a list of legs), best first (the module's order;
+    with `loops_last`, the S-bends after the corner routes and the candidates that loop after
+    everything else), made as they are asked for; appends the reason to `reasons` when none
+    is left."""
     direct = _choose(context, pose, goal, following, previous)
     if isinstance(direct, NoSolution):
         reasons.append(direct.reason)
@@ -134,9 +148,14 @@ def leg_candidates(context: PlanningContext, pose: Pose2D, goal, following, prev
     offered = _DistinctExits()
     if _clear(context, direct) and offered.admit([direct]):
         yield [direct]
-    scanned = _clear_cone_legs(context, pose, goal, following, previous)
+    scanned = _clear_cone_legs(context, pose, goal, following, previous, bends=False)
+    bent = not scanned  # the S-bends stand in for the cone's legs
+    if bent:
+        scanned = _s_bend_legs(context, pose, goal, following, previous)
     routes = _CornerRoutes(context, pose, goal, following, previous)
-    if scanned and _loops(scanned[0]):
+    by_cost = bool(scanned) and loops(scanned[0])
+    loops_last = loops_last and not by_cost
+    if by_cost:
         # The cone's best leg loops: corner routes may get there without, so all are ranked.
         def cost(legs) -> float:
             pieces = tuple(piece for leg in legs for piece in leg.pieces)
@@ -144,8 +163,19 @@ def leg_candidates(context: PlanningContext, pose: Pose2D, goal, following, prev
 
         ranked = iter(sorted([[leg] for leg in scanned] + list(routes), key=cost))
     else:
-        ranked = chain(([leg] for leg in scanned), routes)
+        # Then the S-bends, which reach exit headings the cone's legs cannot; and legs that
+        # loop only after all of these (a loop may be metres long, at the widest calibrated
+        # arc).
+        bends = () if bent or not loops_last else (
+            [leg] for leg in _lazy(_s_bend_legs, context, pose, goal, following, previous))
+        ranked = chain(([leg] for leg in scanned), routes, bends)
+    looping = []
     for legs in ranked:
+        if loops_last and any(loops(leg) for leg in legs):
+            looping.append(legs)
+        elif offered.admit(legs):
+            yield legs
+    for legs in looping:
         if offered.admit(legs):
             yield legs
     reasons.append(
@@ -154,7 +184,12 @@ def leg_candidates(context: PlanningContext, pose: Pose2D, goal, following, prev
     )
 
 
-def _loops(leg) -> bool:
+def _lazy(make, *args):
+    """The items of make(*args), made when the first is asked for."""
+    yield from make(*args)
+
+
+def loops(leg) -> bool:
     """The leg turns by more than half a turn in all."""
     return sum(abs(k) * length for k, length in leg.pieces) > math.pi
 
@@ -166,13 +201,23 @@ def _choose(context: PlanningContext, pose, point, after, previous):
     return choice if isinstance(choice, NoSolution) else choice.leg
 
 
-def _clear_cone_legs(context: PlanningContext, pose, point, after, previous):
+def _clear_cone_legs(context: PlanningContext, pose, point, after, previous, bends=True):
     """The cone's legs to `point` that keep the margin, cheapest window cost first. When none
-    does, the same after a first tightest arc turning either way by each of PRE_TURNS: an
-    S-bend that steps sideways past an obstacle the single-turn legs cannot clear."""
-    bounds = context.bounds
-    legs = [leg for leg in cone_legs(pose, point, bounds, SCAN_SAMPLES) if _clear(context, leg)]
-    if not legs and bounds.arc_min <= bounds.arc_max:
+    does, the S-bends (`_s_bend_legs`), unless `bends` is False."""
+    legs = [leg for leg in cone_legs(pose, point, context.bounds, SCAN_SAMPLES)
+            if _clear(context, leg)]
+    if not legs:
+        return _s_bend_legs(context, pose, point, after, previous) if bends else []
+    return sorted(legs, key=lambda leg: window_cost(context, leg, after, previous))
+
+
+def _s_bend_legs(context: PlanningContext, pose, point, after, previous):
+    """The cone's legs to `point` after a first tightest arc turning either way by each of
+    PRE_TURNS, that keep the margin, cheapest window cost first: an S-bend that steps sideways
+    past an obstacle the single-turn legs cannot clear, or reaches an exit heading they cannot
+    (a waypoint dead ahead has one exit heading in the cone: straight on)."""
+    bounds, legs = context.bounds, []
+    if bounds.arc_min <= bounds.arc_max:
         k = bounds.arc_max
         for side in (1, -1):
             for turn in PRE_TURNS:
@@ -202,10 +247,10 @@ def _leg_through(context: PlanningContext, pose, route, following, previous):
         if isinstance(leg, NoSolution):
             return leg
         clear = _clear(context, leg)
-        if not clear or _loops(leg):
+        if not clear or loops(leg):
             # Rounding a corner with a loop defeats the route: a clear leg without one first.
             scanned = _clear_cone_legs(context, pose, point, after, previous)
-            plain = [other for other in scanned if not _loops(other)]
+            plain = [other for other in scanned if not loops(other)]
             if plain:
                 leg = plain[0]
             elif not clear:

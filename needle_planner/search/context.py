@@ -18,13 +18,15 @@ class PlanningContext:
     a SpatialChecker for a 3D request as a whole; how long an anytime search may improve on
     the look-ahead's plan once that is found (s; inf: to the end), and when the search must
     stop (time.perf_counter() seconds): the request's planning time limit, and once `improving`
-    starts the clock, the budget from then if that comes first."""
+    starts the clock, the budget from then if that comes first; the longest plan the request
+    allows from where the search starts (m)."""
 
     bounds: CurvatureBounds
     objective: Objective
     checker: PlanarChecker | SpatialChecker
     budget: float = math.inf
     deadline: float = math.inf
+    max_length: float = math.inf
 
     def improving(self) -> PlanningContext:
         """The context of the improvement that starts now: its deadline the budget from now, or

@@ -128,7 +128,8 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
     else:
         context = PlanningContext(bounds, objective,
                                   PlanarChecker.in_world(shapes, request.margin), allowed,
-                                  deadline)
+                                  deadline,
+                                  limits.max_plan_length - sum(s.length for s in prefix))
         segments = plan_2d(context, start, previous, waypoints, request.mode)
     if time.perf_counter() > deadline:
         return failed(STATUS_INFEASIBLE, f"planning_time_limit of {limits.planning_time_limit:g}"
