@@ -16,6 +16,7 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.objective import CostWeights, Objective
 from needle_planner.model.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, PlanRequest
+from needle_planner.search.candidates import plan_legs
 from needle_planner.search.planner import plan_request
 from needle_planner.search.roadmap import VisibilityGraph, _route_cost
 from needle_planner.verify import verify_plan
@@ -289,3 +290,33 @@ def test_without_obstacles_nothing_changes():
     plain = plan_request(BASE, MODEL)
     far = ((0.2, 0.2, 0.0), (0.21, 0.2, 0.0), (0.2, 0.21, 0.0))
     assert plan_request(replace(BASE, obstacles=(far,)), MODEL).segments == plain.segments
+
+
+def _options_of(table):
+    """plan_legs' options from {(waypoint, state): [(result, end state), ...]}."""
+    def options(i, state, reasons):
+        found = table.get((i, state), [])
+        if not found:
+            reasons.append(f"nothing from {state}")
+        yield from found
+    return options
+
+
+def _looping(option) -> bool:
+    return option[0] in ("loop", "b-loop")
+
+
+def test_backtracking_passes_an_exit_whose_next_leg_only_loops():
+    # From exit "a" waypoints[1] is reached only by a loop, from exit "b" without one.
+    table = {(0, None): [("a", "a"), ("b", "b")],
+             (1, "a"): [("loop", "end")], (1, "b"): [("plain", "end")]}
+    assert plan_legs(2, _options_of(table), loops=_looping) == ["b", "plain"]
+    assert plan_legs(2, _options_of(table)) == ["a", "loop"]  # without the predicate: as before
+
+
+def test_backtracking_keeps_the_loop_when_every_other_exit_is_no_better():
+    # Exit "b" loops itself to spare the next leg one: no better, so the first loop is kept;
+    # exit "c" has no way on at all.
+    table = {(0, None): [("a", "a"), ("b-loop", "b"), ("c", "c")],
+             (1, "a"): [("loop", "end")], (1, "b"): [("plain", "end")]}
+    assert plan_legs(2, _options_of(table), loops=_looping) == ["a", "loop"]
