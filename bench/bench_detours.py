@@ -72,6 +72,7 @@ FAMILIES = (
     Family("3D, 8 waypoints 8 mm apart near the limit", 3, 8, (0.008, 0.008), (0.7, 0.95), 0, 10),
     Family("3D, 6 waypoints, 10 polyhedra", 3, 6, (0.008, 0.020), (0.0, 0.8), 10, 15),
     Family("3D, 6 waypoints, 30 polyhedra", 3, 6, (0.008, 0.020), (0.0, 0.8), 30, 10),
+    Family("2D, 20 waypoints, 40 obstacles", 2, 20, (0.008, 0.020), (0.0, 0.8), 40, 10),
 )
 
 
