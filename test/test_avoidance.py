@@ -16,6 +16,7 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.objective import CostWeights, Objective
 from needle_planner.model.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, PlanRequest
+from needle_planner.search.candidates import plan_legs
 from needle_planner.search.planner import plan_request
 from needle_planner.search.roadmap import VisibilityGraph, _route_cost
 from needle_planner.verify import verify_plan
@@ -160,6 +161,89 @@ def test_every_planned_path_keeps_the_margin(steps, placements):
     assert sampled_clearance(plan, hulls) >= request.margin * (1 - 1e-9)
 
 
+# bench/bench_detours.py's generator, 2D, 8 waypoints among 40 obstacles (seed 7, scenario 29):
+# a known path of 100.0232 mm keeps 1.5 mm from every obstacle. The look-ahead's straight exit at
+# waypoints[1] left waypoints[2] reachable only by a 2.3 m loop, so the plan was refused as
+# over max_plan_length; an S-bend to waypoints[1] exits where the known path does.
+DENSE_WAYPOINTS_MM = (
+    (18.3186, -4.7197), (25.9857, -9.5628), (36.1051, -20.2843), (43.4926, -32.7596),
+    (47.9880, -40.3032), (53.0146, -52.3310), (56.6348, -62.4379), (59.7670, -71.7607),
+)
+DENSE_OBSTACLES_MM = (
+    ((60.2187, 0.4700), (61.3762, 1.7134), (59.1861, 2.3543),
+     (61.3834, 1.0220), (61.3930, 1.2758), (59.8810, 0.7117)),
+    ((-0.2624, -19.6970), (-1.1199, -20.7922), (-0.0746, -21.0965),
+     (-1.3135, -19.8209), (-3.5928, -20.8881), (-2.3580, -20.8057)),
+    ((32.6958, 10.0017), (29.9445, 10.4637), (32.1419, 8.1923),
+     (31.4543, 9.2900), (33.3386, 7.6998), (30.4880, 11.0532)),
+    ((12.7350, -38.6573), (13.1832, -36.6768), (12.5893, -38.5551), (12.9418, -38.7131)),
+    ((69.0448, -23.7307), (67.5937, -24.0788), (67.0188, -22.4119)),
+    ((15.0192, -67.7004), (12.6505, -66.0732), (14.0232, -68.9364)),
+    ((-0.0498, -56.6978), (0.0653, -58.2338), (0.0812, -55.8938),
+     (2.5976, -56.3096), (2.8328, -59.2943)),
+    ((-8.2714, -3.2918), (-7.9890, -3.6025), (-9.8008, -7.0667), (-8.1585, -3.4033)),
+    ((19.4926, -64.7672), (18.0881, -65.4389), (18.5690, -65.5857),
+     (17.9056, -66.5317), (17.9918, -65.8378), (19.5185, -65.3647)),
+    ((26.9266, -59.3362), (26.0725, -61.2038), (27.3466, -62.2433),
+     (28.4720, -60.7274), (29.1749, -61.9496), (28.0609, -60.9582)),
+    ((41.4845, -0.7551), (41.2210, 1.8485), (42.4712, 0.3321), (41.1351, -1.0267)),
+    ((22.6314, -33.6186), (20.5860, -35.4025), (21.5728, -34.8383), (22.6488, -34.2486)),
+    ((38.5374, -65.8819), (38.8807, -67.1735), (38.8237, -64.9870),
+     (36.0993, -67.3360), (39.3350, -64.2884), (37.9594, -65.1855)),
+    ((12.4121, -73.7022), (13.2604, -72.1031), (12.8933, -71.6269)),
+    ((1.2664, -17.8359), (2.2488, -20.4846), (2.1414, -20.9429),
+     (0.6091, -20.7629), (-1.3735, -20.2610), (1.1398, -18.6868)),
+    ((5.1434, -51.5339), (0.4936, -48.0651), (4.2355, -50.5670), (4.2090, -48.7085)),
+    ((16.8670, -19.7567), (14.8424, -20.3588), (17.9826, -16.3136)),
+    ((54.1185, -1.5599), (54.6923, -0.9358), (53.1592, -2.0128)),
+    ((29.0042, -55.4836), (25.3395, -52.8340), (27.7976, -53.8703)),
+    ((49.7647, -32.4263), (51.2565, -32.8939), (49.9389, -31.9956),
+     (50.0166, -34.2650), (49.4506, -34.0810)),
+    ((26.1282, -23.3403), (25.5271, -24.7192), (27.8968, -23.9379), (25.8210, -25.3343)),
+    ((34.4150, -13.3627), (34.0959, -12.5281), (36.5887, -16.2655), (36.2039, -16.6952)),
+    ((25.2544, -67.4475), (23.8788, -67.9803), (25.4255, -69.5767), (23.8611, -70.3555)),
+    ((-0.1761, -32.5226), (1.1621, -29.9031), (0.5372, -32.4942), (-0.1263, -32.2983)),
+    ((64.4592, -65.9336), (62.9574, -65.4044), (64.5329, -64.0292),
+     (64.9109, -64.0702), (63.2703, -64.4859), (64.5426, -64.1112)),
+    ((-1.9868, -63.8721), (-3.0265, -60.9720), (-1.8347, -63.9582),
+     (-1.9648, -63.5958), (-4.2132, -64.5915)),
+    ((54.6304, 5.6890), (55.1565, 7.6618), (52.6859, 5.9051), (54.5259, 6.3104)),
+    ((0.1288, -78.8045), (0.9084, -80.2961), (-0.6370, -78.3383),
+     (-0.0551, -79.3002), (0.2147, -78.8829), (-0.2053, -77.2441)),
+    ((37.2879, -41.7945), (37.1607, -40.5560), (37.3548, -40.9870), (37.4131, -40.4940)),
+    ((21.8428, -19.1358), (21.1553, -18.0750), (21.9320, -18.9237)),
+    ((17.8945, -78.4506), (20.2256, -80.0624), (20.4094, -78.5660)),
+    ((50.9045, -62.9670), (48.9870, -61.6446), (49.5833, -61.8949),
+     (50.6041, -62.0350), (49.5757, -61.0299)),
+    ((20.7065, -40.7946), (20.3532, -39.5819), (21.5419, -40.8615)),
+    ((12.2894, -17.0750), (13.9462, -19.7328), (13.2484, -17.7629),
+     (14.8816, -20.6551), (12.3423, -20.8410), (13.3080, -20.0460)),
+    ((10.2062, -23.3316), (11.4429, -21.9399), (13.4828, -21.5511), (11.0550, -22.9640)),
+    ((-8.5771, 8.2558), (-9.3285, 7.6391), (-7.6684, 8.5558)),
+    ((43.5982, -6.0672), (42.3619, -6.4379), (45.8476, -5.8569),
+     (45.8699, -3.3131), (45.1335, -6.1748)),
+    ((24.1820, -70.3927), (25.7370, -70.6067), (24.7127, -71.7735),
+     (23.9465, -71.4721), (26.1560, -71.1931)),
+    ((54.3160, -9.4878), (53.3824, -10.6570), (53.2992, -9.4336),
+     (53.3548, -9.4966), (54.2945, -11.9866), (53.7818, -11.9743)),
+    ((26.5320, -53.2116), (27.8166, -53.1682), (27.3302, -52.5584)),
+)
+DENSE_KNOWN_MM = 100.0232
+
+
+def test_a_dense_field_with_a_known_path_is_planned_without_a_loop():
+    request = PlanRequest(
+        (0.0, 0.0, 0.0), (1.0, 0.0, 0.0),
+        tuple((x * 1e-3, y * 1e-3, 0.0) for x, y in DENSE_WAYPOINTS_MM), 0.03, margin=0.001,
+        obstacles=tuple(tuple((x * 1e-3, y * 1e-3, 0.0) for x, y in o)
+                        for o in DENSE_OBSTACLES_MM))
+    plan = plan_request(request, MODEL)
+    assert plan.ok, plan.reason
+    assert verify_plan(plan.segments, request, curvature_bounds(request, MODEL)) == []
+    assert plan.metrics.length <= 1.05 * DENSE_KNOWN_MM * 1e-3
+    assert all(abs(s.curvature * s.length) <= math.pi for s in plan.segments)
+
+
 BASE = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), ((0.03, 0.0, 0.0), (0.06, 0.002, 0.0)),
                    0.03, margin=0.001)
 
@@ -206,3 +290,33 @@ def test_without_obstacles_nothing_changes():
     plain = plan_request(BASE, MODEL)
     far = ((0.2, 0.2, 0.0), (0.21, 0.2, 0.0), (0.2, 0.21, 0.0))
     assert plan_request(replace(BASE, obstacles=(far,)), MODEL).segments == plain.segments
+
+
+def _options_of(table):
+    """plan_legs' options from {(waypoint, state): [(result, end state), ...]}."""
+    def options(i, state, reasons):
+        found = table.get((i, state), [])
+        if not found:
+            reasons.append(f"nothing from {state}")
+        yield from found
+    return options
+
+
+def _looping(option) -> bool:
+    return option[0] in ("loop", "b-loop")
+
+
+def test_backtracking_passes_an_exit_whose_next_leg_only_loops():
+    # From exit "a" waypoints[1] is reached only by a loop, from exit "b" without one.
+    table = {(0, None): [("a", "a"), ("b", "b")],
+             (1, "a"): [("loop", "end")], (1, "b"): [("plain", "end")]}
+    assert plan_legs(2, _options_of(table), loops=_looping) == ["b", "plain"]
+    assert plan_legs(2, _options_of(table)) == ["a", "loop"]  # without the predicate: as before
+
+
+def test_backtracking_keeps_the_loop_when_every_other_exit_is_no_better():
+    # Exit "b" loops itself to spare the next leg one: no better, so the first loop is kept;
+    # exit "c" has no way on at all.
+    table = {(0, None): [("a", "a"), ("b-loop", "b"), ("c", "c")],
+             (1, "a"): [("loop", "end")], (1, "b"): [("plain", "end")]}
+    assert plan_legs(2, _options_of(table), loops=_looping) == ["a", "loop"]
