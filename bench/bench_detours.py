@@ -38,6 +38,7 @@ from needle_planner.collision.polyhedron import polyhedron_hull  # noqa: E402
 from needle_planner.geometry.frames import Frame, Pose2D, entry_frame, matrix_to_quaternion  # noqa: E402,E501
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
+from needle_planner.model.limits import RequestLimits  # noqa: E402
 from needle_planner.model.plan import PlanRequest, Segment  # noqa: E402
 from needle_planner.search.planner import plan_request  # noqa: E402
 from needle_planner.verify import plan_clearance  # noqa: E402
@@ -148,6 +149,10 @@ def scenario(rng: random.Random, family: Family) -> Scenario:
         vertices = _obstacle(rng, centre, family.dimensions)
         if _clear(vertices, segments, waypoints, family.dimensions):
             obstacles.append(tuple(vertices))
+    # The planner refuses a vertex beyond its workspace radius of the entry: such an obstacle
+    # (rare, at the edge of the box) is left out afterwards, the random stream left as it was.
+    reach = RequestLimits().workspace_radius
+    obstacles = [o for o in obstacles if max(math.dist(v, (0.0, 0.0, 0.0)) for v in o) <= reach]
     request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(waypoints), MIN_RADIUS,
                           MARGIN if obstacles else 0.0, tuple(obstacles),
                           dimensions=family.dimensions)

@@ -15,7 +15,7 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.limits import RequestLimits
 from needle_planner.model.objective import Objective
-from needle_planner.model.plan import PlanRequest
+from needle_planner.model.plan import PlanRequest, polyline_length
 from needle_planner.search import planner
 from needle_planner.search.context import PlanningContext
 from needle_planner.search.optimal import optimise
@@ -175,10 +175,29 @@ def test_anytime_spans_the_look_ahead_to_optimal_mode_by_its_budget(steps, spati
                           dimensions=3 if spatial else 2)
     anytime = replace(request, mode="anytime")
     greedy = plan_request(request, MODEL)
-    assert plan_request(anytime, MODEL, budget=0.0).segments == greedy.segments
-    assert plan_request(anytime, MODEL, budget=3600.0).segments == plan_request(
-        replace(request, mode="optimal"), MODEL).segments
-    assert cost(plan_request(anytime, MODEL, budget=0.002)) <= cost(greedy) * (1 + 1e-12)
+    optimal = plan_request(replace(request, mode="optimal"), MODEL)
+    # A look-ahead plan that loops is improved on whatever the budget (to optimal mode's).
+    looping = greedy.metrics.length > planner.LOOP_RATIO * polyline_length(request) and \
+        loops(greedy) and cost(optimal) < cost(greedy)
+    at_zero = plan_request(anytime, MODEL, budget=0.0)
+    assert at_zero.segments == (optimal if looping else greedy).segments
+    assert plan_request(anytime, MODEL, budget=3600.0).segments == \
+        optimal.segments
+    assert cost(plan_request(anytime, MODEL, budget=0.002)) <= \
+        cost(greedy) * (1 + 1e-12)
+
+
+def test_an_anytime_plan_that_still_loops_when_its_budget_ends_is_improved_on():
+    """The smooth chain on which the look-ahead loops (1.47 m for 0.12 m of chord): with no
+    budget at all (a machine too slow for any improvement in time) anytime still answers
+    without the loop, as optimal mode does."""
+    points = tuple((x, y, 0.0) for x, y in (
+        (0.015916, 0.00201), (0.02762, 0.006344), (0.035412, 0.01116), (0.041601, 0.016276),
+        (0.048649, 0.02337), (0.062477, 0.036375), (0.077884, 0.04733), (0.085254, 0.052311),
+        (0.09568, 0.06025), (0.102026, 0.066544)))
+    request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), points, 0.03, mode="anytime")
+    plan = plan_request(request, MODEL, budget=0.0)
+    assert plan.ok and plan.metrics.polyline_ratio < 1.2, plan.metrics
 
 
 def test_optimal_in_3d_follows_waypoints_8_mm_apart_near_the_curvature_limit():

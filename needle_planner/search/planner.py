@@ -124,13 +124,24 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         context = PlanningContext(bounds, objective,
                                   SpatialChecker(tuple(shapes), request.margin), allowed,
                                   deadline)
-        segments = plan_3d(context, start, previous, waypoints, request.mode)
+        search = plan_3d
     else:
         context = PlanningContext(bounds, objective,
                                   PlanarChecker.in_world(shapes, request.margin), allowed,
                                   deadline,
                                   limits.max_plan_length - sum(s.length for s in prefix))
-        segments = plan_2d(context, start, previous, waypoints, request.mode)
+        search = plan_2d
+    segments = search(context, start, previous, waypoints, request.mode)
+    if request.mode == "anytime" and not prefix and _loops(segments, request):
+        # The budget ran out on a plan that still loops (a slow machine, a hard request): no
+        # surgeon takes that for the time it saves. The search goes on, to the optimum or the
+        # planning time limit, and the cheaper plan is kept. (Not during an insertion: there
+        # the needle moves on, and replan_lead covers only the replan budget.)
+        again = search(replace(context, budget=math.inf), start, previous, waypoints,
+                       "anytime")
+        if not isinstance(again, NoSolution) and \
+                objective.segments_cost(again) < objective.segments_cost(segments):
+            segments = again
     if time.perf_counter() > deadline:
         return failed(STATUS_INFEASIBLE, f"planning_time_limit of {limits.planning_time_limit:g}"
                       f" s reached before the {request.mode} search ended", elapsed())
@@ -163,6 +174,21 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         planning_time_s=elapsed(),
     )
     return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
+
+
+# An anytime plan longer than this times the waypoint polyline, with an arc that turns more
+# than half a circle, goes on improving past its budget.
+LOOP_RATIO = 1.5
+
+
+def _loops(segments, request: PlanRequest) -> bool:
+    """Whether a search's plan from the entry loops: an arc turning more than half a circle in
+    a plan over LOOP_RATIO times the request's waypoint polyline (a plan near the curvature
+    limit may be that long without looping). False for no plan."""
+    if isinstance(segments, NoSolution):
+        return False
+    return sum(s.length for s in segments) > LOOP_RATIO * polyline_length(request) and any(
+        abs(s.curvature * s.length) > math.pi for s in segments)
 
 
 def _start_of(request: PlanRequest, prefix):
