@@ -39,6 +39,7 @@ from needle_planner.ros.topics import (
     source_problem,
 )
 from needle_planner.ros.views import markers_msg, path_cdr
+from needle_planner.search.validate import size_problem
 
 MARKER_PERIOD = 0.05  # s: plan_markers at most this often, for the latest plan
 
@@ -136,9 +137,8 @@ class PlannerNode(Node):
         detour = self.get_parameter("detour_warning_ratio").value
         # A request over the limits is echoed and drawn without its waypoints and obstacles:
         # its refusal says what was wrong, and a huge echo would be refused unread downstream.
-        within = (len(msg.points) <= limits.max_waypoints
-                  and len(obstacles) <= limits.max_obstacles
-                  and all(len(o.vertices) <= limits.max_obstacle_vertices for o in obstacles))
+        within = size_problem(len(msg.points), [len(o.vertices) for o in obstacles],
+                              limits) is None
         points, obstacles = (msg.points, obstacles) if within else ([], [])
         echo = msg if within else WaypointList(header=msg.header, entry=msg.entry,
                                                min_radius=msg.min_radius, margin=msg.margin)

@@ -88,16 +88,26 @@ def validate_request(request: PlanRequest, limits: RequestLimits | None = None) 
 def _check_sizes(request: PlanRequest, limits: RequestLimits) -> None:
     if not request.waypoints:
         raise InputError("waypoints: the list is empty; a plan needs at least one waypoint")
+    problem = size_problem(len(request.waypoints), [len(v) for v in request.obstacles], limits)
+    if problem:
+        raise InputError(problem)
+
+
+def size_problem(waypoints: int, vertices: list[int], limits: RequestLimits) -> str | None:
+    """Which size of a request (its number of waypoints, each obstacle's number of vertices)
+    is beyond `limits`, naming the field; None when none is. Counts only, so a caller can ask
+    before it converts anything."""
     for key, count, most in (
-        ("waypoints", len(request.waypoints), limits.max_waypoints),
-        ("obstacles", len(request.obstacles), limits.max_obstacles),
+        ("waypoints", waypoints, limits.max_waypoints),
+        ("obstacles", len(vertices), limits.max_obstacles),
     ):
         if count > most:
-            raise InputError(f"{key}: {count} of them, beyond the limit of {most}")
-    for j, vertices in enumerate(request.obstacles):
-        if len(vertices) > limits.max_obstacle_vertices:
-            raise InputError(f"obstacles[{j}].vertices: {len(vertices)} of them, beyond the "
-                             f"limit of {limits.max_obstacle_vertices}")
+            return f"{key}: {count} of them, beyond the limit of {most}"
+    for j, count in enumerate(vertices):
+        if count > limits.max_obstacle_vertices:
+            return (f"obstacles[{j}].vertices: {count} of them, beyond the limit of "
+                    f"{limits.max_obstacle_vertices}")
+    return None
 
 
 def _check_in_workspace(key: str, point, request: PlanRequest, limits: RequestLimits) -> None:
