@@ -68,9 +68,7 @@ class DriverNode(Node):
         self.plans_ignored, self.ignored_reason = 0, ""
         setup = self.driver_setup = parameters.read(self, DriverSetup)
         # Plans are checked on the inbox's thread: neither the command loop nor the services
-        # (stop, emergency_stop) wait for a check. A short switch interval keeps the command
-        # loop's thread on time while that thread runs Python.
-        sys.setswitchinterval(0.001)
+        # (stop, emergency_stop) wait for a check.
         self.inbox = Inbox(self._handle_plan, self._plan_superseded).start()
         try:
             self._open(setup, parameters.read(self, DriverConfig))
@@ -261,6 +259,9 @@ def _plan_id(raw: bytes) -> str:
 
 
 def main(args: list[str] | None = None) -> None:
+    # A short switch interval keeps the command loop's thread on time while the inbox's thread
+    # checks a plan in Python (set for the process, not by constructing a node).
+    sys.setswitchinterval(0.001)
     rclpy.init(args=args)
     node = DriverNode()
     try:
