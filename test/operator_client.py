@@ -125,8 +125,12 @@ for step in steps:
             report(3, "nobody subscribes to driver_status")
         forged_status = DriverStatus(state=DriverState.EXECUTING, plan_id=plans[-1].plan_id,
                                      commanded_depth=float(step["forge_status"]))
-        forged_status.header.stamp = node.get_clock().now().to_msg()
-        status_pub.publish(forged_status)
+        # As a driver does, a stream of them (20 Hz for 0.5 s): the first may arrive before
+        # the receiver's graph names this node.
+        for _ in range(10):
+            forged_status.header.stamp = node.get_clock().now().to_msg()
+            status_pub.publish(forged_status)
+            spin_until(lambda: False, 0.05)
         event("forge_status")
     elif "spin" in step:
         spin_until(lambda: False, float(step["spin"]))
