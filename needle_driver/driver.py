@@ -99,6 +99,9 @@ class Driver:
         self.status = DriverSnapshot()
         self.stream: CommandStream | None = None
         self.total_length = 0.0
+        # While a continuation is checked, insertion stops at its splice depth: the check's
+        # time must not carry the command past where the new plan takes over.
+        self.hold_at = math.inf
         self.health = _Health()
         self.max_depth = self.protocol.signal_range("NeedleCommand", "InsertionDepth")[1]
         self._last_heartbeat = -math.inf
@@ -168,10 +171,16 @@ class Driver:
         executing plan (force and twist at every depth) up to its splice depth, which the
         command must not have passed. EXECUTING goes straight on along the new plan, PAUSED
         stays paused, DONE becomes PAUSED (resume inserts further). Anything else is a FAULT.
-        As in `load_plan`, the checks run without the lock and the swap happens between ticks."""
+        As in `load_plan`, the checks run without the lock and the swap happens between ticks;
+        meanwhile the command keeps coming, but insertion stops at the splice depth."""
         with self.lock:
             stream = self._executing_stream(plan_id, continues)
-        profile = self._checked(plan, request, plan_id, stream.profile)
+            self.hold_at = plan.splice_depth
+        try:
+            profile = self._checked(plan, request, plan_id, stream.profile)
+        finally:
+            with self.lock:
+                self.hold_at = math.inf
         with self.lock:
             if self._executing_stream(plan_id, continues) is not stream:
                 reason = (f"plan {plan_id} refused: the executing plan changed while it was "
@@ -343,7 +352,7 @@ class Driver:
         if lag <= c.max_depth_lead:
             self.health.behind_since = None
             if not stream.done:
-                stream.step(dt)
+                stream.step(dt, self.hold_at)
         elif self.health.behind_since is None:
             self.health.behind_since = now
         elif now - self.health.behind_since > c.depth_stall_time:

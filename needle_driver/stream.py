@@ -96,7 +96,9 @@ class CommandStream:
         return self.index == len(self.profile) - 1 and self.depth >= last.end_depth \
             and self.force == last.force and self.twist == last.twist
 
-    def step(self, dt: float) -> None:
+    def step(self, dt: float, limit: float = math.inf) -> None:
+        """One period: the force and twist ramp, or insertion advances, never past `limit`
+        (m; where a continuation being checked takes over)."""
         drive = self.profile[self.index]
         self.driven = self.index
         if self.force != drive.force or self.twist != drive.twist:
@@ -111,6 +113,7 @@ class CommandStream:
             self.twist = drive.twist if abs(turn) <= dt_twist else \
                 math.remainder(self.twist + math.copysign(dt_twist, turn), math.tau)
             return
-        self.depth = min(self.depth + self.config.insertion_speed * dt, drive.end_depth)
+        self.depth = max(self.depth, min(self.depth + self.config.insertion_speed * dt,
+                                         drive.end_depth, limit))
         if self.depth >= drive.end_depth and self.index + 1 < len(self.profile):
             self.index += 1

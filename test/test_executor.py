@@ -594,6 +594,42 @@ def test_a_plan_is_checked_while_the_command_loop_goes_on_commanding(rig, monkey
     assert r.driver.status.state == EXECUTING
 
 
+def test_insertion_stops_at_the_splice_while_a_continuation_is_checked(rig, monkeypatch):
+    """A check longer than the insertion needs to reach the splice (a loaded machine): the
+    command holds its depth there, still sent every period, and the plan then takes over."""
+    import needle_driver.driver as driver_module
+
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    splice = r.driver.stream.depth + 0.001  # 5 periods of insertion ahead
+    plan, changed = continuation(splice)
+    entered, release = threading.Event(), threading.Event()
+    real_verify = driver_module.verify_plan
+
+    def slow_verify(*args):
+        entered.set()
+        assert release.wait(30)
+        return real_verify(*args)
+
+    monkeypatch.setattr(driver_module, "verify_plan", slow_verify)
+    answers = []
+    checker = threading.Thread(target=lambda: answers.append(
+        r.driver.load_plan(plan, changed, plan_id=2, continues=1)))
+    checker.start()
+    assert entered.wait(30)
+    before = len(r.commands())
+    r.tick(30)
+    during = r.commands()[before:]
+    assert len(during) == 30 and max(c["InsertionDepth"] for c in during) <= splice + 1e-5
+    release.set()
+    checker.join(30)
+    assert answers == [None] and r.driver.status.plan_id == 2
+    r.tick(10)
+    assert r.commands()[-1]["InsertionDepth"] > splice  # on along the new plan
+
+
 @pytest.mark.parametrize("continues", [0, 1])
 def test_a_plan_over_the_size_limit_is_refused_before_it_is_verified(rig, monkeypatch, continues):
     import needle_driver.driver as driver_module
