@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from needle_planner.collision.checker import keeps_margin
+from needle_planner.collision.checker import TOUCHING, keeps_margin
 from needle_planner.model.force_model import LEAST_CURVATURE
 from needle_planner.model.limits import RequestLimits
 from needle_planner.model.plan import MODES, InputError, PlanRequest, polyline_length
@@ -138,6 +138,9 @@ def check_clear_of_obstacles(request: PlanRequest, shapes) -> None:
     ]
     for name, point in named:
         for j, shape in enumerate(shapes):
+            centre, radius = shape.bounding_sphere
+            if math.dist(point, centre) - radius > request.margin * (1.0 + 1e-9) + TOUCHING:
+                continue  # the bounding sphere's lower bound of the distance keeps the margin
             gap = shape.distance(point)
             if not keeps_margin(gap, request.margin):
                 where = "inside" if gap == 0.0 else f"{gap * 1e3:.3f} mm from"
