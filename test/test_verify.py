@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from needle_planner.collision.polygon import Polygon, piece_distance
 from needle_planner.collision.polyhedron import polyhedron_hull
 from needle_planner.geometry.frames import Pose2D, yaw_quaternion
+from needle_planner.geometry.segments import sample_segment
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
@@ -17,7 +18,7 @@ from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import PlanRequest, Segment
 from needle_planner.search.planner import plan_request
 from needle_planner.verify import plan_clearance, verify_plan
-from needle_planner.verify.clearance import _solids
+from needle_planner.verify.clearance import _certified_min, _distance_along, _solids
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "both_ways.yaml")
@@ -112,8 +113,41 @@ def test_the_3d_point_distance_agrees_with_the_planners(vertices, point):
         polyhedron = polyhedron_hull(vertices)
     except ValueError:
         return  # flat: no solid
-    assert _solids((tuple(vertices),), 3)[0].distance(point) == pytest.approx(
-        polyhedron.distance(point), abs=1e-12)
+    distance, direction = _solids((tuple(vertices),), 3)[0].nearest(point)
+    assert distance == pytest.approx(polyhedron.distance(point), abs=1e-12)
+    if distance > 1e-9:  # the direction points from the solid's nearest point to the point
+        assert math.hypot(*direction) == pytest.approx(1.0)
+        nearest = tuple(p - distance * g for p, g in zip(point, direction, strict=True))
+        assert polyhedron.distance(nearest) == pytest.approx(0.0, abs=1e-9)
+
+
+unit = st.floats(-1.0, 1.0).map(lambda c: round(c, 6))
+
+
+@given(st.lists(st.tuples(near, near, near), min_size=4, max_size=8),
+       st.tuples(near, near, near), st.tuples(unit, unit, unit, unit).filter(
+           lambda q: sum(c * c for c in q) > 0.01),
+       st.one_of(st.just(0.0), st.floats(-100.0, -5.0), st.floats(5.0, 100.0)),
+       st.floats(1e-4, 0.04))
+@settings(max_examples=150, deadline=None)
+def test_the_3d_clearance_bound_never_exceeds_the_sampled_distance(vertices, start, q, k,
+                                                                   length):
+    # The proof behind the 3D margin check: its lower bound of a segment's least distance is
+    # never above a distance actually sampled along it, and within the tolerance of its upper.
+    try:
+        polyhedron = polyhedron_hull(vertices)
+    except ValueError:
+        return
+    norm = math.sqrt(sum(c * c for c in q))
+    segment = Segment(start, tuple(c / norm for c in q), k, length)
+    solid = _solids((tuple(vertices),), 3)[0]
+    lower, upper = _certified_min(_distance_along(segment, solid), length, 1e-6, math.inf)
+    step = 2e-5
+    sampled = min(polyhedron.distance(p) for p, _ in sample_segment(segment, step))
+    assert lower <= sampled + 1e-12
+    assert upper <= sampled + 1e-6  # the best found is at most the tolerance above the least
+    assert upper - lower <= 1e-6 + 1e-12
+    assert upper >= sampled - step / 2.0 - 1e-12  # a distance found along the segment
 
 
 def test_a_3d_obstacle_that_spans_no_volume_is_a_problem_not_a_crash():

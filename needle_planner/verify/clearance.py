@@ -9,9 +9,14 @@ distances are computed in their own way:
   end of one of them, or where the radius toward the edge's line is perpendicular to it (only
   when that line misses the circle); crossing the hull is distance 0.
 - 3D, proven bounds: the exact distance from a point to a polyhedron (0 inside every facet's
-  half-space, else the nearest facet triangle by the barycentric regions of its closest point),
-  minimised along each segment by branch and bound: a distance along a unit-speed path is
-  1-Lipschitz, so an interval's value at its middle less its half-length bounds it below.
+  half-space, else the nearest of the facet triangles facing the point, by the barycentric
+  regions of its closest point), minimised along each segment by branch and bound. An
+  interval's lower bound comes from its middle point p, where the distance is d and g the unit
+  direction from the nearest point to p: the distance to a convex solid is convex, so at any
+  point q it is at least d + g.(q - p); along an arc of curvature k with tangent t and normal n
+  at p, g.(q - p) >= -(h |g.t| + h^2 |k| |g.n| / 2) within h of arc length. Where g is not yet
+  across the path the plain 1-Lipschitz bound d - h is the better one; near a clearance minimum
+  g is across it and the bound closes quadratically.
 
 Units: m.
 """
@@ -26,6 +31,7 @@ import math
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from needle_planner.geometry.frames import quaternion_to_matrix
 from needle_planner.geometry.segments import segment_point
 from needle_planner.model.plan import PlanRequest
 from needle_planner.verify.nearest import closest_arc_length
@@ -35,6 +41,8 @@ MAX_EVALUATIONS = 20000
 # Tolerance (m) of the plan's 3D clearance metric: the least distance found, at most this above
 # the true least distance (proven by the bound).
 METRIC_TOLERANCE = 1e-5
+# Allowance (m) for rounding in a lower bound of the 3D branch and bound.
+ROUNDING = 1e-12
 
 
 def plan_clearance(segments, request: PlanRequest) -> float | None:
@@ -97,7 +105,25 @@ def _near_pairs(segments, request: PlanRequest, cutoff):
                 yield i, j, lambda tol, ceiling, d=d: (d, d)
             else:
                 yield i, j, lambda tol, ceiling, seg=seg, solid=solid: _certified_min(
-                    lambda s: solid.distance(segment_point(seg, s)), seg.length, tol, ceiling)
+                    _distance_along(seg, solid), seg.length, tol, ceiling)
+
+
+def _distance_along(seg, solid):
+    """f(s) -> (distance m, |g.t|, |k| |g.n| / 2) at arc length s of the segment, g the unit
+    direction from the solid's nearest point (zero inside), t and n the segment's tangent and
+    normal there: what _certified_min's bound needs."""
+    rotation = quaternion_to_matrix(seg.orientation)
+    x_axis, y_axis = tuple(row[0] for row in rotation), tuple(row[1] for row in rotation)
+    k = seg.curvature
+
+    def evaluate(s: float) -> tuple[float, float, float]:
+        point = segment_point(seg, s)
+        distance, direction = solid.nearest(point)
+        gx, gy = _dot(direction, x_axis), _dot(direction, y_axis)
+        c, n = math.cos(k * s), math.sin(k * s)
+        return distance, abs(c * gx + n * gy), abs(k) * abs(c * gy - n * gx) / 2.0
+
+    return evaluate
 
 
 class _Solid:
@@ -126,12 +152,22 @@ class _Solid:
         self.mean = tuple(sum(p[i] for p in three) / len(three) for i in range(3))
         self.spread = max(math.dist(self.mean, p) for p in three)
 
-    def distance(self, point) -> float:
-        """3D: exact distance from a point, 0 inside."""
+    def nearest(self, point) -> tuple[float, tuple[float, float, float]]:
+        """3D: (exact distance m from a point, the unit direction from the solid's nearest
+        point to it), (0, zero) inside. The nearest point lies on a facet triangle whose plane
+        the point is outside of (the normal cone there holds the direction to the point), so
+        only those are searched."""
         x, y, z = point
-        if all(a * x + b * y + c * z + d <= 0.0 for a, b, c, d in self.halfspaces):
-            return 0.0
-        return min(_point_triangle_distance(point, *triangle) for triangle in self.triangles)
+        facing = [triangle for triangle, (a, b, c, d) in zip(self.triangles, self.halfspaces,
+                                                             strict=True)
+                  if a * x + b * y + c * z + d > 0.0]
+        if not facing:
+            return 0.0, (0.0, 0.0, 0.0)
+        distance, nearest = min((_point_triangle_distance(point, *triangle)
+                                 for triangle in facing), key=lambda pair: pair[0])
+        if distance == 0.0:
+            return 0.0, (0.0, 0.0, 0.0)
+        return distance, tuple(c / distance for c in _sub(point, nearest))
 
 
 @functools.lru_cache(maxsize=8)
@@ -257,46 +293,59 @@ def _dot(u, v) -> float:
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
-def _norm_of(u, s: float = 0.0, v=(0.0, 0.0, 0.0), r: float = 0.0, w=(0.0, 0.0, 0.0)) -> float:
-    """|u - s v - r w|."""
-    return math.sqrt(sum((u[i] - s * v[i] - r * w[i]) ** 2 for i in range(3)))
-
-
-def _point_triangle_distance(p, a, b, c) -> float:
-    """Distance from p to the triangle abc: its closest point by the Voronoi region of p
-    (vertex, edge or face; Ericson, Real-Time Collision Detection, 5.1.5)."""
+def _point_triangle_distance(p, a, b, c) -> tuple[float, tuple[float, float, float]]:
+    """(distance, closest point) from p to the triangle abc: the closest point by the Voronoi
+    region of p (vertex, edge or face; Ericson, Real-Time Collision Detection, 5.1.5)."""
     ab, ac, ap = _sub(b, a), _sub(c, a), _sub(p, a)
     d1, d2 = _dot(ab, ap), _dot(ac, ap)
     if d1 <= 0.0 and d2 <= 0.0:
-        return _norm_of(ap)
+        return _to(p, a)
     bp = _sub(p, b)
     d3, d4 = _dot(ab, bp), _dot(ac, bp)
     if d3 >= 0.0 and d4 <= d3:
-        return _norm_of(bp)
+        return _to(p, b)
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        return _norm_of(ap, d1 / (d1 - d3), ab)
+        return _to(p, a, d1 / (d1 - d3), ab)
     cp = _sub(p, c)
     d5, d6 = _dot(ab, cp), _dot(ac, cp)
     if d6 >= 0.0 and d5 <= d6:
-        return _norm_of(cp)
+        return _to(p, c)
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        return _norm_of(ap, d2 / (d2 - d6), ac)
+        return _to(p, a, d2 / (d2 - d6), ac)
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
-        return _norm_of(bp, (d4 - d3) / ((d4 - d3) + (d5 - d6)), _sub(c, b))
+        return _to(p, b, (d4 - d3) / ((d4 - d3) + (d5 - d6)), _sub(c, b))
     scale = 1.0 / (va + vb + vc)
-    return _norm_of(ap, vb * scale, ab, vc * scale, ac)
+    return _to(p, a, vb * scale, ab, vc * scale, ac)
+
+
+def _to(p, o, s: float = 0.0, v=(0.0, 0.0, 0.0), r: float = 0.0, w=(0.0, 0.0, 0.0)):
+    """(|p - q|, q) for q = o + s v + r w."""
+    q = (o[0] + s * v[0] + r * w[0], o[1] + s * v[1] + r * w[1], o[2] + s * v[2] + r * w[2])
+    return math.dist(p, q), q
 
 
 def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float, float]:
-    """(lower, upper) bounds of min(least value of f on [0, length], ceiling), upper - lower
-    <= tol (m), for f 1-Lipschitz in the arc length (a distance along a unit-speed path): branch
-    and bound, an interval's value at its middle less its half-length being a lower bound on it.
-    Intervals that cannot go below `ceiling` are dropped, so a ceiling proves a bound fast."""
-    best = min(f(0.0), f(length), f(length / 2.0))
-    heap = [(best - length / 2.0, 0.0, length)] if length > 0.0 else []
+    """(lower, upper) bounds of min(least value of the distance on [0, length], ceiling),
+    upper - lower <= tol (m), by branch and bound. f(s) gives (d, a, b) at arc length s: the
+    distance there, and the coefficients of its fall within h of arc length, at most
+    min(h, a h + b h^2) (_distance_along). Intervals that cannot go below `ceiling` are
+    dropped, so a ceiling proves a bound fast."""
+
+    def bounded(lo: float, hi: float) -> tuple[float, float]:
+        """(the value at the interval's middle, a lower bound on the interval)."""
+        value, a, b = f((lo + hi) / 2.0)
+        h = (hi - lo) / 2.0
+        return value, value - min(h, a * h + b * h * h) - ROUNDING
+
+    best = min(f(0.0)[0], f(length)[0])
+    if length <= 0.0:
+        return max(0.0, min(best, ceiling)), best
+    value, bound = bounded(0.0, length)
+    best = min(best, value)
+    heap = [(bound, 0.0, length)]
     lower, evaluations = math.inf, 0
     while heap:
         bound, a, b = heapq.heappop(heap)
@@ -305,10 +354,9 @@ def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float,
             break
         m = (a + b) / 2.0
         for lo, hi in ((a, m), (m, b)):
-            value = f((lo + hi) / 2.0)
+            value, child = bounded(lo, hi)
             evaluations += 1
             best = min(best, value)
-            child = value - (hi - lo) / 2.0
             if child < min(best, ceiling) - tol and evaluations < MAX_EVALUATIONS:
                 heapq.heappush(heap, (child, lo, hi))
             else:
