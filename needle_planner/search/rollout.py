@@ -39,15 +39,19 @@ def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, 
     family = JoinFamilies(context.bounds, context.objective)
     objective, checker = context.objective, context.checker
 
-    def complete(j, state):
-        """The look-ahead's legs j.. from state, or None where it finds none or the
-        deadline comes first."""
+    def complete(j, state, spent, ceiling):
+        """The look-ahead's legs j.. from state, after legs costing `spent`; None where it
+        finds none, the deadline comes first, or the legs so far with the polyline through
+        what is left already cost `ceiling` (no cheaper plan that way)."""
         tail = []
         for m in range(j, len(points)):
             option = None if context.out_of_time() else next(options(m, state), None)
             if option is None:
                 return None
             tail.append(option[0])
+            spent += objective.chain_cost([option[0]], state[1])
+            if spent + objective.line_cost(remaining[m + 1]) >= ceiling:
+                return None
             state = option[1]
         return tail
 
@@ -93,10 +97,10 @@ def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, 
                 if leg[0] == chosen[j][0] and tuple(leg[1]) == tuple(chosen[j][1]):
                     continue  # the plan in hand: its completion is the plan
                 # Any completion is at least as long as the polyline through what is left.
-                floor = objective.line_cost(remaining[j + 1])
-                if spent + objective.chain_cost([leg], before) + floor >= total:
+                head = spent + objective.chain_cost([leg], before)
+                if head + objective.line_cost(remaining[j + 1]) >= total:
                     continue
-                tail = complete(j + 1, state)
+                tail = complete(j + 1, state, head, total)
                 if tail is None:
                     continue
                 trial = spent + objective.chain_cost([leg, *tail], before)
