@@ -13,6 +13,7 @@ import contextlib
 import signal
 
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 
 
 class Stopping(BaseException):
@@ -53,5 +54,13 @@ def stop_on_signals() -> list[int]:
 def spin_until_stopped(node, period: float = 0.1) -> None:
     """Run the node's callbacks until SIGINT, SIGTERM or the context's shutdown."""
     stopping = stop_on_signals()
-    while not stopping and rclpy.ok():
-        rclpy.spin_once(node, timeout_sec=period)
+    # One executor for the node's life: rclpy.spin_once adds and removes the node on every
+    # call, rebuilding what the executor waits on before each message.
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not stopping and rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=period)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0.0)
