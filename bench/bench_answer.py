@@ -130,12 +130,10 @@ def answers(node, requests: list[PlanRequest], count: int) -> tuple[list[float],
     return totals, own
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--requests", type=int, default=40, help="per family")
-    parser.add_argument("--domain", type=int, default=57, help="ROS_DOMAIN_ID to use")
-    args = parser.parse_args(argv)
-    os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+def measure(requests: int, domain: int) -> tuple[float, list]:
+    """(the bare round trip's median s, rows (name, waypoints -> plan times s, the planner's
+    own times s or None)): the planner and the echo node started for the run, on `domain`."""
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
     echo = subprocess.Popen([sys.executable, "-c", ECHO], env=os.environ.copy(),
                             stderr=subprocess.DEVNULL)
     planner = subprocess.Popen([str(PLANNER), "--ros-args", "--params-file",
@@ -145,11 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node("bench_console")
     rows = []
     try:
-        trips = round_trips(node, args.requests)
-        trip = statistics.median(trips)
+        trips = round_trips(node, requests)
         rows.append(("bare DDS round trip (baseline)", trips, None))
-        for name, requests in FAMILIES.items():
-            totals, own = answers(node, requests, args.requests)
+        for name, family in FAMILIES.items():
+            totals, own = answers(node, family, requests)
             rows.append((name, totals, own))
     finally:
         node.destroy_node()
@@ -157,6 +154,15 @@ def main(argv: list[str] | None = None) -> int:
         for proc in (planner, echo):
             proc.terminate()
             proc.wait(10)
+    return statistics.median(trips), rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--requests", type=int, default=40, help="per family")
+    parser.add_argument("--domain", type=int, default=57, help="ROS_DOMAIN_ID to use")
+    args = parser.parse_args(argv)
+    trip, rows = measure(args.requests, args.domain)
     print(f"waypoints -> plan over DDS, {args.requests} requests per family (ms); "
           "baseline: a bare round trip in the same run\n")
     print("| what | median | p90 | max | planner's own, median | median - own | "

@@ -38,6 +38,7 @@ def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, 
     SpatialChecker."""
     family = JoinFamilies(context.bounds, context.objective)
     objective, checker = context.objective, context.checker
+    options = _remembered(options)
 
     def complete(j, state, spent, ceiling):
         """The look-ahead's legs j.. from state, after legs costing `spent`; None where it
@@ -113,3 +114,22 @@ def optimise_3d(context: PlanningContext, entry: Frame, previous, points, legs, 
             break
         scale /= ROLLOUT_SHRINK
     return chosen
+
+
+def _remembered(options):
+    """`options` with the options of each (waypoint, state) built once: a fifth of the
+    rollout's calls repeat one (the plan in hand's states, pass after pass). The options
+    already built are replayed, and the look-ahead's stream resumed past them."""
+    memo = {}
+
+    def replay(i, state):
+        seen, stream = memo.get((i, state)) or memo.setdefault((i, state), ([], options(i, state)))
+        for index in itertools.count():
+            if index == len(seen):
+                option = next(stream, None)
+                if option is None:
+                    return
+                seen.append(option)
+            yield seen[index]
+
+    return replay
