@@ -7,6 +7,7 @@ a curvature outside the range it maps to is an error, never an extrapolation. A 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,12 +85,13 @@ class ForceModel:
         """Curvature (1/m) the model predicts for a tendon force (N)."""
         return (self.a * force + self.b) * force + self.c
 
-    @property
+    # Cached: tendon_force asks for both on every piece the planner costs.
+    @functools.cached_property
     def curvature_min(self) -> float:
         """Smallest non-zero |curvature| (1/m) the model covers (0 when it reaches zero)."""
         return max(0.0, self.curvature(self.force_min))
 
-    @property
+    @functools.cached_property
     def curvature_max(self) -> float:
         """Largest |curvature| (1/m) reachable with at most max_force."""
         return self.curvature(self.max_force)
