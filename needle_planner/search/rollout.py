@@ -21,7 +21,7 @@ import math
 from needle_planner.geometry.frames import Frame
 from needle_planner.primitives.families import JoinFamilies
 from needle_planner.search.context import PlanningContext
-from needle_planner.search.spatial import bending_twist
+from needle_planner.search.planes import bending_twist
 
 ROLLOUT_OPTIONS = 3
 ROLLOUT_OFFSETS = (-0.5, -0.25, -0.1, 0.1, 0.25, 0.5)  # rad
