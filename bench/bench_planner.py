@@ -196,9 +196,10 @@ def print_modes(families: dict[str, list[PlanRequest]], model) -> None:
 
     print("\nmode: optimal against mode: lookahead on the same scenarios (one run each; cost: "
           "work, curvature changes and twists at the default weights):\n")
-    print("| family, mode | plans ok | median time (ms) | median length (mm) | plans with a loop "
-          "| median cost (J) | optimal worse than look-ahead |")
-    print("|---|---|---|---|---|---|---|")
+    print("| family, mode | plans ok | median time (ms) | time / look-ahead's (same run) "
+          "| median length (mm) | plans with a loop | median cost (J) "
+          "| optimal worse than look-ahead |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, requests in families.items():
         plans = {}
         for mode in ("lookahead", "optimal"):
@@ -211,14 +212,21 @@ def print_modes(families: dict[str, list[PlanRequest]], model) -> None:
         worse = sum(cost(o) > cost(g) * (1 + 1e-12)
                     for (g, _), (o, _) in zip(plans["lookahead"], plans["optimal"], strict=True)
                     if g.ok and o.ok)
+        baseline = statistics.median(t for _, t in plans["lookahead"])
         for mode, found in plans.items():
             ok = [p for p, _ in found if p.ok]
             loops = sum(any(abs(s.curvature * s.length) > math.pi for s in p.segments) for p in ok)
-            print(f"| {name}, {mode} | {len(ok)}/{len(found)} | "
-                  f"{statistics.median(t for _, t in found) * 1e3:.2f} | "
-                  f"{statistics.median(p.metrics.length for p in ok) * 1e3:.1f} | {loops} | "
-                  f"{statistics.median(cost(p) for p in ok):.4f} | "
+            median_time = statistics.median(t for _, t in found)
+            print(f"| {name}, {mode} | {len(ok)}/{len(found)} | {median_time * 1e3:.2f} | "
+                  f"{median_time / baseline:.2f} | "
+                  f"{median_of([p.metrics.length * 1e3 for p in ok], '.1f')} | {loops} | "
+                  f"{median_of([cost(p) for p in ok], '.4f')} | "
                   + (f"{worse}" if mode == "optimal" else "-") + " |")
+
+
+def median_of(values: list[float], spec: str) -> str:
+    """The median formatted, or '-' when no plan was made."""
+    return format(statistics.median(values), spec) if values else "-"
 
 
 def main(argv: list[str] | None = None) -> int:
