@@ -1,15 +1,19 @@
 """What RViz and Foxglove get of a plan (ros.views): the path serialized in bulk reads back, in
-rclpy's own deserialization, as the poses sample_plan gives, each with the request's header."""
+rclpy's own deserialization, as the poses sample_plan gives, each with the request's header;
+the markers serialized in bulk read back as what rclpy serializes from Point objects."""
 
 import math
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Point
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Path
-from rclpy.serialization import deserialize_message
+from needle_msgs.msg import Obstacle
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
 
 from needle_planner.geometry.frames import yaw_quaternion
 from needle_planner.geometry.segments import sample_plan, sample_segment
@@ -17,7 +21,7 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import Plan, Segment
-from needle_planner.ros.views import MOST_POSES, path_cdr
+from needle_planner.ros.views import MOST_POSES, markers_cdr, markers_skeleton, path_cdr
 from needle_planner.search.planner import plan_request
 
 MODEL = load_calibration(default_calibration_path())
@@ -72,3 +76,47 @@ def test_a_long_plans_path_stays_bounded(length, pieces):
 def test_a_plan_without_segments_has_an_empty_path():
     empty = Plan("invalid_input", "waypoints: the list is empty", ())
     assert deserialize_message(path_cdr(empty, Header(frame_id="world"), 0.0005), Path).poses == []
+
+
+def reference_markers(plan, header, points, obstacles, step) -> bytes:
+    """The markers as rclpy serializes them from a Point object per point."""
+    markers, arrays = markers_skeleton(plan, header, points, obstacles, step)
+    for marker, array in zip(markers, arrays, strict=True):
+        marker.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in array]
+    return serialize_message(MarkerArray(markers=markers))
+
+
+def obstacle(vertices) -> Obstacle:
+    return Obstacle(vertices=[Point(x=x, y=y, z=z) for x, y, z in vertices])
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(name=st.sampled_from(sorted(PLANS)), frame_id=st.text(max_size=13),
+       step=st.floats(0.0002, 0.01), waypoints=st.integers(0, 3),
+       solids=st.integers(0, 3), polygons=st.integers(0, 2))
+def test_the_markers_read_back_as_rclpy_serializes_them(name, frame_id, step, waypoints, solids,
+                                                        polygons):
+    # The frame id's length moves every field after it: the splice must keep each aligned.
+    plan = PLANS[name]
+    header = Header(frame_id=frame_id)
+    points = [Point(x=0.01 * i, y=0.002, z=0.0) for i in range(waypoints)]
+    cubes = [obstacle([(0.02 + 0.01 * j + dx, dy, dz) for dx in (0.0, 0.002)
+                       for dy in (0.0, 0.002) for dz in (0.001, 0.003)]) for j in range(solids)]
+    flats = [obstacle([(0.03, 0.01 * j, 0.0), (0.032, 0.01 * j, 0.0), (0.031, 0.01 * j + 0.002,
+                                                                      0.0)])
+             for j in range(polygons)]
+    obstacles = cubes + flats
+    got = deserialize_message(markers_cdr(plan, header, points, obstacles, step), MarkerArray)
+    # Field by field (the padding between fields is whatever rclpy's buffer held).
+    assert got == deserialize_message(reference_markers(plan, header, points, obstacles, step),
+                                      MarkerArray)
+    markers = got.markers
+    segments = [m for m in markers if m.ns == "segments"]
+    assert [len(m.points) for m in segments] == [
+        len(p) for p, _ in sample_plan(plan.segments, step, MOST_POSES)]
+
+
+def test_markers_of_a_long_plan_stay_bounded():
+    markers = deserialize_message(markers_cdr(straight_plan(1.0, 1000), Header(), [], [],
+                                              0.0005), MarkerArray).markers
+    assert sum(len(m.points) for m in markers) <= MOST_POSES + 2 * 1000

@@ -38,7 +38,7 @@ from needle_planner.ros.topics import (
     publishers_of,
     source_problem,
 )
-from needle_planner.ros.views import markers_msg, path_cdr
+from needle_planner.ros.views import markers_cdr, path_cdr
 from needle_planner.search.validate import size_problem
 
 MARKER_PERIOD = 0.05  # s: plan_markers at most this often, for the latest plan
@@ -156,7 +156,7 @@ class PlannerNode(Node):
         """The latest plan's markers, if they are not out yet (plans in between are skipped)."""
         if self.pending_markers is not None:
             pending, self.pending_markers = self.pending_markers, None
-            self.marker_pub.publish(markers_msg(*pending))
+            self.marker_pub.publish(markers_cdr(*pending))
 
     def publish_diagnostics(self, published: Published, detour_ratio: float) -> None:
         plan, continues = published.plan, published.continues

@@ -9,11 +9,13 @@ sampled the same way.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 
 import numpy as np
 from geometry_msgs.msg import Point
+from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -21,7 +23,6 @@ from needle_planner.collision.polygon import Polygon
 from needle_planner.collision.polyhedron import polyhedron_hull
 from needle_planner.geometry.segments import sample_plan
 from needle_planner.model.plan import Plan
-from needle_planner.ros.convert import point_msg
 
 CDR_LE = b"\x00\x01\x00\x00"  # the encapsulation header of little-endian CDR
 
@@ -70,20 +71,67 @@ def path_cdr(plan: Plan, header: Header, step: float) -> bytes:
     return CDR_LE + bytes(body)
 
 
-def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> MarkerArray:
-    """Markers replacing the previous ones: the waypoints (geometry_msgs/Point), the obstacles
-    (needle_msgs/Obstacle) and the segments coloured by curvature, sampled every `step` (m),
-    at most MOST_POSES points in all (the module docstring). The caller leaves out waypoints
-    and obstacles beyond the request limits."""
-    markers = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
+def markers_cdr(plan: Plan, header: Header, points, obstacles, step: float) -> bytes:
+    """The plan's MarkerArray (markers_skeleton's, with their points), serialized (CDR, as
+    rclpy publishes raw). rclpy builds and converts a geometry_msgs/Point object per point
+    (about 1.5 us each, 5 ms for a plan at the MOST_POSES cap, and as much again for 100
+    polyhedra): here each marker carries one marked point through serialize_message, and that
+    point's bytes are replaced by all of the marker's, written from numpy at once. Nothing
+    after a marker's points is aligned to more than 4 bytes but the next marker's pose, and a
+    point is 24 bytes, so everything after the splice keeps its alignment."""
+    markers, arrays = markers_skeleton(plan, header, points, obstacles, step)
+    for index, (marker, array) in enumerate(zip(markers, arrays, strict=True)):
+        if len(array):
+            marker.points = [Point(x=_MARK[0], y=float(index), z=_MARK[1])]
+    data = serialize_message(MarkerArray(markers=markers))
+    out, done = [], 0
+    for index, array in enumerate(arrays):
+        if not len(array):
+            continue
+        mark = data.find(struct.pack("<3d", _MARK[0], float(index), _MARK[1]), done)
+        # The sequence's length sits just before the point: the pose is 8-aligned and fixed
+        # fields of 49 bytes follow it, so the length is 4 bytes off 8 and needs no padding.
+        length_at = mark - 4
+        out += [data[done:length_at], struct.pack("<I", len(array)), data[length_at + 4:mark],
+                np.ascontiguousarray(array, dtype="<f8").tobytes()]
+        done = mark + 24
+    return b"".join(out + [data[done:]])
+
+
+# The marked point's x and z (m): nowhere near a workspace of at most 1000 m.
+_MARK = (-7.770001e299, -3.330001e299)
+
+
+def markers_skeleton(plan: Plan, header: Header, points, obstacles, step: float):
+    """(markers, their points as (n, 3) arrays): the markers replacing the previous ones, their
+    points left empty: the waypoints (geometry_msgs/Point), the obstacles (needle_msgs/Obstacle)
+    and the segments coloured by curvature, sampled every `step` (m), at most MOST_POSES points
+    in all (the module docstring). The caller leaves out waypoints and obstacles beyond the
+    request limits."""
+    markers = [Marker(header=header, action=Marker.DELETEALL)]
+    arrays = [np.zeros((0, 3))]
     waypoints = Marker(header=header, ns="waypoints", id=0, type=Marker.SPHERE_LIST)
     waypoints.scale.x = waypoints.scale.y = waypoints.scale.z = 0.0015
     waypoints.color = ColorRGBA(r=0.2, g=0.8, b=0.2, a=1.0)
-    waypoints.points = [p for p in points if all(map(math.isfinite, (p.x, p.y, p.z)))]
     waypoints.pose.orientation.w = 1.0
-    markers.markers.append(waypoints)
-    for j, obstacle in enumerate(obstacles):
-        markers.markers.append(obstacle_marker(header, j, obstacle))
+    markers.append(waypoints)
+    arrays.append(np.array([(p.x, p.y, p.z) for p in points
+                            if all(map(math.isfinite, (p.x, p.y, p.z)))]).reshape(-1, 3))
+    solids, outlines = obstacle_points(obstacles)
+    if len(solids):
+        marker = Marker(header=header, ns="obstacles", id=0, type=Marker.TRIANGLE_LIST)
+        marker.scale.x = marker.scale.y = marker.scale.z = 1.0
+        marker.pose.orientation.w = 1.0
+        marker.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=0.6)
+        markers.append(marker)
+        arrays.append(solids)
+    if len(outlines):
+        marker = Marker(header=header, ns="obstacles", id=1, type=Marker.LINE_LIST)
+        marker.scale.x = 0.0003
+        marker.pose.orientation.w = 1.0
+        marker.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0)
+        markers.append(marker)
+        arrays.append(outlines)
     limit = plan.metrics.max_curvature
     samples = sample_plan(plan.segments, step, MOST_POSES)
     for i, (segment, (positions, _)) in enumerate(zip(plan.segments, samples, strict=True)):
@@ -91,31 +139,39 @@ def markers_msg(plan: Plan, header: Header, points, obstacles, step: float) -> M
         line.scale.x = 0.0005
         line.pose.orientation.w = 1.0
         line.color = curvature_colour(segment.curvature, limit)
-        line.points = [Point(x=x, y=y, z=z) for x, y, z in positions.tolist()]
-        markers.markers.append(line)
-    return markers
+        markers.append(line)
+        arrays.append(positions)
+    return markers, arrays
 
 
-def obstacle_marker(header: Header, j: int, obstacle) -> Marker:
-    """A polyhedron's hull as triangles (3D), else a polygon's hull outline in its plane."""
-    vertices = [(v.x, v.y, v.z) for v in obstacle.vertices]
-    if any(z != 0.0 for _, _, z in vertices):
-        try:
-            solid = polyhedron_hull(vertices)
-        except ValueError:
-            solid = None
-        if solid is not None:
-            marker = Marker(header=header, ns="obstacles", id=j, type=Marker.TRIANGLE_LIST)
-            marker.scale.x = marker.scale.y = marker.scale.z = 1.0
-            marker.pose.orientation.w = 1.0
-            marker.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=0.6)
-            marker.points = [point_msg(solid.vertices[i]) for tri in solid.triangles for i in tri]
-            return marker
-    outline = Marker(header=header, ns="obstacles", id=j, type=Marker.LINE_STRIP)
-    outline.scale.x = 0.0003
-    outline.pose.orientation.w = 1.0
-    outline.color = ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0)
-    polygon, _ = Polygon.from_vertices(vertices)
-    ring = list(polygon.vertices)
-    outline.points = [point_msg((x, y, 0.0)) for x, y in ring + ring[:1]]
-    return outline
+def obstacle_points(obstacles) -> tuple[np.ndarray, np.ndarray]:
+    """(the corners of every polyhedron's hull triangles, 3 rows per triangle; the ends of every
+    other obstacle's hull outline edges in its plane, 2 rows per edge): two markers for all
+    obstacles, since rclpy takes some 50 us to build and serialize each Marker."""
+    solids, outlines = [np.zeros((0, 3))], [np.zeros((0, 3))]
+    for obstacle in obstacles:
+        vertices = tuple((v.x, v.y, v.z) for v in obstacle.vertices)
+        triangles = _hull_triangles(vertices) if any(z != 0.0 for _, _, z in vertices) else None
+        if triangles is not None:
+            solids.append(triangles)
+            continue
+        polygon, _ = Polygon.from_vertices(vertices)
+        ring = [(x, y, 0.0) for x, y in polygon.vertices]
+        outlines.append(np.array([end for edge in zip(ring, ring[1:] + ring[:1], strict=True)
+                                  for end in edge], dtype=float).reshape(-1, 3))
+    return np.concatenate(solids), np.concatenate(outlines)
+
+
+@functools.lru_cache(maxsize=256)
+def _hull_triangles(vertices) -> np.ndarray | None:
+    """A polyhedron's hull triangles' corners (3 rows per triangle), None when flat; kept for
+    the obstacles of the latest requests (they rarely change between plans, and 100 hulls
+    took most of the markers' time)."""
+    try:
+        solid = polyhedron_hull(vertices)
+    except ValueError:
+        return None
+    corners = np.array(solid.vertices, dtype=float)
+    triangles = corners[np.array(solid.triangles, dtype=int).reshape(-1)]
+    triangles.flags.writeable = False  # shared by every call that hits the cache
+    return triangles
