@@ -35,6 +35,7 @@ sys.path.insert(0, str(REPO))  # this checkout's sources
 import rclpy  # noqa: E402
 from needle_msgs.msg import Plan as PlanMsg  # noqa: E402
 from needle_msgs.msg import WaypointList  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from needle_planner.model.plan import PlanRequest  # noqa: E402
@@ -76,10 +77,20 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))]
 
 
+_EXECUTORS: dict = {}
+
+
 def spin_until(node, done, timeout: float) -> bool:
+    """Spin the console node until done() or the timeout, on one executor for the node's life
+    as a console in a tracking loop would (rclpy.spin_once adds and removes the node each call,
+    rebuilding what it waits on)."""
+    executor = _EXECUTORS.get(node)
+    if executor is None:
+        executor = _EXECUTORS[node] = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
     deadline = time.perf_counter() + timeout
     while not done() and time.perf_counter() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.001)
+        executor.spin_once(timeout_sec=min(0.01, max(0.0, deadline - time.perf_counter())))
     return done()
 
 
