@@ -25,5 +25,6 @@ driver:
     max_plan_length: 0.2          # m; the DBC's insertion range applies as well
     max_frames_per_tick: 64       # CAN frames read per command period; the rest wait (counted)
     send_retries: 2               # a refused send tried again within the period, then a fault
+    send_timeout: 0.0001          # s one send waits for room in a full transmit queue
     status_rate_hz: 20.0          # driver_status messages per second
     trusted_planner: /planner     # plans are armed only while this node is the plan topic's one publisher

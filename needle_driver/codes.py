@@ -52,9 +52,11 @@ class Fault(IntEnum):
     STATUS_TIMEOUT = 2  # no valid actuator status for status_timeout
     BAD_FRAMES = 3  # bad_frame_limit bad status frames in a row
     SEND = 4  # a CAN send failed
-    BUS = 5  # a CAN error frame or a failed receive
+    BUS = 5  # a failed CAN receive
     FORCE_TRACKING = 6  # measured force off the command for too long
     EMERGENCY_STOP = 7  # the operator's emergency stop
     ACTUATOR = 8  # the actuator reports a fault
     INSERTION = 9  # the needle stays behind the command for too long
     SETUP = 10  # the driver could not start (bus, calibration or DBC)
+    BUS_OFF = 11  # the CAN controller went bus-off while the needle was inserted
+    NO_ACK = 12  # frames sent not acknowledged (no actuator on the bus) while inserted

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from needle_planner.model.settings import check_settings, setting
+from needle_planner.model.settings import SettingError, check_settings, setting
 
 
 @dataclass(frozen=True)
@@ -50,9 +50,19 @@ class DriverConfig:
                                        high=10000, read_only=True)
     send_retries: int = setting(2, "Sends of a refused frame tried again within the period "
                                 "before the refusal is a fault", low=0, high=10, read_only=True)
+    send_timeout: float = setting(0.0001, "How long one send waits for room in a full transmit "
+                                  "queue before it counts as refused (s)", low=0.0, high=0.01,
+                                  read_only=True)
 
     def __post_init__(self) -> None:
         check_settings(self)
+        tries = (self.send_retries + 1) * self.send_timeout
+        if tries > 0.5 / self.command_rate_hz:
+            raise SettingError(
+                f"send_timeout: {self.send_retries + 1} tries (send_retries "
+                f"{self.send_retries}) of {self.send_timeout:g} s take {tries * 1e3:g} ms, more "
+                f"than half a command period ({0.5e3 / self.command_rate_hz:g} ms at "
+                f"command_rate_hz {self.command_rate_hz:g}): lower send_timeout or send_retries")
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import can
 
 from needle_driver.codes import ActuatorState, CommandMode, Fault, StopReason
 from needle_driver.config import DriverConfig
+from needle_driver.error_frames import BusState, ErrorClass, decode_error_frame
 from needle_driver.protocol import AliveCounter, Command, Protocol, ProtocolError, Status
 from needle_driver.stream import (
     CommandStream,
@@ -62,6 +63,11 @@ class DriverSnapshot:
     bad_frames: int = 0  # status frames with a bad length, checksum or a stale counter
     ticks_deferring: int = 0  # periods that left frames on the bus (max_frames_per_tick)
     send_retries: int = 0  # sends refused by the bus and tried again
+    bus_state: BusState = BusState.ERROR_ACTIVE  # the CAN controller's, from its error frames
+    tx_errors: int | None = None  # the controller's error counters (None: not reported yet)
+    rx_errors: int | None = None
+    error_frames: int = 0  # CAN error frames read
+    last_bus_error: str = ""  # what the last error frame said
 
 
 @dataclass
@@ -267,6 +273,8 @@ class Driver:
         with self.lock:
             if self.status.state != DriverState.ARMED:
                 return False, f"cannot start in {self.status.state.name}"
+            if self.status.bus_state == BusState.BUS_OFF:
+                return False, "cannot start: the CAN controller is bus-off"
             self.health = _Health(last_status_time=self.clock())
             self.status.state = DriverState.EXECUTING
             return True, "executing"
@@ -286,20 +294,23 @@ class Driver:
             return True, "executing"
 
     def stop(self) -> Answer:
-        """Zero force, stop insertion, back to IDLE (also acknowledges a FAULT)."""
+        """Zero force, stop insertion, back to IDLE (also acknowledges a FAULT, once the CAN
+        controller is no longer bus-off)."""
         with self.lock:
             self._send_command(0.0, self.status.commanded_depth, 0.0, CommandMode.SAFE_STOP)
+            if self.status.state == DriverState.FAULT and \
+                    self.status.bus_state == BusState.BUS_OFF:
+                return False, ("still in FAULT: the CAN controller is bus-off; it must restart "
+                               "(restart-ms, or ip link set CHANNEL type can restart) first")
             self.stream = None
             self.status = self._fresh_status(DriverState.IDLE, self.status.plan_id)
             return True, "idle"
 
     def emergency_stop(self) -> Answer:
         with self.lock:
-            try:
-                self.bus.send(self.protocol.emergency_stop(StopReason.OPERATOR,
-                                                           self.counter.next()))
-            except can.CanError:
-                pass  # the safe-stop command below is tried as well
+            # A refusal is no reason not to go on: the safe-stop command is tried as well.
+            self._try_send(self.protocol.emergency_stop(StopReason.OPERATOR,
+                                                        self.counter.next()))
             self._fault(Fault.EMERGENCY_STOP, "emergency stop")
             return True, "fault: emergency stop"
 
@@ -310,6 +321,8 @@ class Driver:
             state=state, plan_id=plan_id, measured=s.measured, commanded_depth=s.commanded_depth,
             frames_read=s.frames_read, frames_ignored=s.frames_ignored, bad_frames=s.bad_frames,
             ticks_deferring=s.ticks_deferring, send_retries=s.send_retries,
+            bus_state=s.bus_state, tx_errors=s.tx_errors, rx_errors=s.rx_errors,
+            error_frames=s.error_frames, last_bus_error=s.last_bus_error,
         )
 
     # --- the command loop ----------------------------------------------------------------
@@ -381,7 +394,7 @@ class Driver:
                 return
             self.status.frames_read += 1
             if frame.is_error_frame:
-                self._fault(Fault.BUS, "CAN error frame (bus error or bus-off)")
+                self._bus_error(frame)
                 continue
             if frame.arbitration_id != self.protocol.ids["ActuatorStatus"] or \
                     frame.is_extended_id or frame.is_remote_frame:
@@ -397,6 +410,9 @@ class Driver:
                 continue
             self.health.last_counter = status.counter
             self.health.bad_in_row = 0
+            if self.status.bus_state == BusState.BUS_OFF:  # frames flow: the controller is back
+                self.status.bus_state = BusState.ERROR_ACTIVE
+                self.status.tx_errors = self.status.rx_errors = None
             self.status.measured = status
             if frame.timestamp and self.wall_clock() - frame.timestamp > \
                     self.config.status_timeout:
@@ -406,6 +422,30 @@ class Driver:
             if status.state == ActuatorState.FAULT and self.health.actuator_fault is None:
                 self.health.actuator_fault = status
         self.status.ticks_deferring += 1  # frames left on the bus for the next period
+
+    def _bus_error(self, frame: can.Message) -> None:
+        """An error frame: the bus state and counters it reports kept, and a FAULT while the
+        needle is inserted when the controller went bus-off or nobody acknowledged a frame.
+        Warnings, error-passive and the other classes are reported, never a fault by
+        themselves; nor is anything in IDLE, ARMED or FAULT."""
+        s = self.status
+        s.error_frames += 1
+        try:
+            event = decode_error_frame(frame)
+        except ProtocolError as error:
+            s.last_bus_error = str(error)
+            return
+        s.bus_state = event.state_after(s.bus_state)
+        if event.tx_errors is not None:
+            s.tx_errors, s.rx_errors = event.tx_errors, event.rx_errors
+        s.last_bus_error = event.describe()
+        if s.state not in INSERTED:
+            return
+        if s.bus_state == BusState.BUS_OFF:
+            self._fault(Fault.BUS_OFF, f"CAN bus-off ({_counters(s)})")
+        elif ErrorClass.NO_ACK in event.classes:
+            self._fault(Fault.NO_ACK, "CAN frames not acknowledged: no actuator on the bus "
+                                      f"({_counters(s)})")
 
     def _bad_frame(self, reason: str) -> None:
         self.status.bad_frames += 1
@@ -449,11 +489,8 @@ class Driver:
         self.stream = None
         self._send_command(0.0, self.status.commanded_depth, 0.0, CommandMode.SAFE_STOP)
         if code != Fault.EMERGENCY_STOP:
-            try:
-                self.bus.send(self.protocol.emergency_stop(StopReason.DRIVER_FAULT,
-                                                           self.counter.next()))
-            except can.CanError:
-                pass
+            self._try_send(self.protocol.emergency_stop(StopReason.DRIVER_FAULT,
+                                                        self.counter.next()))
 
     def _send_command(self, force: float, depth: float, twist: float, mode: CommandMode) -> None:
         """Check and send one command; a frame that fails the check is never sent."""
@@ -479,22 +516,39 @@ class Driver:
                                 self.status.segment_index)
 
     def _send(self, frame: can.Message) -> bool:
-        """Send a frame, trying again up to send_retries times within the period; a send the
-        bus still refuses is a FAULT (whose safe stop is tried too, and again every period)."""
-        timeout = 0.25 / (self.config.command_rate_hz * (self.config.send_retries + 1))
+        """Send a frame (`_try_send`); a send the bus still refuses is a FAULT naming the
+        error (whose safe stop is tried too, and again every period)."""
+        failure = self._try_send(frame)
+        if failure is None:
+            return True
+        c = self.config
+        self._fault(Fault.SEND, f"CAN send failed {c.send_retries + 1} times in a period "
+                                f"(waiting {c.send_timeout * 1e3:g} ms each for the transmit "
+                                f"queue): {type(failure).__name__}: {failure}")
+        return False
+
+    def _try_send(self, frame: can.Message) -> can.CanError | None:
+        """Send a frame, each try waiting at most send_timeout for room in the transmit queue,
+        trying again up to send_retries times; the last refusal, or None once sent."""
+        failure = None
         for attempt in range(self.config.send_retries + 1):
             try:
-                self.bus.send(frame, timeout=timeout)
-                return True
-            except can.CanError as error:
+                self.bus.send(frame, timeout=self.config.send_timeout)
+                return None
+            except can.CanError as error:  # CanOperationError: the transmit queue is full
                 failure = error
                 if attempt < self.config.send_retries:
                     self.status.send_retries += 1
-        self._fault(Fault.SEND, f"CAN send failed {self.config.send_retries + 1} times in a "
-                                f"period: {failure}")
-        return False
+        return failure
 
     def snapshot(self) -> DriverSnapshot:
         with self.lock:
             return DriverSnapshot(**{k: getattr(self.status, k) for k in
                                      DriverSnapshot.__dataclass_fields__})
+
+
+def _counters(status: DriverSnapshot) -> str:
+    """The error counters for a fault's reason, or that they were not reported."""
+    if status.tx_errors is None:
+        return "error counters not reported"
+    return f"tx errors {status.tx_errors}, rx errors {status.rx_errors}"

@@ -1,8 +1,11 @@
 """The simulated actuator, and fault injection for tests, benchmarks and the demo.
 
 `ActuatorSimulator` plays the actuator on a python-can virtual channel: it decodes the driver's
-frames with the same DBC and answers with status frames, as the device would. `SendFaults` wraps
-a bus whose sends can be made to fail, as a broken bus would.
+frames with the same DBC and answers with status frames, as the device would. It also plays the
+driver's CAN controller reporting bus trouble: `inject` sends the error frame a SocketCAN
+controller would (`BusFault`: warning, error-passive, bus-off, restarted, missing ACK), now or at
+a depth of the needle (`bus_faults`, `parse_bus_faults`). `SendFaults` wraps a bus whose sends
+can be made to fail, as a broken bus would.
 """
 
 from __future__ import annotations
@@ -10,29 +13,41 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from enum import Enum
 
 import can
 
 from needle_driver.codes import ActuatorState, CommandMode
+from needle_driver.error_frames import (
+    PASSIVE_LEVEL,
+    PROTOCOL_LOCATION_ACK,
+    WARNING_LEVEL,
+    ControllerProblem,
+    ErrorClass,
+    error_frame,
+)
 from needle_driver.loop import Worker
 from needle_driver.protocol import AliveCounter, Protocol, ProtocolError
 
 
 class SendFaults(can.BusABC):
-    """Wraps a bus: while `refuse` is set, every send fails as a broken bus would; the next
-    `refuse_next` sends fail too (a bus that refuses a moment)."""
+    """Wraps a bus: while `refuse` is set, every send fails as a full transmit queue does on
+    SocketCAN; the next `refuse_next` sends fail too (a queue full for a moment). The timeouts
+    the sends were given are kept (`timeouts`)."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self.refuse = False
         self.refuse_next = 0
+        self.timeouts: set[float | None] = set()
         self.channel_info = getattr(bus, "channel_info", "faulty")
         super().__init__(channel=None)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.timeouts.add(timeout)
         if self.refuse or self.refuse_next > 0:
             self.refuse_next = max(0, self.refuse_next - 1)
-            raise can.CanOperationError("send refused (injected fault)")
+            raise can.CanOperationError("Transmit buffer full (injected fault)")
         self.bus.send(msg, timeout)
 
     def _recv_internal(self, timeout: float | None):
@@ -41,6 +56,68 @@ class SendFaults(can.BusABC):
     def shutdown(self) -> None:
         super().shutdown()
         self.bus.shutdown()
+
+
+class BusFault(Enum):
+    """Bus trouble the simulator can report, as the driver's CAN controller would."""
+
+    WARNING = "warning"  # transmit error counter at the warning level (96)
+    PASSIVE = "passive"  # error-passive (128)
+    BUS_OFF = "bus_off"  # bus-off: the simulator hears nothing and says nothing until RESTART
+    RESTART = "restart"  # the controller restarted: error-active, counters cleared
+    NO_ACK = "no_ack"  # a frame sent was not acknowledged
+
+
+def bus_fault_frame(fault: BusFault) -> can.Message:
+    """The SocketCAN error frame of `fault`, with the counters a controller reports there."""
+    if fault == BusFault.WARNING:
+        return error_frame(ErrorClass.CONTROLLER, ControllerProblem.TX_WARNING,
+                           tx_errors=WARNING_LEVEL)
+    if fault == BusFault.PASSIVE:
+        return error_frame(ErrorClass.CONTROLLER, ControllerProblem.TX_PASSIVE,
+                           tx_errors=PASSIVE_LEVEL)
+    if fault == BusFault.BUS_OFF:
+        return error_frame(ErrorClass.BUS_OFF)
+    if fault == BusFault.RESTART:
+        return error_frame(ErrorClass.RESTARTED)
+    return error_frame(ErrorClass.NO_ACK | ErrorClass.PROTOCOL | ErrorClass.BUS_ERROR,
+                       tx_errors=PASSIVE_LEVEL, protocol_location=PROTOCOL_LOCATION_ACK)
+
+
+class FaultScheduleError(ValueError):
+    """A bus fault schedule that cannot be read; the message names the entry and why."""
+
+
+MAX_SCHEDULED_FAULTS = 16
+
+
+def parse_bus_faults(text: str) -> tuple[tuple[float, BusFault], ...]:
+    """'passive@0.01,bus_off@0.02': each fault at the needle depth (m) after it, in order of
+    depth; '' none. FaultScheduleError naming the entry that does not fit."""
+    if not text.strip():
+        return ()
+    entries = text.split(",")
+    if len(entries) > MAX_SCHEDULED_FAULTS:
+        raise FaultScheduleError(f"bus faults: {len(entries)} entries, at most "
+                                 f"{MAX_SCHEDULED_FAULTS}")
+    names = ", ".join(f.value for f in BusFault)
+    schedule = []
+    for entry in entries:
+        name, at, depth_text = entry.strip().partition("@")
+        try:
+            fault = BusFault(name)
+        except ValueError:
+            raise FaultScheduleError(f"bus faults: {entry.strip()!r}: {name!r} is not one of "
+                                     f"{names}") from None
+        try:
+            depth = float(depth_text) if at else math.nan
+        except ValueError:
+            depth = math.nan
+        if not 0.0 <= depth <= 1.0:
+            raise FaultScheduleError(f"bus faults: {entry.strip()!r}: expected FAULT@DEPTH "
+                                     "with a depth in [0, 1] m")
+        schedule.append((depth, fault))
+    return tuple(sorted(schedule, key=lambda item: item[0]))
 
 
 @dataclass
@@ -72,6 +149,7 @@ class ActuatorSimulator(Worker):
         max_twist_rate: float = 2.0,
         status_period: float = 0.005,
         command_timeout: float = 0.1,
+        bus_faults: tuple[tuple[float, BusFault], ...] = (),
     ) -> None:
         self.protocol = protocol or Protocol()
         self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
@@ -87,6 +165,9 @@ class ActuatorSimulator(Worker):
         self.commands_received = 0
         self.bad_commands = 0
         self.counter = AliveCounter()
+        self.bus_off = False
+        self.scheduled = list(bus_faults)  # (depth, fault), by depth, not yet injected
+        self.injected: list[BusFault] = []
         super().__init__()
 
     thread_name = "actuator-sim"
@@ -100,6 +181,18 @@ class ActuatorSimulator(Worker):
         self.force = self.target_force = 0.0
         self.depth = self.target_depth = 0.0
         self.twist = self.target_twist = 0.0
+
+    def inject(self, fault: BusFault) -> None:
+        """Send `fault`'s error frame now; bus-off silences the simulator until a restart."""
+        if fault == BusFault.BUS_OFF:
+            self.bus_off = True
+        elif fault == BusFault.RESTART:
+            self.bus_off = False
+        self.injected.append(fault)
+        try:
+            self.bus.send(bus_fault_frame(fault))
+        except can.CanError:
+            pass
 
     def _handle(self, frame: can.Message) -> None:
         ids = self.protocol.ids
@@ -139,6 +232,8 @@ class ActuatorSimulator(Worker):
         turn = self.max_twist_rate * dt
         self.twist += max(-turn, min(turn, math.remainder(self.target_twist - self.twist,
                                                           math.tau)))
+        while self.scheduled and self.depth >= self.scheduled[0][0]:
+            self.inject(self.scheduled.pop(0)[1])
         if not self.stopped:
             moving = abs(self.target_depth - self.depth) > 1e-7
             self.state = ActuatorState.MOVING if moving else (
@@ -150,7 +245,7 @@ class ActuatorSimulator(Worker):
         next_status = last
         while self._running.is_set():
             frame = self.bus.recv(timeout=max(0.0, next_status - time.perf_counter()))
-            if frame is not None:
+            if frame is not None and not self.bus_off:  # bus-off: it hears nothing
                 self._handle(frame)
             now = time.perf_counter()
             if now < next_status:  # frames keep coming: the status still goes out on time
@@ -164,7 +259,7 @@ class ActuatorSimulator(Worker):
 
     def _send_status(self) -> None:
         faults = self.faults
-        if faults.drop_status:
+        if faults.drop_status or self.bus_off:
             return
         counter = self.counter.value if faults.stall_counter else self.counter.next()
         frame = self.protocol.status(

@@ -18,12 +18,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from needle_driver.bus import TappedBus
-from needle_driver.codes import CommandMode
+from needle_driver.codes import CommandMode, Fault
 from needle_driver.config import DriverConfig
 from needle_driver.driver import Driver
+from needle_driver.error_frames import BusState, ErrorClass, error_frame
 from needle_driver.loop import Inbox
 from needle_driver.protocol import AliveCounter, Protocol
-from needle_driver.simulator import SendFaults
+from needle_driver.simulator import BusFault, SendFaults, bus_fault_frame
 from needle_driver.stream import CommandStream, PlanRefused, drive_profile
 from needle_planner.geometry.segments import segment_end
 from needle_planner.io.scenario import load_scenario
@@ -31,6 +32,7 @@ from needle_planner.model.config_files import default_calibration_path, default_
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import ForceModel, load_calibration
 from needle_planner.model.plan import PlanRequest
+from needle_planner.model.settings import SettingError
 from needle_planner.search.planner import plan_continuation, plan_request
 
 MODEL = load_calibration(default_calibration_path())
@@ -330,16 +332,116 @@ def test_force_away_from_the_command_too_long_is_a_fault(rig):
     assert "measured force" in r.driver.status.fault
 
 
-def test_a_can_error_frame_is_a_fault(rig):
-    r = rig()
-    start_midway(r)
+def error_frame_ticks(r, fault):
+    """A tick with `fault`'s error frame, as the controller sends it, then a status frame
+    (none after bus-off: a controller off the bus receives nothing)."""
 
     def inject():
-        r.peer.send(can.Message(is_error_frame=True, arbitration_id=0x20000004))
-        r.tick()
+        r.peer.send(bus_fault_frame(fault))
+        r.tick(status=fault != BusFault.BUS_OFF)
 
-    assert_safe_stop_within(r, 2, inject)
-    assert "error frame" in r.driver.status.fault
+    return inject
+
+
+@pytest.mark.parametrize("fault, state", [
+    (BusFault.WARNING, BusState.ERROR_WARNING), (BusFault.PASSIVE, BusState.ERROR_PASSIVE)])
+def test_error_warning_and_passive_are_reported_never_a_fault(rig, fault, state):
+    r = rig()
+    start_midway(r)
+    error_frame_ticks(r, fault)()
+    r.tick(10)
+    s = r.driver.snapshot()
+    assert s.state == EXECUTING and s.fault_code == Fault.NONE
+    assert (s.bus_state, s.error_frames) == (state, 1)
+    assert s.tx_errors == {BusFault.WARNING: 96, BusFault.PASSIVE: 128}[fault]
+    assert "TX " in s.last_bus_error and str(s.tx_errors) in s.last_bus_error
+
+
+@pytest.mark.parametrize("classes", [ErrorClass.LOST_ARBITRATION, ErrorClass.TX_TIMEOUT,
+                                     ErrorClass.PROTOCOL | ErrorClass.BUS_ERROR,
+                                     ErrorClass.TRANSCEIVER])
+def test_other_error_classes_while_executing_are_reported_not_a_fault(rig, classes):
+    r = rig()
+    start_midway(r)
+    r.peer.send(error_frame(classes))
+    r.tick(5)
+    s = r.driver.snapshot()
+    assert s.state == EXECUTING and s.error_frames == 1
+    assert s.bus_state == BusState.ERROR_ACTIVE and s.last_bus_error
+
+
+@pytest.mark.parametrize("fault, code, reason", [
+    (BusFault.BUS_OFF, Fault.BUS_OFF, "CAN bus-off"),
+    (BusFault.NO_ACK, Fault.NO_ACK, "CAN frames not acknowledged"),
+])
+@pytest.mark.parametrize("state", [EXECUTING, PAUSED])
+def test_bus_off_and_a_missing_ack_while_inserted_are_a_fault_within_a_period(rig, fault, code,
+                                                                              reason, state):
+    r = rig()
+    start_midway(r)
+    if state == PAUSED:
+        r.driver.pause()
+    r.peer.send(bus_fault_frame(BusFault.PASSIVE))  # first passive, then the fault
+    r.tick()
+    assert r.driver.status.state == state
+    assert_safe_stop_within(r, 1, error_frame_ticks(r, fault))
+    assert (r.driver.status.fault_code, r.driver.status.error_frames) == (code, 2)
+    assert r.driver.status.fault.startswith(reason)
+    assert any(f.arbitration_id == r.protocol.ids["EmergencyStop"] for f in r.frames)
+
+
+@pytest.mark.parametrize("fault", list(BusFault))
+def test_an_error_frame_in_idle_or_armed_is_reported_not_a_fault(rig, fault):
+    r = rig()
+    error_frame_ticks(r, fault)()
+    assert r.driver.status.state == IDLE and r.driver.status.error_frames == 1
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    error_frame_ticks(r, fault)()
+    assert r.driver.status.state == ARMED and r.driver.status.error_frames == 2
+    assert r.driver.status.last_bus_error
+
+
+def test_a_bus_off_controller_cannot_start_a_plan(rig):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request)
+    error_frame_ticks(r, BusFault.BUS_OFF)()
+    assert r.driver.start() == (False, "cannot start: the CAN controller is bus-off")
+    error_frame_ticks(r, BusFault.RESTART)()
+    assert r.driver.start() == (True, "executing")
+
+
+@pytest.mark.parametrize("back", ["restarted", "frames-flowing"])
+def test_after_bus_off_the_driver_recovers_once_restarted_and_acknowledged(rig, back):
+    r = rig()
+    start_midway(r)
+    error_frame_ticks(r, BusFault.BUS_OFF)()
+    assert r.driver.status.fault_code == Fault.BUS_OFF
+    r.tick(3, status=False)  # the controller is off: nothing arrives
+    ok, message = r.driver.stop()
+    assert not ok and "bus-off" in message and r.driver.status.state == FAULT
+    if back == "restarted":
+        r.peer.send(bus_fault_frame(BusFault.RESTART))
+        r.tick(status=False)
+        assert (r.driver.status.tx_errors, r.driver.status.rx_errors) == (0, 0)
+    else:
+        r.tick()  # a valid status frame: the controller takes part in the bus again
+        assert r.driver.status.tx_errors is None  # not reported since
+    assert r.driver.status.bus_state == BusState.ERROR_ACTIVE
+    r.tick(3)
+    assert r.driver.status.state == FAULT  # never without the operator
+    assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+    assert r.driver.stop() == (True, "idle") and r.driver.status.state == IDLE
+    assert r.driver.status.error_frames == (2 if back == "restarted" else 1)
+
+
+def test_an_error_frame_that_does_not_decode_is_reported_not_a_fault(rig):
+    r = rig()
+    start_midway(r)
+    r.peer.send(can.Message(is_error_frame=True, arbitration_id=0x20000004, data=bytes(8)))
+    r.tick(3)
+    s = r.driver.snapshot()
+    assert s.state == EXECUTING and s.error_frames == 1
+    assert "class bits 0x20000000" in s.last_bus_error
 
 
 def test_refused_sends_are_a_fault_and_the_safe_stop_follows_when_the_bus_returns(rig):
@@ -721,15 +823,37 @@ def test_a_send_refused_once_is_retried_within_the_period(rig):
     assert len(r.commands()) == before + 1
 
 
-def test_a_send_refused_past_its_retries_is_a_fault(rig):
+def test_a_send_refused_past_its_retries_is_a_fault_naming_the_error(rig):
     r = rig()
     start_midway(r)
     r.faults.refuse_next = CONFIG.send_retries + 1
     r.tick()
     assert r.driver.status.state == FAULT
-    assert f"send failed {CONFIG.send_retries + 1} times" in r.driver.status.fault
+    assert r.driver.status.fault == (
+        f"CAN send failed {CONFIG.send_retries + 1} times in a period (waiting "
+        f"{CONFIG.send_timeout * 1e3:g} ms each for the transmit queue): CanOperationError: "
+        "Transmit buffer full (injected fault)")
     r.tick()  # the bus takes frames again: the safe stop goes out
     assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+
+
+def test_every_send_waits_at_most_send_timeout(rig):
+    """Commands, heartbeats and the emergency stop: each send given send_timeout, never None
+    (which on SocketCAN fails at once on a full queue) nor longer."""
+    r = rig(config=replace(CONFIG, send_timeout=0.0004))
+    start_midway(r)
+    r.driver.emergency_stop()
+    r.tick(3)
+    assert r.faults.timeouts == {0.0004}
+
+
+def test_sends_that_cannot_fit_half_a_period_are_refused_naming_the_settings():
+    with pytest.raises(SettingError, match=r"send_timeout: 3 tries \(send_retries 2\) of "
+                       r"0.0001 s take 0.3 ms, more than half a command period \(0.25 ms at "
+                       r"command_rate_hz 2000\)"):
+        DriverConfig(command_rate_hz=2000.0)
+    assert DriverConfig(command_rate_hz=2000.0, send_timeout=0.00008).send_timeout == 0.00008
+    assert DriverConfig(command_rate_hz=1000.0, send_retries=4, send_timeout=0.0001)
 
 
 def test_the_inbox_hands_over_the_newest_and_says_which_it_dropped():

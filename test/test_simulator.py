@@ -7,11 +7,18 @@ import can
 import pytest
 
 from needle_driver.bus import BusError, TappedBus, open_bus
-from needle_driver.codes import CommandMode
+from needle_driver.codes import CommandMode, Fault
 from needle_driver.config import DriverConfig
 from needle_driver.driver import Driver
+from needle_driver.error_frames import BusState
 from needle_driver.loop import CommandLoop
-from needle_driver.simulator import ActuatorSimulator, SendFaults
+from needle_driver.simulator import (
+    ActuatorSimulator,
+    BusFault,
+    FaultScheduleError,
+    SendFaults,
+    parse_bus_faults,
+)
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
@@ -26,10 +33,12 @@ _channels = itertools.count()
 
 
 @pytest.fixture
-def running():
-    """A driver executing the gentle plan against the simulator, in real time."""
+def running(request):
+    """A driver executing the gentle plan against the simulator, in real time (the simulator
+    injecting the bus faults of an indirect parameter, parse_bus_faults' text)."""
     channel = f"test-sim-{next(_channels)}"
-    simulator = ActuatorSimulator(channel).start()
+    schedule = parse_bus_faults(getattr(request, "param", ""))
+    simulator = ActuatorSimulator(channel, bus_faults=schedule).start()
     sent = []
     faults = SendFaults(can.Bus(interface="virtual", channel=channel))
     bus = TappedBus(faults, [sent.append])
@@ -77,6 +86,71 @@ def test_every_injected_fault_ends_in_fault_with_zero_force(running, inject, rea
     assert last.mode == CommandMode.SAFE_STOP and last.tendon_force == 0.0
     time.sleep(0.2)
     assert abs(simulator.force) < 0.01  # the actuator let go of the tendon
+
+
+def commands_after_the_error_frame(driver, sent):
+    """The driver's commands after it received the simulator's last error frame."""
+    last = max(i for i, f in enumerate(sent) if f.is_error_frame and f.is_rx)
+    command_id = driver.protocol.ids["NeedleCommand"]
+    return [driver.protocol.decode_command(f) for f in sent[last:]
+            if f.arbitration_id == command_id and not f.is_rx and not f.is_error_frame]
+
+
+def wait_for(condition, seconds=2.0):
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.002)
+    return condition()
+
+
+@pytest.mark.parametrize("fault, state", [(BusFault.WARNING, BusState.ERROR_WARNING),
+                                          (BusFault.PASSIVE, BusState.ERROR_PASSIVE)])
+def test_injected_warning_and_passive_only_show_in_the_bus_state(running, fault, state):
+    simulator, faults, driver, sent = running
+    simulator.inject(fault)
+    assert wait_for(lambda: driver.snapshot().bus_state == state)
+    assert driver.snapshot().state == DriverState.EXECUTING
+
+
+@pytest.mark.parametrize("fault, code", [(BusFault.BUS_OFF, Fault.BUS_OFF),
+                                         (BusFault.NO_ACK, Fault.NO_ACK)])
+def test_injected_bus_off_and_missing_ack_end_in_a_safe_stop(running, fault, code):
+    simulator, faults, driver, sent = running
+    simulator.inject(fault)
+    status = wait_for_fault(driver)
+    assert status.state == DriverState.FAULT and status.fault_code == code
+    time.sleep(3 / CONFIG.command_rate_hz)
+    after = commands_after_the_error_frame(driver, sent)
+    assert after[0].mode == CommandMode.SAFE_STOP and after[0].tendon_force == 0.0
+    assert {(c.mode, c.tendon_force) for c in after} == {(CommandMode.SAFE_STOP, 0.0)}
+    # The actuator let go: told by the safe stop (it still hears after a missing ACK), or
+    # left without commands while the bus is off (its command timeout).
+    assert wait_for(lambda: abs(simulator.force) < 0.01, 1.0)
+
+
+@pytest.mark.parametrize("running", ["passive@0.004,bus_off@0.006"], indirect=True)
+def test_scheduled_passive_then_bus_off_stops_and_recovers_after_restart_and_stop(running):
+    simulator, faults, driver, sent = running
+    status = wait_for_fault(driver, 10.0)
+    assert status.fault_code == Fault.BUS_OFF, status.fault
+    assert simulator.injected == [BusFault.PASSIVE, BusFault.BUS_OFF]
+    assert simulator.depth == pytest.approx(0.006, abs=0.001)
+    assert commands_after_the_error_frame(driver, sent)[0].tendon_force == 0.0
+    assert driver.stop()[0] is False  # the controller is still off
+    simulator.inject(BusFault.RESTART)
+    assert wait_for(lambda: driver.snapshot().bus_state == BusState.ERROR_ACTIVE)
+    assert driver.snapshot().state == DriverState.FAULT
+    assert driver.stop() == (True, "idle")
+
+
+@pytest.mark.parametrize("text, named", [
+    ("passive@0.01,bogus@0.02", "'bogus' is not one of warning, passive, bus_off"),
+    ("bus_off", "expected FAULT@DEPTH"), ("bus_off@2", "expected FAULT@DEPTH"),
+    (",".join(["warning@0.01"] * 17), "17 entries, at most 16"),
+])
+def test_a_bad_fault_schedule_is_a_named_error(text, named):
+    with pytest.raises(FaultScheduleError, match=named):
+        parse_bus_faults(text)
 
 
 def test_the_simulator_lets_go_when_commands_stop(running):

@@ -13,12 +13,14 @@ uint8 FAULT_PLAN = 1            # a plan refused, or a command that failed its o
 uint8 FAULT_STATUS_TIMEOUT = 2  # no valid actuator status for status_timeout
 uint8 FAULT_BAD_FRAMES = 3      # bad_frame_limit bad status frames in a row
 uint8 FAULT_SEND = 4            # a CAN send failed
-uint8 FAULT_BUS = 5             # a CAN error frame or a failed receive
+uint8 FAULT_BUS = 5             # a failed CAN receive
 uint8 FAULT_FORCE_TRACKING = 6  # measured force off the command for too long
 uint8 FAULT_EMERGENCY_STOP = 7  # the operator's emergency stop
 uint8 FAULT_ACTUATOR = 8        # the actuator reports a fault
 uint8 FAULT_INSERTION = 9       # the needle stays behind the command for too long
 uint8 FAULT_SETUP = 10          # the driver could not start (bus, calibration or DBC)
+uint8 FAULT_BUS_OFF = 11        # the CAN controller went bus-off while the needle was inserted
+uint8 FAULT_NO_ACK = 12         # frames sent not acknowledged (no actuator) while inserted
 
 std_msgs/Header header
 uint8 state
