@@ -906,7 +906,7 @@ def can_case(index: int, rng: random.Random) -> Case:
         size = rng.choice((0, 1, len(data) - 1, len(data) + 1, 64))
         data = bytearray(rng.randbytes(size)) if size > len(data) else data[:size]
     elif how == "id":
-        frame_id = rng.choice((rng.randrange(0x800), 0x7FF, 0, 0x102, 0x100 ^ 0x1))
+        frame_id = rng.choice((rng.randrange(0x800), 0x7FF, 0, frame_id + 1, frame_id ^ 0x1))
     elif how == "extended":
         extended = True
         frame_id = rng.choice((frame_id, frame_id | 0x10000000, rng.randrange(1 << 29)))

@@ -16,11 +16,23 @@ class BusError(RuntimeError):
     """A CAN bus that cannot be opened or used; the message names the interface and channel."""
 
 
-def open_bus(interface: str, channel: str, **options) -> can.BusABC:
-    """Open a python-can bus; unknown interfaces and channels are BusErrors, not tracebacks."""
+# Interfaces whose receive filters the kernel applies, passing error frames regardless
+# (python-can's socketcan sets CAN_RAW_ERR_FILTER). Elsewhere python-can filters in software,
+# after the interface: it would drop error frames, and a recv(timeout=0) would answer None at
+# the first frame it drops, so there the driver reads every frame and ignores the others itself.
+KERNEL_FILTERS = frozenset({"socketcan"})
+
+
+def open_bus(interface: str, channel: str, receive_filters: list[dict] | None = None,
+             **options) -> can.BusABC:
+    """Open a python-can bus, with `receive_filters` (python-can's can_filters) where the kernel
+    applies them (KERNEL_FILTERS); unknown interfaces and channels are BusErrors, not
+    tracebacks."""
     if interface not in can.VALID_INTERFACES:
         known = ", ".join(sorted(can.VALID_INTERFACES))
         raise BusError(f"interface {interface!r} is not a python-can interface (known: {known})")
+    if receive_filters and interface in KERNEL_FILTERS:
+        options["can_filters"] = receive_filters
     try:
         return can.Bus(interface=interface, channel=channel, **options)
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as error:

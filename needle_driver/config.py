@@ -78,6 +78,13 @@ class DriverSetup:
                                     read_only=True)
     dbc_file: str = setting("", "CAN database; empty: the bundled config/needle_can.dbc",
                             read_only=True)
+    can_base_id: int = setting(0, "First CAN ID of the device's block of 16 (0x010, 0x020, "
+                               "... 0x070; a second device on the bus takes another block); "
+                               "0: the DBC's IDs", low=0, high=0x070, read_only=True)
+    simulated_bus_faults: str = setting("", "Bus faults the simulated actuator injects at "
+                                        "needle depths (m), e.g. passive@0.01,bus_off@0.02 "
+                                        "(warning, passive, bus_off, restart, no_ack); tests "
+                                        "and demos only", read_only=True)
     can_log: str = setting("", "Write all CAN traffic to this file (.log candump, .asc); "
                            "empty: none", read_only=True)
     status_rate_hz: float = setting(20.0, "driver_status messages per second", low=1.0,

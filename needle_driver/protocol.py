@@ -1,9 +1,14 @@
 """The CAN protocol of the actuator: frames from config/needle_can.dbc, counters and checksums.
 
 Every frame ends in an alive counter (4 bits) and a checksum byte: CRC-8/SAE-J1850 (poly 0x1D,
-init 0xFF, final xor 0xFF) over the frame ID (2 bytes, little endian) and every byte before the
-checksum. Encoding is strict: a value outside the DBC's range is an error, never clipped. The
-values of the mode, state, fault and stop-reason signals are needle_driver.codes' enums.
+init 0xFF, final xor 0xFF; crccheck's Crc8SaeJ1850) over the frame ID (2 bytes, little endian)
+and every byte before the checksum. Encoding is strict: a value outside the DBC's range is an
+error, never clipped. The values of the mode, state, fault and stop-reason signals are
+needle_driver.codes' enums.
+
+A device's frames take one block of 16 IDs (the bundled DBC's: 0x010-0x01F, off CANopen's
+predefined connection set); `base_id` moves them to another block, so that two devices share a
+bus: a frame's ID is the base plus its place in the DBC's block.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from pathlib import Path
 
 import can
 import cantools
+from crccheck.crc import Crc8SaeJ1850
 
 from needle_planner.model.config_files import default_dbc_path
 
@@ -22,21 +28,18 @@ STATUS = "ActuatorStatus"
 EMERGENCY_STOP = "EmergencyStop"
 HEARTBEAT = "DriverHeartbeat"
 
+ID_BLOCK = 0x10  # IDs of one device
+BASE_IDS = range(0x010, 0x080, ID_BLOCK)  # the blocks between CANopen's NMT (0x000) and SYNC
+STANDARD_ID_MASK = 0x7FF
 
 
 class ProtocolError(ValueError):
     """A frame that cannot be encoded or decoded; the message says which field and why."""
 
 
-
 def crc8(data: bytes) -> int:
     """CRC-8/SAE-J1850 of `data` (check value of b"123456789": 0x4B)."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
+    return Crc8SaeJ1850.calc(data)
 
 
 def frame_checksum(frame_id: int, payload: bytes) -> int:
@@ -79,19 +82,50 @@ class Status:
 
 
 class Protocol:
-    """Encode and decode the actuator's frames with the DBC (cantools)."""
+    """Encode and decode the actuator's frames with the DBC (cantools); with `base_id` (one of
+    BASE_IDS) the frames' IDs moved to that block."""
 
-    def __init__(self, dbc_path: str | Path | None = None) -> None:
+    def __init__(self, dbc_path: str | Path | None = None, base_id: int | None = None) -> None:
         path = Path(dbc_path) if dbc_path else default_dbc_path()
         try:
             self.database = cantools.database.load_file(str(path))
         except (OSError, cantools.database.UnsupportedDatabaseFormatError) as error:
             raise ProtocolError(f"{path}: cannot load the CAN database: {error}") from None
-        self.messages = {
-            name: self.database.get_message_by_name(name)
-            for name in (COMMAND, STATUS, EMERGENCY_STOP, HEARTBEAT)
-        }
+        try:
+            self.messages = {
+                name: self.database.get_message_by_name(name)
+                for name in (COMMAND, STATUS, EMERGENCY_STOP, HEARTBEAT)
+            }
+        except KeyError as error:
+            raise ProtocolError(f"{path}: no frame {error} in the CAN database") from None
+        if base_id is not None:
+            self._move_to(base_id, path)
         self.ids = {name: message.frame_id for name, message in self.messages.items()}
+
+    def _move_to(self, base_id: int, path: Path) -> None:
+        """Give the frames the IDs of the block at `base_id`, each at its place in the DBC's."""
+        if base_id not in BASE_IDS:
+            raise ProtocolError(f"can base ID 0x{base_id:x}: expected one of "
+                                + ", ".join(f"0x{b:03x}" for b in BASE_IDS))
+        blocks = {message.frame_id // ID_BLOCK for message in self.messages.values()}
+        if len(blocks) != 1 or any(m.is_extended_frame for m in self.messages.values()):
+            listed = ", ".join(f"{name} 0x{m.frame_id:x}" for name, m in self.messages.items())
+            raise ProtocolError(f"{path}: the frames must be standard frames in one block of "
+                                f"{ID_BLOCK} IDs to move to base 0x{base_id:x} ({listed})")
+        for message in self.messages.values():
+            message.frame_id = base_id + message.frame_id % ID_BLOCK
+        self.database.refresh()
+
+    def receive_filters(self) -> list[dict]:
+        """python-can receive filters for the frames the driver reads: the actuator's status
+        (a standard frame, its exact ID). Error frames are not filtered by ID (SocketCAN
+        passes them by CAN_RAW_ERR_FILTER)."""
+        return [{"can_id": self.ids[STATUS], "can_mask": STANDARD_ID_MASK, "extended": False}]
+
+    def cycle_time(self, name: str) -> float | None:
+        """A frame's cycle time from the DBC (GenMsgCycleTime), in s; None when it has none."""
+        milliseconds = self.messages[name].cycle_time
+        return milliseconds / 1000.0 if milliseconds else None
 
     def _encode(self, name: str, values: dict[str, float]) -> can.Message:
         message = self.messages[name]

@@ -41,6 +41,8 @@ SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "gent
 PLAN = plan_request(SCENARIO.request, MODEL)
 CONFIG = DriverConfig(command_rate_hz=100.0, insertion_speed=0.02)
 PERIOD = 1.0 / CONFIG.command_rate_hz
+COMMAND_ID = DBC.get_message_by_name("NeedleCommand").frame_id
+EMERGENCY_STOP_ID = DBC.get_message_by_name("EmergencyStop").frame_id
 _channels = itertools.count()
 
 ARMED, DONE, EXECUTING, FAULT, IDLE, PAUSED = (
@@ -75,7 +77,7 @@ class Rig:
 
     def commands(self):
         self.drain()
-        return [decode(f) for f in self.frames if f.arbitration_id == 0x100]
+        return [decode(f) for f in self.frames if f.arbitration_id == COMMAND_ID]
 
     def send_status(self, force_offset=0.0, bad_checksum=False, stale=False, depth=None):
         """A status frame; by default the actuator is exactly where it was commanded."""
@@ -134,7 +136,7 @@ def test_executed_forces_equal_f_of_k_at_every_depth_in_the_can_log(rig, tmp_pat
     r.run_until(DONE)
     r.shutdown()
 
-    sent = [m for m in can.LogReader(str(log)) if m.arbitration_id == 0x100 and not m.is_rx]
+    sent = [m for m in can.LogReader(str(log)) if m.arbitration_id == COMMAND_ID and not m.is_rx]
     inserts = [decode(m) for m in sent if decode(m)["Mode"] == MODE_INSERT]
     bounds, start = [], 0.0
     for segment in PLAN.segments:
@@ -464,7 +466,7 @@ def test_emergency_stop_reaches_fault_before_the_next_period(rig):
     r.driver.emergency_stop()  # no tick: within one command period means at once here
     r.drain()
     assert r.driver.status.state == FAULT and "emergency stop" in r.driver.status.fault
-    assert any(f.arbitration_id == 0x80 for f in r.frames)
+    assert any(f.arbitration_id == EMERGENCY_STOP_ID for f in r.frames)
     last = r.commands()[before:][-1]
     assert last["Mode"] == MODE_SAFE_STOP and last["TendonForce"] == 0.0
     assert r.driver.start()[1].startswith("cannot start")
@@ -538,7 +540,7 @@ def test_no_frame_ever_carries_a_non_finite_or_excessive_force(rig, path, min_ra
     for frame in r.frames:
         values = decode(frame)
         assert all(math.isfinite(v) for v in values.values())
-        if frame.arbitration_id == 0x100:
+        if frame.arbitration_id == COMMAND_ID:
             assert abs(values["TendonForce"]) <= MODEL.max_force
     r.shutdown()
 
@@ -794,7 +796,7 @@ def test_an_extended_id_frame_is_never_taken_as_the_status(rig):
     r = rig()
     start_midway(r)
     forged = r.protocol.status(0.0, 0.0, 0.0, 15, 4, r.counter.next())
-    forged.is_extended_id = True  # ID 0x101 as an extended ID: another device's frame
+    forged.is_extended_id = True  # the status ID as an extended ID: another device's frame
     r.peer.send(forged)
     ignored = r.driver.status.frames_ignored
     r.tick()

@@ -1,20 +1,46 @@
-"""The CAN codec against the DBC: round trips, range errors, counters and checksums."""
+"""The CAN codec against the DBC: round trips, range errors, counters and checksums; the IDs
+and their blocks, the cycle times, the receive filters."""
 
+import inspect
+import itertools
 import math
 
 import can
+import cantools
 import pytest
 
+from needle_driver.bus import open_bus
 from needle_driver.codes import CommandMode
+from needle_driver.config import DriverConfig
 from needle_driver.protocol import (
+    BASE_IDS,
+    COMMAND,
+    EMERGENCY_STOP,
+    HEARTBEAT,
+    STATUS,
     AliveCounter,
     Protocol,
     ProtocolError,
     crc8,
     frame_checksum,
 )
+from needle_driver.simulator import ActuatorSimulator
+from needle_planner.model.config_files import default_dbc_path
 
 PROTOCOL = Protocol()
+COMMAND_ID, STATUS_ID = PROTOCOL.ids[COMMAND], PROTOCOL.ids[STATUS]
+_channels = itertools.count()
+
+# The hand-written bit loop's values (poly 0x1D, init 0xFF, xor-out 0xFF) before crccheck took
+# over: the checksums on the wire must stay what they were.
+OLD_CRC8 = [
+    ("", 0x00), ("313233343536373839", 0x4B), ("00010203040506070809", 0x54),
+    ("100000000000000000", 0x62), ("ffffffffffffffffff", 0xD7), ("1100341200807f13", 0x8E),
+    ("b9", 0xA2), ("f0f6", 0x6D), ("91d574", 0x7D), ("e402d18479", 0x80),
+    ("7105979aab489e", 0xFC), ("0b70810a4e0eede997", 0xDF),
+    ("729eb984d72cb2fdd8589616902a03bf", 0xF8),
+    ("78fa4f9e9ba2ebe82154f606e3fb07f33ee828ff0b4976cfbd1016cca3f42474a3", 0xB7),
+]
 
 
 def test_crc8_is_sae_j1850():
@@ -22,9 +48,109 @@ def test_crc8_is_sae_j1850():
     assert crc8(b"") == 0x00
 
 
+@pytest.mark.parametrize("data, expected", OLD_CRC8)
+def test_crc8_keeps_the_old_implementations_values(data, expected):
+    assert crc8(bytes.fromhex(data)) == expected
+
+
+# CANopen's predefined connection set (CiA 301): NMT, SYNC/EMCY, TIME, PDOs, SDOs, heartbeats.
+CANOPEN = [range(0x000, 0x001), range(0x080, 0x100), range(0x100, 0x101), range(0x180, 0x580),
+           range(0x580, 0x680), range(0x700, 0x780)]
+
+
+@pytest.mark.parametrize("base", [None, *BASE_IDS], ids=lambda b: "dbc" if b is None else hex(b))
+def test_every_id_is_off_canopens_predefined_set_and_its_own(base):
+    ids = Protocol(base_id=base).ids
+    assert len(set(ids.values())) == len(ids) == 4
+    for name, frame_id in ids.items():
+        assert 0x010 <= frame_id <= 0x07F, (name, hex(frame_id))
+        assert not any(frame_id in block for block in CANOPEN), (name, hex(frame_id))
+
+
+def test_two_devices_on_other_bases_share_no_id():
+    for a, b in itertools.combinations(BASE_IDS, 2):
+        assert not set(Protocol(base_id=a).ids.values()) & set(Protocol(base_id=b).ids.values())
+    assert Protocol(base_id=0x010).ids == PROTOCOL.ids  # the DBC's own block
+
+
+def test_frames_of_a_moved_block_carry_their_id_in_the_checksum():
+    second = Protocol(base_id=0x020)
+    assert second.ids == {EMERGENCY_STOP: 0x020, COMMAND: 0x021, STATUS: 0x022,
+                          HEARTBEAT: 0x023}
+    frame = second.status(1.0, 0.01, 0.0, 1, 0, 3)
+    assert frame.arbitration_id == 0x022 and second.decode_status(frame).counter == 3
+    with pytest.raises(ProtocolError, match="frame ID 0x22 is not ActuatorStatus"):
+        PROTOCOL.decode_status(frame)  # another device's status
+    frame.arbitration_id = STATUS_ID
+    with pytest.raises(ProtocolError, match="bad checksum"):
+        PROTOCOL.decode_status(frame)
+
+
+@pytest.mark.parametrize("base", [0x000, 0x015, 0x080, 0x100])
+def test_a_base_outside_the_blocks_is_refused(base):
+    with pytest.raises(ProtocolError, match=f"can base ID 0x{base:x}: expected one of 0x010, "):
+        Protocol(base_id=base)
+
+
+def test_a_dbc_spread_over_two_blocks_cannot_be_moved(tmp_path):
+    spread = tmp_path / "spread.dbc"
+    spread.write_text(default_dbc_path().read_text().replace("BO_ 19 ", "BO_ 35 ")
+                      .replace("VAL_ 19 ", "VAL_ 35 ").replace("SG_ 19 ", "SG_ 35 "))
+    assert Protocol(spread).ids[HEARTBEAT] == 35  # as it is: fine
+    with pytest.raises(ProtocolError, match="one block of 16 IDs.*DriverHeartbeat 0x23"):
+        Protocol(spread, base_id=0x040)
+
+
+def test_cantools_reads_the_cycle_times_the_driver_and_simulator_use():
+    database = cantools.database.load_file(str(default_dbc_path()))
+    cycle = {m.name: m.cycle_time for m in database.messages}
+    config = DriverConfig()
+    simulator_period = inspect.signature(ActuatorSimulator).parameters["status_period"].default
+    assert cycle == {EMERGENCY_STOP: None, COMMAND: round(1000 / config.command_rate_hz),
+                     STATUS: round(1000 * simulator_period),
+                     HEARTBEAT: round(1000 / config.heartbeat_hz)}
+    assert PROTOCOL.cycle_time(COMMAND) == pytest.approx(1 / config.command_rate_hz)
+    assert PROTOCOL.cycle_time(EMERGENCY_STOP) is None
+
+
+def test_the_receive_filters_pass_the_status_alone():
+    """python-can's virtual bus applies filters as a kernel would (in software)."""
+    channel = f"test-filters-{next(_channels)}"
+    peer = can.Bus(interface="virtual", channel=channel)
+    filtered = can.Bus(interface="virtual", channel=channel,
+                       can_filters=PROTOCOL.receive_filters())
+    try:
+        status = PROTOCOL.status(1.0, 0.01, 0.0, 1, 0, 3)
+        others = [PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3),
+                  PROTOCOL.heartbeat(1, 3), PROTOCOL.emergency_stop(1, 3),
+                  can.Message(arbitration_id=STATUS_ID, data=bytes(status.data),
+                              is_extended_id=True),  # another device's, extended
+                  *(can.Message(arbitration_id=STATUS_ID ^ bit, data=bytes(8),
+                                is_extended_id=False) for bit in (0x1, 0x10, 0x100, 0x400))]
+        for frame in [*others, status]:
+            peer.send(frame)
+        received = filtered.recv(timeout=1.0)
+        assert received is not None and received.arbitration_id == STATUS_ID
+        assert not received.is_extended_id and bytes(received.data) == bytes(status.data)
+        assert filtered.recv(timeout=0.0) is None
+    finally:
+        peer.shutdown()
+        filtered.shutdown()
+
+
+@pytest.mark.parametrize("interface, filtered", [("socketcan", True), ("virtual", False)])
+def test_the_filters_go_to_the_kernel_and_nowhere_else(monkeypatch, interface, filtered):
+    """On socketcan the kernel applies them (error frames pass by CAN_RAW_ERR_FILTER); on a
+    bus that would filter in software, error frames would be dropped: none there."""
+    opened = {}
+    monkeypatch.setattr(can, "Bus", lambda **options: opened.update(options))
+    open_bus(interface, "can0", PROTOCOL.receive_filters())
+    assert opened.get("can_filters") == (PROTOCOL.receive_filters() if filtered else None)
+
+
 def test_command_round_trip_within_resolution():
     frame = PROTOCOL.command(-7.4321, 0.08123, 1.2345, CommandMode.INSERT, 9)
-    assert frame.arbitration_id == 0x100 and len(frame.data) == 8
+    assert frame.arbitration_id == COMMAND_ID and len(frame.data) == 8
     command = PROTOCOL.decode_command(frame)
     assert command.tendon_force == pytest.approx(-7.4321, abs=0.0005)
     assert command.insertion_depth == pytest.approx(0.08123, abs=0.5e-5)
@@ -63,7 +189,7 @@ def test_corrupted_frames_are_rejected():
     frame.data[2] ^= 0x01
     with pytest.raises(ProtocolError, match="bad checksum"):
         PROTOCOL.decode_status(frame)
-    short = can.Message(arbitration_id=0x101, data=bytes(7), is_extended_id=False)
+    short = can.Message(arbitration_id=STATUS_ID, data=bytes(7), is_extended_id=False)
     with pytest.raises(ProtocolError, match="7 bytes"):
         PROTOCOL.decode_status(short)
     command = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
@@ -76,8 +202,8 @@ def test_a_frame_with_a_good_checksum_over_a_value_outside_the_dbc_is_rejected()
     frame = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
     data = bytearray(frame.data)
     data[0:2] = (17950).to_bytes(2, "little", signed=True)
-    data[-1] = frame_checksum(0x100, bytes(data))
-    forged = can.Message(arbitration_id=0x100, data=data, is_extended_id=False)
+    data[-1] = frame_checksum(COMMAND_ID, bytes(data))
+    forged = can.Message(arbitration_id=COMMAND_ID, data=data, is_extended_id=False)
     with pytest.raises(ProtocolError,
                        match=r"NeedleCommand.TendonForce: 17.95 outside \[-12, 12\]"):
         PROTOCOL.decode_command(forged)
@@ -97,8 +223,8 @@ def test_extended_and_remote_frames_are_never_decoded(change):
 def test_checksum_covers_the_frame_id():
     frame = PROTOCOL.command(1.0, 0.01, 0.0, CommandMode.INSERT, 3)
     data = bytes(frame.data)
-    assert data[-1] == frame_checksum(0x100, data)
-    assert frame_checksum(0x101, data) != data[-1]
+    assert data[-1] == frame_checksum(COMMAND_ID, data)
+    assert frame_checksum(STATUS_ID, data) != data[-1]
 
 
 def test_alive_counter_wraps_through_all_sixteen_values():

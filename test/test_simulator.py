@@ -82,7 +82,8 @@ def test_every_injected_fault_ends_in_fault_with_zero_force(running, inject, rea
     assert status.state == DriverState.FAULT and reason in status.fault
     faults.refuse = False
     time.sleep(3 / CONFIG.command_rate_hz)
-    last = driver.protocol.decode_command([f for f in sent if f.arbitration_id == 0x100][-1])
+    command_id = driver.protocol.ids["NeedleCommand"]
+    last = driver.protocol.decode_command([f for f in sent if f.arbitration_id == command_id][-1])
     assert last.mode == CommandMode.SAFE_STOP and last.tendon_force == 0.0
     time.sleep(0.2)
     assert abs(simulator.force) < 0.01  # the actuator let go of the tendon
@@ -206,7 +207,8 @@ def test_the_simulated_actuator_keeps_sending_status_through_a_frame_flood():
         simulator.start()
         status = peer.recv(timeout=30)
         waiting = simulator.bus.queue.qsize()
-        assert status is not None and status.arbitration_id == 0x101
+        status_id = simulator.protocol.ids["ActuatorStatus"]
+        assert status is not None and status.arbitration_id == status_id
         assert waiting > 25000
     finally:
         simulator.stop()
