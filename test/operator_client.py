@@ -2,15 +2,16 @@
 
 Runs a list of steps (publish a scenario's waypoints, wait for a driver state, a progress or plans,
 call a Trigger service, forge a plan, a huge plan or a driver_status from this node, spin,
-mark), records every tendon_command and driver_status it receives, and prints one JSON line at
-the end: the events of the steps (with how many commands and statuses had arrived by then), the
-commands, the statuses and the last plan it saw.
+mark), records every tendon_command, driver_status and driver diagnostics entry it receives, and
+prints one JSON line at the end: the events of the steps (with how many commands and statuses had
+arrived by then), the commands, the statuses, the diagnostics and the last plan it saw.
 """
 import json
 import sys
 import time
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from needle_msgs.msg import DriverStatus, Segment, TendonCommand, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from std_srvs.srv import Trigger
@@ -19,17 +20,34 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.plan import plan_to_dict
 from needle_planner.ros.convert import plan_from_msg, waypoint_list_msg
-from needle_planner.ros.topics import DRIVER_STATUS, PLAN, TENDON_COMMAND, WAYPOINTS, profile
+from needle_planner.ros.topics import (
+    DIAGNOSTICS,
+    DRIVER_STATUS,
+    PLAN,
+    TENDON_COMMAND,
+    WAYPOINTS,
+    profile,
+)
 
 steps = json.load(open(sys.argv[1]))
 rclpy.init()
 node = rclpy.create_node("test_operator")
-commands, statuses, plans, events = [], [], [], []
+commands, statuses, plans, events, diagnostics = [], [], [], [], []
 node.create_subscription(TendonCommand, TENDON_COMMAND.name, commands.append,
                          profile(TENDON_COMMAND.qos, depth=2000))
 node.create_subscription(DriverStatus, DRIVER_STATUS.name, statuses.append,
                          profile(DRIVER_STATUS.qos, depth=200))
 node.create_subscription(PlanMsg, PLAN.name, plans.append, profile(PLAN.qos))
+
+
+def driver_diagnostics(array):
+    diagnostics.extend({"level": ord(s.level), "message": s.message,
+                        "values": {v.key: v.value for v in s.values}}
+                       for s in array.status if s.name.startswith("needle_driver"))
+
+
+node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, driver_diagnostics,
+                         profile(DIAGNOSTICS.qos))
 waypoints_pub = node.create_publisher(WaypointList, WAYPOINTS.name, profile(WAYPOINTS.qos))
 services = {}
 
@@ -53,6 +71,7 @@ def report(code, error=""):
                       c.counter] for c in commands],
         "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
                       s.measured_depth] for s in statuses],
+        "diagnostics": diagnostics,
         "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
                  if plans else None),
         "plans": [[p.plan_id, p.status, p.continues_plan_id, p.splice_depth,

@@ -313,6 +313,56 @@ def test_emergency_stop_during_execution(processes, ros_env, tmp_path):
     assert [v["StopReason"] for v in stops] == [1], stops
 
 
+def test_a_bus_off_mid_insertion_is_a_safe_stop_with_the_bus_state_in_the_diagnostics(
+        processes, ros_env, tmp_path):
+    """The simulated actuator reports error-passive at 4 mm and bus-off at 8 mm of insertion:
+    passive only shows, bus-off is a FAULT naming it, the next command after it is the
+    zero-force safe stop, the diagnostics say BUS_OFF, and `stop` cannot acknowledge it while
+    the controller stays off."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    can_log = tmp_path / "can.log"
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}",
+                        "-p", f"can_log:={can_log}",
+                        "-p", "simulated_bus_faults:=passive@0.004,bus_off@0.008")
+    report = run_client(processes, env, tmp_path, [
+        *started_to(0.01),
+        {"wait_state": "FAULT", "timeout": 10},
+        {"spin": 1.2},  # the diagnostics: one on the fault, then at 1 Hz
+        {"call": "stop"},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    faulted = [s for s in report["statuses"] if s[0] == FAULT]
+    assert faulted and faulted[0][2] == 11 and faulted[0][3].startswith("CAN bus-off"), \
+        faulted[:1]  # DriverStatus.FAULT_BUS_OFF
+    before = [s for s in report["statuses"] if s[0] != FAULT]
+    assert before[-1][0] == EXECUTING and before[-1][2] == 0  # passive was no fault
+    stop = calls(report)["stop"]
+    assert stop["success"] is False and "bus-off" in stop["message"], stop
+    last = report["commands"][-1]
+    assert last[0] == MODE_SAFE_STOP and last[2] == 0.0 and 0.007 < last[1] < 0.010, last
+
+    entries = [d for d in report["diagnostics"] if d["values"].get("bus_state") == "BUS_OFF"]
+    assert entries, [d["values"].get("bus_state") for d in report["diagnostics"]]
+    assert entries[0]["level"] == 2 and "CAN BUS_OFF" in entries[0]["message"]  # ERROR
+    assert entries[0]["values"]["error_frames"] == "2"
+    assert entries[0]["values"]["last_bus_error"] == "bus-off"
+    assert entries[0]["values"]["tx_error_count"] == "128"  # as the passive report said
+
+    # On the bus: the error frames received, and the first command sent after the bus-off's
+    # is the safe stop (python-can's candump writer keeps no error class: the second one).
+    frames = list(can.LogReader(str(can_log)))
+    errors = [i for i, f in enumerate(frames) if f.is_error_frame]
+    assert len(errors) == 2, len(errors)
+    database = cantools.database.load_file(str(DBC))
+    command_id = database.get_message_by_name("NeedleCommand").frame_id
+    after = next(f for f in frames[errors[-1]:] if f.arbitration_id == command_id
+                 and not f.is_error_frame)
+    values = database.decode_message(command_id, bytes(after.data), decode_choices=False)
+    assert values["Mode"] == MODE_SAFE_STOP and values["TendonForce"] == 0.0, values
+
+
 def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes, ros_env,
                                                                         tmp_path):
     """A node other than /planner publishes a plan during the insertion (a replay, anyone on

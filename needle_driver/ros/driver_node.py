@@ -24,9 +24,10 @@ from needle_driver.bus import BusError, TappedBus, open_bus, open_can_log
 from needle_driver.codes import Fault
 from needle_driver.config import DriverConfig, DriverSetup
 from needle_driver.driver import Driver
+from needle_driver.error_frames import BusState
 from needle_driver.loop import CommandLoop, Inbox
 from needle_driver.protocol import Protocol, ProtocolError
-from needle_driver.simulator import ActuatorSimulator
+from needle_driver.simulator import ActuatorSimulator, parse_bus_faults
 from needle_driver.stream import plan_size_problem
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
@@ -85,11 +86,14 @@ class DriverNode(Node):
 
     def _open(self, setup: DriverSetup, config: DriverConfig) -> None:
         model = load_calibration(setup.calibration_file or default_calibration_path())
-        protocol = Protocol(setup.dbc_file or None)
+        protocol = Protocol(setup.dbc_file or None, setup.can_base_id or None)
         if setup.simulate_actuator and setup.interface == "virtual":
-            self.simulator = ActuatorSimulator(setup.channel, protocol).start()
+            bus_faults = parse_bus_faults(setup.simulated_bus_faults)
+            self.simulator = ActuatorSimulator(setup.channel, protocol,
+                                               bus_faults=bus_faults).start()
         listeners = [open_can_log(setup.can_log)] if setup.can_log else []
-        bus = TappedBus(open_bus(setup.interface, setup.channel), listeners, setup.channel)
+        bus = TappedBus(open_bus(setup.interface, setup.channel, protocol.receive_filters()),
+                        listeners, setup.channel)
         self.driver = Driver(bus, model, config, protocol, on_command=self.publish_command)
         self.loop = CommandLoop(self.driver).start()
         self.get_logger().info(
@@ -216,8 +220,15 @@ class DriverNode(Node):
             level, message, values = DiagnosticStatus.ERROR, self.setup_error, []
         else:
             s = self.driver.snapshot()
-            level = DiagnosticStatus.ERROR if s.state == DriverState.FAULT else DiagnosticStatus.OK
+            if s.state == DriverState.FAULT or s.bus_state == BusState.BUS_OFF:
+                level = DiagnosticStatus.ERROR
+            elif s.bus_state != BusState.ERROR_ACTIVE:  # warning, error-passive
+                level = DiagnosticStatus.WARN
+            else:
+                level = DiagnosticStatus.OK
             message = s.state.name + (f": {s.fault}" if s.fault else "")
+            if s.bus_state != BusState.ERROR_ACTIVE:
+                message += f"; CAN {s.bus_state.name}"
             values = [
                 KeyValue(key="state", value=s.state.name),
                 KeyValue(key="plan_id", value=str(s.plan_id)),
@@ -226,7 +237,15 @@ class DriverNode(Node):
                 KeyValue(key="executing", value=str(s.state == DriverState.EXECUTING)),
             ]
             values += [KeyValue(key=key, value=str(getattr(s, key))) for key in (
-                "frames_read", "frames_ignored", "bad_frames", "ticks_deferring", "send_retries")]
+                "frames_read", "frames_ignored", "bad_frames", "ticks_deferring", "send_retries",
+                "error_frames", "last_bus_error")]
+            values += [
+                KeyValue(key="bus_state", value=s.bus_state.name),
+                KeyValue(key="tx_error_count", value="" if s.tx_errors is None
+                         else str(s.tx_errors)),
+                KeyValue(key="rx_error_count", value="" if s.rx_errors is None
+                         else str(s.rx_errors)),
+            ]
             values.append(KeyValue(key="plans_ignored", value=str(self.plans_ignored)))
             if self.ignored_reason:
                 values.append(KeyValue(key="last_ignored_plan", value=self.ignored_reason))
