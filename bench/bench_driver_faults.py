@@ -13,7 +13,10 @@ and lets it insert 40 mm, then:
                  the limit raised to take `--checked-pieces` pieces (verified beside the loop);
   fault frame    one ActuatorStatus with State FAULT between two normal ones, all three within
                  a millisecond, `--trials` times (a fresh start each time): detected or not;
-  flood          0.3 s of 0x7FF frames sent as fast as the peer can.
+  flood          0.3 s of 0x7FF frames sent as fast as the peer can;
+  bus-off        the simulator reports error-passive, then 50 ms later bus-off, `--trials`
+                 times (a fresh start each time): the time from the bus-off report to the first
+                 zero-force safe-stop command on the bus, in command periods.
 
 Reported per case: periods the loop missed (CommandLoop.stats.missed), the longest gap between
 two NeedleCommand frames on the bus, and the outcome. The baseline is the same loop's longest
@@ -34,12 +37,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 import can  # noqa: E402
 
-from needle_driver.codes import ActuatorState  # noqa: E402
+from needle_driver.codes import ActuatorState, CommandMode  # noqa: E402
 from needle_driver.config import DriverConfig  # noqa: E402
 from needle_driver.driver import Driver  # noqa: E402
 from needle_driver.loop import CommandLoop  # noqa: E402
 from needle_driver.protocol import Protocol  # noqa: E402
-from needle_driver.simulator import ActuatorSimulator  # noqa: E402
+from needle_driver.simulator import ActuatorSimulator, BusFault  # noqa: E402
 from needle_driver.stream import PlanRefused  # noqa: E402
 from needle_planner.geometry.frames import quaternion_multiply, yaw_quaternion  # noqa: E402
 from needle_planner.geometry.segments import segment_point  # noqa: E402
@@ -68,6 +71,7 @@ class Rig:
         self.driver = Driver(bus, MODEL, config, self.protocol)
         self.loop = CommandLoop(self.driver, record_periods=True)
         self.times: list[float] = []
+        self.safe_stops: list[float] = []  # when zero-force safe-stop commands went out
         self._running = True
         self._thread = threading.Thread(target=self._listen, daemon=True)
         self._thread.start()
@@ -79,6 +83,9 @@ class Rig:
             frame = self.listen.recv(timeout=0.05)
             if frame is not None and frame.arbitration_id == command:
                 self.times.append(time.perf_counter())
+                decoded = self.protocol.decode_command(frame)
+                if decoded.mode == CommandMode.SAFE_STOP and decoded.tendon_force == 0.0:
+                    self.safe_stops.append(self.times[-1])
 
     def insert_to(self, plan, depth: float) -> None:
         time.sleep(0.05)
@@ -192,6 +199,35 @@ def fault_frame_case(trials: int) -> dict:
             "state": "FAULT" if detected == trials else "mixed"}
 
 
+def bus_off_case(trials: int) -> dict:
+    period = 1.0 / CONFIG.command_rate_hz
+    latencies, missed, gap = [], 0, 0.0
+    for trial in range(trials):
+        rig = Rig(f"faults-bus-off-{trial}")
+        try:
+            rig.insert_to(plan_request(SCENARIO.request, MODEL), 0.005)
+            before, since = rig.loop.stats.missed, time.perf_counter()
+            rig.simulator.inject(BusFault.PASSIVE)
+            time.sleep(0.05)
+            injected = time.perf_counter()
+            rig.simulator.inject(BusFault.BUS_OFF)
+            time.sleep(0.1)
+            stops = [t for t in rig.safe_stops if t >= injected]
+            if stops and rig.driver.snapshot().fault.startswith("CAN bus-off"):
+                latencies.append((stops[0] - injected) / period)
+            missed += rig.loop.stats.missed - before
+            gap = max(gap, rig.longest_gap(since))
+        finally:
+            rig.close()
+    latencies.sort()
+    within = sum(latency <= 2.0 for latency in latencies)
+    spread = (f"median {latencies[len(latencies) // 2]:.2f}, max {latencies[-1]:.2f} periods"
+              if latencies else "none")
+    return {"case": f"error-passive, then bus-off ({trials} trials)", "missed": missed,
+            "gap": gap, "outcome": f"safe stop within 2 periods {within}/{trials} ({spread})",
+            "state": "FAULT" if len(latencies) == trials else "mixed"}
+
+
 def flood_case(seconds: float = 0.3) -> dict:
     rig = Rig("faults-flood")
     try:
@@ -236,7 +272,8 @@ def main(argv: list[str] | None = None) -> int:
             continuation_case(args.pieces, CONFIG.max_plan_segments),
             continuation_case(args.checked_pieces, args.checked_pieces + 100),
             fault_frame_case(args.trials),
-            flood_case()]
+            flood_case(),
+            bus_off_case(args.trials)]
     base = rows[0]["gap"]
     print(f"Command loop at {CONFIG.command_rate_hz:g} Hz (period "
           f"{1e3 / CONFIG.command_rate_hz:.1f} ms); gap: the longest time between two "
