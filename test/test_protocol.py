@@ -101,6 +101,16 @@ def test_a_dbc_spread_over_two_blocks_cannot_be_moved(tmp_path):
         Protocol(spread, base_id=0x040)
 
 
+def test_a_dbc_without_one_of_the_frames_is_a_named_error(tmp_path):
+    text = default_dbc_path().read_text()
+    start, end = text.index("BO_ 19 DriverHeartbeat"), text.index("\n\n\nCM_ ")
+    short = tmp_path / "short.dbc"
+    short.write_text("\n".join(line for line in (text[:start] + text[end:]).splitlines()
+                               if " 19 " not in line))
+    with pytest.raises(ProtocolError, match="no frame 'DriverHeartbeat' in the CAN database"):
+        Protocol(short)
+
+
 def test_cantools_reads_the_cycle_times_the_driver_and_simulator_use():
     database = cantools.database.load_file(str(default_dbc_path()))
     cycle = {m.name: m.cycle_time for m in database.messages}

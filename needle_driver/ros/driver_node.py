@@ -87,10 +87,13 @@ class DriverNode(Node):
     def _open(self, setup: DriverSetup, config: DriverConfig) -> None:
         model = load_calibration(setup.calibration_file or default_calibration_path())
         protocol = Protocol(setup.dbc_file or None, setup.can_base_id or None)
+        bus_faults = parse_bus_faults(setup.simulated_bus_faults)
         if setup.simulate_actuator and setup.interface == "virtual":
-            bus_faults = parse_bus_faults(setup.simulated_bus_faults)
             self.simulator = ActuatorSimulator(setup.channel, protocol,
                                                bus_faults=bus_faults).start()
+        elif bus_faults:
+            self.get_logger().warn("simulated_bus_faults ignored: no simulated actuator on "
+                                   f"{setup.interface}:{setup.channel}")
         listeners = [open_can_log(setup.can_log)] if setup.can_log else []
         bus = TappedBus(open_bus(setup.interface, setup.channel, protocol.receive_filters()),
                         listeners, setup.channel)
