@@ -551,4 +551,4 @@ def _counters(status: DriverSnapshot) -> str:
     """The error counters for a fault's reason, or that they were not reported."""
     if status.tx_errors is None:
         return "error counters not reported"
-    return f"tx errors {status.tx_errors}, rx errors {status.rx_errors}"
+    return f"error counters last reported: tx {status.tx_errors}, rx {status.rx_errors}"
