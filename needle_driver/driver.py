@@ -240,6 +240,13 @@ class Driver:
         repeat up to its splice. Reads nothing the command loop changes."""
         if not plan.ok:
             raise PlanRefused(f"status {plan.status}: {plan.reason}")
+        if plan.calibration_id != self.model.identity:
+            made = f"calibration {plan.calibration_id} ({plan.calibration_source or 'no source'})" \
+                if plan.calibration_id else "no calibration named"
+            raise PlanRefused(
+                f"made with {made}, the driver's is {self.model.identity} "
+                f"({self.model.source_line or 'no source'}): its forces were planned for "
+                "another curvature-force model")
         too_big = plan_size_problem(len(plan.segments), self.config)
         if too_big:
             raise PlanRefused(too_big)

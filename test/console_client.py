@@ -108,7 +108,9 @@ for index, spec in enumerate(requests):
     plan = answer[0]
     emit({"index": index, "plan_id": plan.plan_id, "frame_id": plan.header.frame_id,
           "stamp": [plan.header.stamp.sec, plan.header.stamp.nanosec],
-          "echoed_waypoints": len(plan.waypoints), **plan_to_dict(plan_from_msg(plan))})
+          "echoed_waypoints": len(plan.waypoints), "calibration_id": plan.calibration_id,
+          "calibration_source": plan.calibration_source,
+          "software_version": plan.software_version, **plan_to_dict(plan_from_msg(plan))})
 
 # Wait for one diagnostics status per plan and for the views of the last plan.
 final_ok = plan.status == PlanMsg.STATUS_OK

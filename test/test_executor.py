@@ -489,7 +489,11 @@ NARROW = ForceModel(a=0.2, b=3.0, c=0.0, force_min=0.0, force_max=10.0, max_forc
         (tampered(1, length=-0.01), MODEL, "length"),
         (tampered(2, length=PLAN.segments[2].length * 1.01), MODEL, "position gap"),
         (replace(PLAN, status="infeasible", reason="x"), MODEL, "status infeasible"),
-        (PLAN, NARROW, "calibrated range"),  # needs more than the narrow model's 4 N
+        # A plan naming the narrow model (forged so) needs more than its 4 N.
+        (replace(PLAN, calibration_id=NARROW.identity), NARROW, "calibrated range"),
+        (PLAN, NARROW, f"made with calibration {MODEL.identity} .*, the driver's is "
+                       f"{NARROW.identity}"),
+        (replace(PLAN, calibration_id=""), MODEL, "made with no calibration named"),
     ],
 )
 def test_refused_plans_never_produce_a_motion_frame(rig, plan, model, reason):
@@ -521,7 +525,8 @@ def test_no_frame_ever_carries_a_non_finite_or_excessive_force(rig, path, min_ra
         x, y = x + distance * math.cos(heading), y + distance * math.sin(heading)
         points.append((x, y, 0.0))
     request = PlanRequest((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), tuple(points), min_radius)
-    plan = plan_request(request, WIDE)
+    # Made for the stiffer model, and forged to name the driver's: its forces are checked.
+    plan = replace(plan_request(request, WIDE), calibration_id=MODEL.identity)
     if plan.ok and bad is not None:
         plan = tampered_plan(plan, where % len(plan.segments), bad)
     # 5 mm a tick (the top speed at 4 Hz), so 400 ticks cover long plans; forces ramp by up

@@ -1,5 +1,7 @@
 """The curvature-force model: inversion against the forward model, range errors."""
 
+import math
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -48,3 +50,20 @@ def test_non_monotonic_fit_is_refused():
         ForceModel(a=-0.5, b=3.0, c=0.0, force_min=0.0, force_max=10.0, max_force=10.0)
     with pytest.raises(CalibrationError, match="max_force"):
         ForceModel(a=0.2, b=3.0, c=0.0, force_min=0.0, force_max=10.0, max_force=12.0)
+
+
+def test_the_identity_names_the_fitted_values_not_the_file():
+    # A driver refuses a plan whose calibration identity is not its own: the same fit must
+    # match whatever its comments or source say, and the least change of a value must not.
+    same = ForceModel(MODEL.a, MODEL.b, MODEL.c, MODEL.force_min, MODEL.force_max,
+                      MODEL.max_force, source="another file\nsecond line", example=False)
+    assert same.identity == MODEL.identity
+    assert MODEL.identity.startswith("sha256:") and len(MODEL.identity) == len("sha256:") + 16
+    for field in ("a", "b", "c", "force_max", "max_force"):
+        values = {k: getattr(MODEL, k) for k in ("a", "b", "c", "force_min", "force_max",
+                                                  "max_force")}
+        values[field] = math.nextafter(values[field], 0.0 if field == "max_force" else math.inf)
+        assert ForceModel(**values).identity != MODEL.identity, field
+    assert same.source_line == "another file"
+    assert len(ForceModel(MODEL.a, MODEL.b, MODEL.c, MODEL.force_min, MODEL.force_max,
+                          MODEL.max_force, source="x" * 500).source_line) == 120

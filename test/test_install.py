@@ -61,3 +61,12 @@ def test_needle_msgs_round_trip_through_rclpy_serialization():
     assert back.segments[0].curvature == -12.5
     assert back.segments[0].start.position.x == 0.01
     assert (Plan.STATUS_OK, Plan.STATUS_INVALID_INPUT, Plan.STATUS_INFEASIBLE) == (0, 1, 2)
+
+
+def test_one_version_everywhere():
+    # Every plan carries needle_planner.__version__: the package metadata must say the same.
+    from needle_planner import __version__
+
+    assert re.search(r'version="([^"]+)"', (REPO_ROOT / "setup.py").read_text())[1] == __version__
+    assert re.search(r"<version>([^<]+)</version>",
+                     (REPO_ROOT / "package.xml").read_text())[1] == __version__

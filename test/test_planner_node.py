@@ -14,6 +14,7 @@ import pytest
 from conftest import BIN_DIR, REPO_ROOT
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from needle_planner import __version__
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
@@ -91,6 +92,10 @@ def test_installed_planner_plans_a_bundled_scenario(processes, ros_env, tmp_path
     assert metrics.max_curvature == pytest.approx(max(abs(s.curvature) for s in segments))
     assert metrics.min_clearance is None  # NaN on the wire: no obstacles
     assert metrics.planning_time_s > 0.0
+    # The plan names what made it: a driver with another calibration refuses it.
+    assert plan["calibration_id"] == model.identity
+    assert plan["calibration_source"] == model.source_line
+    assert plan["software_version"] == __version__
 
 
 def test_bad_input_is_answered_and_the_planner_keeps_running(processes, ros_env, tmp_path):

@@ -24,6 +24,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from needle_planner import __version__
 from needle_planner.io import recording
 from needle_planner.io.recording import (
     Qos,
@@ -107,6 +108,7 @@ def test_channels_carry_their_qos_and_the_file_its_rosbag2_metadata(tmp_path):
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]}
     assert counts == {"waypoints": 3, "obstacles": 3, "tendon_command": 0}
+    assert metadata["needle_suite"] == {"software_version": __version__}
 
 
 def test_a_file_cut_short_is_read_up_to_its_last_whole_chunk(tmp_path, monkeypatch):

@@ -34,3 +34,10 @@ float64 margin              # m
 # a plan from the entry.
 uint32 continues_plan_id
 float64 splice_depth
+
+# What made it: the calibration (a hash of the fitted values, "sha256:" and 16 hex digits, and
+# the first line of the calibration's source) and the planner's software version. A driver
+# whose calibration has another identity refuses the plan.
+string calibration_id
+string calibration_source
+string software_version

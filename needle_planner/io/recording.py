@@ -53,6 +53,7 @@ from mcap.records import (
 )
 from mcap.writer import CompressionType, Writer
 
+from needle_planner import __version__
 from needle_planner.model.files import FileTooLarge, NotARegularFile, read_regular_file
 
 PRIMITIVES = {
@@ -234,6 +235,8 @@ class RecordingWriter:
             return
         self.closed = True
         try:
+            # What made the file; the plans in it name their calibration (Plan.calibration_id).
+            self._writer.add_metadata("needle_suite", {"software_version": __version__})
             self._writer.add_metadata("rosbag2", {"serialized_metadata": self._metadata()})
             self._writer.finish()
             if self._replace:

@@ -38,6 +38,9 @@ def plan_table(plan: Plan, title: str = "", detour_ratio: float | None = None) -
         f" clearance {clearance}, {m.polyline_ratio:.2f} times the waypoint polyline,"
         f" planned in {m.planning_time_s * 1e3:.2f} ms"
     )
+    if plan.calibration_id:
+        source = plan.calibration_source or "no source"
+        lines.append(f"  calibration {plan.calibration_id} ({source})")
     if detour_ratio is not None and m.polyline_ratio > detour_ratio:
         lines.append(f"  WARNING: a detour: {m.polyline_ratio:.2f} times the waypoint polyline "
                      f"(over {detour_ratio:g})")

@@ -8,6 +8,8 @@ a curvature outside the range it maps to is an error, never an extrapolation. A 
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +24,7 @@ REQUIRED_KEYS = ("a", "b", "c", "force_range", "max_force", "source")
 # workspace, and the constructions' arithmetic (an arc's length 2 alpha / k) loses its meaning.
 LEAST_CURVATURE = 1e-3
 OPTIONAL_KEYS = ("example", "fit")
+SOURCE_LINE = 120  # characters of a calibration's source carried with its identity
 
 
 class CalibrationError(ValueError):
@@ -76,6 +79,23 @@ class ForceModel:
                 f"a, b, c: the largest curvature in range, {self.curvature(self.max_force):.6g} "
                 f"1/m, is below {LEAST_CURVATURE:g} 1/m (a bending radius of "
                 f"{1.0 / LEAST_CURVATURE:g} m)")
+
+    @functools.cached_property
+    def identity(self) -> str:
+        """What names this calibration in plans, recordings and CAN logs: a hash of the values
+        that decide every force (a, b, c, the force range, max_force), so two files with the
+        same fit have the same identity whatever their comments, and any change of a value
+        gives another."""
+        values = [self.a, self.b, self.c, self.force_min, self.force_max, self.max_force]
+        text = json.dumps([float(v).hex() for v in values])
+        return "sha256:" + hashlib.sha256(text.encode("ascii")).hexdigest()[:16]
+
+    @property
+    def source_line(self) -> str:
+        """The first line of the calibration's `source`, at most SOURCE_LINE characters (a
+        label for messages; the identity is what is compared)."""
+        first = self.source.strip().splitlines()[0] if self.source.strip() else ""
+        return first if len(first) <= SOURCE_LINE else first[:SOURCE_LINE - 3] + "..."
 
     def slope(self, force: float) -> float:
         """dk/dF (1/(m N)) at `force` (N)."""

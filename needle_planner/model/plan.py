@@ -73,6 +73,10 @@ class Plan:
     # A plan made during an insertion repeats the executing plan up to this depth (m of
     # insertion) and continues from there; 0 for a plan from the entry.
     splice_depth: float = 0.0
+    # The calibration it was made with (model.force_model.ForceModel.identity and source_line):
+    # a driver with another calibration refuses the plan.
+    calibration_id: str = ""
+    calibration_source: str = ""
 
     @property
     def ok(self) -> bool:

@@ -10,6 +10,7 @@ from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from needle_msgs.msg import Segment as SegmentMsg
 
+from needle_planner import __version__
 from needle_planner.geometry.frames import (
     quaternion_to_matrix,
     rotate,
@@ -152,6 +153,9 @@ def plan_msg(
     msg.splice_depth = float(plan.splice_depth)
     msg.status = STATUS_TO_MSG[plan.status]
     msg.reason = plan.reason
+    msg.calibration_id = plan.calibration_id
+    msg.calibration_source = plan.calibration_source
+    msg.software_version = __version__
     msg.segments = [
         SegmentMsg(
             start=pose_msg(s.position, s.orientation),
@@ -205,6 +209,8 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
             planning_time_s=m.planning_time,
         ),
         splice_depth=msg.splice_depth,
+        calibration_id=msg.calibration_id,
+        calibration_source=msg.calibration_source,
     )
 
 

@@ -65,8 +65,9 @@ def plan_request(
     """Plan a request; the plan is verified before it is returned, whatever its status.
     `budget`: s the anytime mode may improve on the look-ahead (None: ANYTIME_BUDGET);
     `limits`: what the request may ask (None: the defaults)."""
-    return _plan(request, Objective(model, weights or CostWeights()), time.perf_counter(),
-                 budget=budget, limits=limits or RequestLimits())
+    return _named(_plan(request, Objective(model, weights or CostWeights()),
+                        time.perf_counter(), budget=budget, limits=limits or RequestLimits()),
+                  model)
 
 
 def plan_continuation(
@@ -91,10 +92,16 @@ def plan_continuation(
         validate_request(request, limits)
         passed = passed_waypoints(executing, executed_waypoints, depth, request)
     except InputError as error:
-        return failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started)
-    plan = _plan(request, Objective(model, weights or CostWeights()), started,
-                 truncated(executing, depth), passed, budget, limits)
+        return _named(failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started),
+                      model)
+    plan = _named(_plan(request, Objective(model, weights or CostWeights()), started,
+                        truncated(executing, depth), passed, budget, limits), model)
     return replace(plan, splice_depth=depth) if plan.ok else plan
+
+
+def _named(plan: Plan, model: ForceModel) -> Plan:
+    """The plan naming the calibration it was made with (Plan.calibration_id)."""
+    return replace(plan, calibration_id=model.identity, calibration_source=model.source_line)
 
 
 def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
