@@ -1,7 +1,7 @@
 # Parameters of the driver node (ros2 run needle_planner driver --ros-args --params-file ...).
 # On the robot change one line: interface: socketcan (channel can0; the simulator only runs on
 # the virtual interface).
-driver:
+/**/driver:  # the driver in any namespace (-r __ns:=/lab1)
   ros__parameters:
     interface: virtual            # python-can interface: socketcan on hardware
     channel: can0                 # CAN channel

@@ -1,5 +1,5 @@
 # Parameters of the planner node (ros2 run needle_planner planner --ros-args --params-file ...).
-planner:
+/**/planner:  # the planner in any namespace (-r __ns:=/lab1)
   ros__parameters:
     calibration_file: ""          # empty: the bundled config/calibration.yaml (example values)
     insertion_force: 0.5          # N, force to advance the needle, in the work cost

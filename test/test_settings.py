@@ -12,8 +12,8 @@ from needle_planner.replanning import PlannerSettings
 
 
 @pytest.mark.parametrize("file, node, classes", [
-    ("driver.yaml", "driver", (DriverSetup, DriverConfig)),
-    ("planner.yaml", "planner", (PlannerSettings, RequestLimits)),
+    ("driver.yaml", "/**/driver", (DriverSetup, DriverConfig)),
+    ("planner.yaml", "/**/planner", (PlannerSettings, RequestLimits)),
 ])
 def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, classes):
     values = yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node]["ros__parameters"]
@@ -37,3 +37,30 @@ def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, cl
 def test_a_value_out_of_its_spec_is_refused_naming_it(cls, name, value, named):
     with pytest.raises(SettingError, match=named.replace("[", r"\[").replace("]", r"\]")):
         cls(**{name: value})
+
+
+@pytest.mark.parametrize("namespace", ["", "/lab1", "/site/lab2"])
+def test_the_parameter_file_reaches_the_node_in_any_namespace(tmp_path, namespace):
+    """A lab starts the planner under its own namespace (-r __ns:=/lab1): the bundled file's
+    values must still take effect, not be skipped for a name that no longer matches."""
+    import rclpy
+
+    from needle_planner.ros.planner_node import PlannerNode
+
+    changed = (REPO_ROOT / "config" / "planner.yaml").read_text().replace(
+        "path_step: 0.0005", "path_step: 0.00125")
+    assert "0.00125" in changed
+    params = tmp_path / "planner.yaml"
+    params.write_text(changed)
+    arguments = ["--ros-args", "--params-file", str(params)]
+    if namespace:
+        arguments += ["-r", f"__ns:={namespace}"]
+    context = rclpy.Context()
+    rclpy.init(args=arguments, context=context)
+    try:
+        node = PlannerNode(context=context)
+        assert node.get_namespace() == (namespace or "/")
+        assert node.get_parameter("path_step").value == 0.00125
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
