@@ -14,7 +14,7 @@ setup(
         (
             "share/" + PACKAGE + "/config",
             glob("config/*.yaml") + glob("config/*.xml") + glob("config/*.dbc")
-            + glob("config/*.csv"),
+            + glob("config/*.csv") + glob("config/*.rviz"),
         ),
         ("share/" + PACKAGE + "/config/scenarios", glob("config/scenarios/*.yaml")),
         ("share/" + PACKAGE + "/config/sros2", glob("config/sros2/*.xml")),
