@@ -104,7 +104,8 @@ def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: 
         collection.set_array(colours)
         collection.set_clim(-limit, limit)
         axis.add_collection3d(collection)
-        figure.colorbar(collection, ax=axis, label="curvature (1/m)", shrink=0.7)
+        # Padded clear of the z axis' label.
+        figure.colorbar(collection, ax=axis, label="curvature (1/m)", shrink=0.6, pad=0.12)
     twisted = [s.position for s in plan.segments if s.twist != 0.0]
     if twisted:
         axis.scatter(*[[p[i] * 1e3 for p in twisted] for i in range(3)], marker="^",
@@ -124,14 +125,25 @@ def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: 
     axis.scatter(*[[points[0][i] * 1e3] for i in range(3)], color="black", marker="s",
                  label="entry")
     everything = [tuple(c * 1e3 for c in p) for p in points] + [p for ln in lines for p in ln]
-    for i, setter in enumerate((axis.set_xlim, axis.set_ylim, axis.set_zlim)):
-        values = [p[i] for p in everything]
-        setter(min(values) - 2.0, max(values) + 2.0)
+    for vertices in request.obstacles:
+        everything += [tuple(c * 1e3 for c in v) for v in vertices]
+    # Equal scales on the three axes (a millimetre is as long on each), so bends and
+    # clearances look as they are: one cube around everything drawn.
+    lows = [min(p[i] for p in everything) for i in range(3)]
+    highs = [max(p[i] for p in everything) for i in range(3)]
+    half = max(h - lo for lo, h in zip(lows, highs, strict=True)) / 2.0 + 2.0
+    for low, high, setter in zip(lows, highs, (axis.set_xlim, axis.set_ylim, axis.set_zlim),
+                                 strict=True):
+        middle = (low + high) / 2.0
+        setter(middle - half, middle + half)
+    axis.set_box_aspect((1.0, 1.0, 1.0))
     axis.set_title(f"{title}\n{_subtitle(plan)}", fontsize=9)
     axis.set_xlabel("x (mm)")
     axis.set_ylabel("y (mm)")
     axis.set_zlabel("z (mm)")
-    axis.legend(loc="best", fontsize=8)
+    # Below the panel, not over the plan.
+    axis.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=4, fontsize=7,
+                frameon=False)
 
 
 def _curvature_lines(plan, dimensions: int):
