@@ -512,6 +512,7 @@ def test_a_replay_commands_the_robot_only_when_asked(tmp_path, capsys, options, 
     if not options:
         assert ("left out driver_status, obstacles, plan, tendon_command, waypoints: they may "
                 "command a live planner or driver") in left_out
+        assert "left out rosout: the recorded log would read as the live nodes'" in left_out
     else:
         assert "left out" not in left_out
 

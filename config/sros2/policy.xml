@@ -125,6 +125,9 @@
             <topic>driver_status</topic>
             <topic>obstacles</topic>
             <topic>plan</topic>
+            <topic>plan_markers</topic>
+            <topic>plan_path</topic>
+            <topic>rosout</topic>
             <topic>tendon_command</topic>
             <topic>waypoints</topic>
           </topics>

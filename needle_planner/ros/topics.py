@@ -34,11 +34,15 @@ PLAN_MARKERS = Topic("plan_markers", "visualization_msgs/msg/MarkerArray", LATCH
 TENDON_COMMAND = Topic("tendon_command", "needle_msgs/msg/TendonCommand", Qos(100, True, False))
 DRIVER_STATUS = Topic("driver_status", "needle_msgs/msg/DriverStatus", Qos(10, True, False))
 DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, True, False))
+# Every node's log (rcl publishes it: depth 1000, reliable, transient local).
+ROSOUT = Topic("rosout", "rcl_interfaces/msg/Log", Qos(1000, True, True))
 
 TOPICS = {topic.name: topic for topic in (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH, PLAN_MARKERS,
-                                          TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)}
-# What needle-record records by default.
-RECORDED = (WAYPOINTS, OBSTACLES, PLAN, TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)
+                                          TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS, ROSOUT)}
+# What needle-record records by default: everything, the views and the logs too, so a replay
+# in Foxglove or RViz shows the plan in 3D and what every node said.
+RECORDED = (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH, PLAN_MARKERS, TENDON_COMMAND, DRIVER_STATUS,
+            DIAGNOSTICS, ROSOUT)
 # The driver's std_srvs/Trigger services, by the Driver method each calls.
 DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
 # Topics that only show what happened (views, reports): no node of the suite acts on them, so a

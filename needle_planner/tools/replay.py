@@ -33,7 +33,7 @@ from rclpy.validate_namespace import validate_namespace
 
 from needle_planner.io.recording import RecordingError, read_recording
 from needle_planner.ros.spin import stop_on_signals
-from needle_planner.ros.topics import VIEWS, message_class, profile, recorded_qos
+from needle_planner.ros.topics import ROSOUT, VIEWS, message_class, profile, recorded_qos
 from needle_planner.tools.progress import ProgressBar
 
 _VIEWS = {topic.name for topic in VIEWS}
@@ -98,11 +98,15 @@ def _messages(args) -> tuple[int, list]:
         print(f"needle-replay: {problem}", file=sys.stderr)
     left_out = sorted({m.topic for m in messages
                        if replayed_name(m.topic, args.namespace, args.allow_commands) is None})
-    if left_out:
-        print(f"needle-replay: {args.file}: left out {', '.join(left_out)}: they may command "
+    commands = [t for t in left_out if t.lstrip("/") != ROSOUT.name]
+    if commands:
+        print(f"needle-replay: {args.file}: left out {', '.join(commands)}: they may command "
               "a live planner or driver (--allow-commands or --namespace NS plays them)",
               file=sys.stderr)
-        messages = [m for m in messages if m.topic not in left_out]
+    if len(commands) < len(left_out):
+        print(f"needle-replay: {args.file}: left out {ROSOUT.name}: the recorded log would read "
+              "as the live nodes' (--allow-commands or --namespace NS plays it)", file=sys.stderr)
+    messages = [m for m in messages if m.topic not in left_out]
     if not messages:
         raise RecordingError(f"{args.file}: no message to play")
     start = messages[0].log_time_ns + int(args.start_offset * 1e9)
