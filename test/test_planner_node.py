@@ -192,12 +192,15 @@ def test_a_parameter_out_of_its_spec_is_refused_when_set():
     import rclpy
     from rclpy.parameter import Parameter
 
+    from needle_planner.replanning import PlannerSettings
+    from needle_planner.ros import parameters
     from needle_planner.ros.planner_node import PlannerNode
 
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
         node = PlannerNode(context=context)
+        assert parameters.read(node, PlannerSettings).mode == "anytime"  # kept from here on
         results = node.set_parameters([Parameter("mode", value="bogus"),
                                        Parameter("twist_cost", value=-1.0),
                                        Parameter("mode", value="optimal")])
@@ -206,6 +209,8 @@ def test_a_parameter_out_of_its_spec_is_refused_when_set():
         assert "twist_cost" in results[1].reason
         assert node.get_parameter("mode").value == "optimal"
         assert node.get_parameter("twist_cost").value == pytest.approx(0.02)
+        # What the next request is planned with: the value set, not the one read before.
+        assert parameters.read(node, PlannerSettings).mode == "optimal"
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)

@@ -5,6 +5,8 @@ reason instead of taking effect."""
 
 from __future__ import annotations
 
+import weakref
+
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -52,10 +54,22 @@ def declare(node, settings_class, prefix: str = "") -> list[Spec]:
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(check)
+    # A value set, by a service call or the node itself, makes read() build the settings again.
+    node.add_post_set_parameters_callback(lambda _: _READ.pop(node, None))
     return found
 
 
+# The settings read last, per node and settings class: read() runs for every request on the
+# planner's answer path, and building them from the parameters each time took 0.15 ms a class.
+_READ: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def read(node, settings_class, prefix: str = ""):
-    """An instance of `settings_class` from the node's current parameter values."""
-    return settings_class(**{spec.name: node.get_parameter(prefix + spec.name).value
-                             for spec in specs(settings_class)})
+    """An instance of `settings_class` from the node's current parameter values (kept until a
+    parameter of the node is set)."""
+    kept = _READ.setdefault(node, {})
+    key = (settings_class, prefix)
+    if key not in kept:
+        kept[key] = settings_class(**{spec.name: node.get_parameter(prefix + spec.name).value
+                                      for spec in specs(settings_class)})
+    return kept[key]
