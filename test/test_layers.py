@@ -1,9 +1,10 @@
 """The layers' import arrows point one way (ARCHITECTURE.md): an ast walk over every module.
 
-Core (no ROS): the planner's model, geometry, primitives, collision, search, verify, io and the
-replanning session, and the driver but its ros/. The verifier shares nothing with collision/,
-primitives/ or search/; the driver uses only the planner's model and verifier (its node, also
-the planner's ROS helpers); nothing in the planner uses the driver.
+Core (no ROS): the planner's model, geometry, primitives, collision, search, verify, io, the
+replanning session, the tracked tip (tracking) and the closed loop's rules (closed_loop), and
+the driver but its ros/. The verifier shares nothing with collision/, primitives/ or search/;
+the driver uses only the planner's model and verifier (its node, also the planner's ROS
+helpers); nothing in the planner uses the driver.
 """
 
 import ast
@@ -25,12 +26,15 @@ PLANNER = {
     "search": {"search", "collision", "primitives", "geometry", "model", "verify"},
     "io": {"io", "model"},
     "replanning": {"model", "search"},
-    "ros": {"ros", "replanning", "search", "collision", "primitives", "geometry", "model",
-            "verify", "io"},
+    "tracking": {"tracking", "geometry", "model"},
+    "closed_loop": {"model", "search", "geometry", "collision", "tracking", "replanning",
+                    "verify"},
+    "ros": {"ros", "replanning", "closed_loop", "tracking", "search", "collision", "primitives",
+            "geometry", "model", "verify", "io"},
     "tools": None,  # anything of the planner
 }
 CORE_PARTS = {"model", "geometry", "primitives", "collision", "verify", "search", "io",
-              "replanning"}
+              "replanning", "tracking", "closed_loop"}
 
 
 def modules(package: str):

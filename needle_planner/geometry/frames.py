@@ -145,6 +145,49 @@ def entry_frame(direction: tuple[float, float, float]) -> Matrix:
     return [[x[i], y[i], z[i]] for i in range(3)]
 
 
+def exp_rotation(vector) -> Matrix:
+    """The rotation matrix of a rotation vector (rad; its direction the axis): Rodrigues'
+    formula, to first order below 1e-12 rad."""
+    angle = math.sqrt(sum(c * c for c in vector))
+    if angle < 1e-12:
+        x, y, z = vector
+        return [[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]]
+    x, y, z = (c / angle for c in vector)
+    c, s = math.cos(angle), math.sin(angle)
+    t = 1.0 - c
+    return [[c + x * x * t, x * y * t - z * s, x * z * t + y * s],
+            [y * x * t + z * s, c + y * y * t, y * z * t - x * s],
+            [z * x * t - y * s, z * y * t + x * s, c + z * z * t]]
+
+
+def log_rotation(m: Matrix) -> tuple[float, float, float]:
+    """The rotation vector (rad) of a rotation matrix (rows): the inverse of exp_rotation, for
+    angles up to pi (the axis of a half turn taken from the matrix's symmetric part)."""
+    cosine = max(-1.0, min(1.0, (m[0][0] + m[1][1] + m[2][2] - 1.0) / 2.0))
+    angle = math.acos(cosine)
+    skew = (m[2][1] - m[1][2], m[0][2] - m[2][0], m[1][0] - m[0][1])
+    if angle < 1e-6:
+        return tuple(c / 2.0 for c in skew)
+    if math.pi - angle < 1e-6:  # R = 2 a a^T - I: the axis a from the column of (R + I) / 2
+        i = max(range(3), key=lambda j: m[j][j])
+        column = [(m[j][i] + (1.0 if j == i else 0.0)) / 2.0 for j in range(3)]
+        axis = [c / math.sqrt(column[i]) for c in column]
+        if sum(a * c for a, c in zip(axis, skew, strict=True)) < 0.0:
+            axis = [-c for c in axis]
+        return tuple(angle * c for c in axis)
+    scale = angle / (2.0 * math.sin(angle))
+    return tuple(scale * c for c in skew)
+
+
+def start_frame(direction, orientation=None) -> Matrix:
+    """The tip frame a plan starts from: the rotation of the unit quaternion `orientation`
+    (x, y, z, w; its x axis along `direction`) when given, as for a plan from a measured tip
+    pose, else the entry frame of `direction`."""
+    if orientation is None:
+        return entry_frame(direction)
+    return quaternion_to_matrix(orientation)
+
+
 def matrix_to_quaternion(m: Matrix) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w, w >= 0) of a rotation matrix (rows), Shepperd's method."""
     trace = m[0][0] + m[1][1] + m[2][2]

@@ -36,6 +36,20 @@ def segment_end(segment) -> tuple[tuple[float, float, float], Matrix]:
     return segment_point(segment, segment.length), rotation
 
 
+def plan_frame_at(segments, depth: float) -> tuple[tuple[float, float, float], Matrix, int]:
+    """Position (m), rotation matrix and segment index at arc length `depth` (m) along a plan's
+    segments, held to [0, the plan's length]."""
+    start = 0.0
+    for i, segment in enumerate(segments):
+        if depth <= start + segment.length or i == len(segments) - 1:
+            s = min(max(depth - start, 0.0), segment.length)
+            rotation = matmul(quaternion_to_matrix(segment.orientation),
+                              rot_z(segment.curvature * s))
+            return segment_point(segment, s), rotation, i
+        start += segment.length
+    raise ValueError("segments: a plan with no segments has no frame")
+
+
 def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float], tuple]]:
     """(position m, orientation quaternion) at most `step` (m) apart along a segment, both ends
     included."""

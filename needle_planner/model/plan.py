@@ -25,6 +25,10 @@ class PlanRequest:
     """What to plan: entry pose, ordered waypoints, obstacles, needle bound (SI units).
 
     `dimensions` is 2 for a planar scenario (z = 0, bending in the xy plane) or 3.
+    `entry_orientation` (3D only): the tip frame at the entry as a unit quaternion whose x axis
+    is the entry direction, for a plan from a measured tip pose whose ribbon already lies in a
+    bending plane of its own; None (the default): the entry frame of the direction
+    (geometry.frames.entry_frame).
     """
 
     entry_position: Vector3
@@ -35,6 +39,7 @@ class PlanRequest:
     obstacles: tuple[tuple[Vector3, ...], ...] = ()
     dimensions: int = 2
     mode: str = "lookahead"  # the core's default; files, the CLI and the node default to anytime
+    entry_orientation: Quaternion | None = None
 
 
 @dataclass(frozen=True)

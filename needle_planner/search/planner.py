@@ -26,7 +26,7 @@ from dataclasses import replace
 
 from needle_planner.collision.checker import PlanarChecker, SpatialChecker
 from needle_planner.collision.shape import shapes_of
-from needle_planner.geometry.frames import Frame, Pose2D, entry_frame
+from needle_planner.geometry.frames import Frame, Pose2D, start_frame
 from needle_planner.geometry.segments import segment_end
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.force_model import ForceModel
@@ -147,9 +147,7 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
                       f" s reached before the {request.mode} search ended", elapsed())
     if isinstance(segments, NoSolution):
         reason = segments.reason
-        if passed:  # name waypoints as the request does, not from the first one left
-            reason = re.sub(r"waypoints\[(\d+)\]", lambda m: f"waypoints[{int(m[1]) + passed}]",
-                            reason)
+        reason = renumbered(reason, passed)
         return failed(STATUS_INFEASIBLE, reason, elapsed())
     segments = [*prefix, *segments]
     length = sum(s.length for s in segments)
@@ -176,6 +174,14 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
     return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
 
 
+def renumbered(reason: str, passed: int) -> str:
+    """A reason that names waypoints of a request without its first `passed` ones, naming them
+    as the whole request does."""
+    if not passed:
+        return reason
+    return re.sub(r"waypoints\[(\d+)\]", lambda m: f"waypoints[{int(m[1]) + passed}]", reason)
+
+
 # An anytime plan longer than this times the waypoint polyline, with an arc that turns more
 # than half a circle, goes on improving past its budget.
 LOOP_RATIO = 1.5
@@ -196,7 +202,8 @@ def _start_of(request: PlanRequest, prefix):
     prefix; a Pose2D in 2D, a Frame in 3D."""
     if not prefix:
         if request.dimensions == 3:
-            return Frame.of(request.entry_position, entry_frame(request.entry_direction)), None
+            return Frame.of(request.entry_position, start_frame(request.entry_direction,
+                                                               request.entry_orientation)), None
         (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
         return Pose2D(x, y, math.atan2(dy, dx)), None
     position, rotation = segment_end(prefix[-1])

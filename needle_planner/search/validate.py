@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from needle_planner.collision.checker import keeps_margin
+from needle_planner.geometry.frames import quaternion_to_matrix, rotate, unit_vector
 from needle_planner.model.force_model import LEAST_CURVATURE
 from needle_planner.model.limits import RequestLimits
 from needle_planner.model.plan import MODES, InputError, PlanRequest, polyline_length
@@ -58,6 +59,8 @@ def validate_request(request: PlanRequest, limits: RequestLimits | None = None) 
     # and the verifier use, finds it without overflow or underflow.
     if not any(request.entry_direction):
         raise InputError("entry.direction: the zero vector has no direction")
+    if request.entry_orientation is not None:
+        _check_entry_orientation(request)
     previous = request.entry_position
     for i, point in enumerate(request.waypoints):
         key = f"waypoints[{i}]"
@@ -83,6 +86,30 @@ def validate_request(request: PlanRequest, limits: RequestLimits | None = None) 
             _check_in_workspace(key, vertex, request, limits)
             if planar and vertex[2] != 0.0:
                 raise InputError(f"{key}: z != 0 in a 2D scenario")
+
+
+# How far (rad) an entry orientation's x axis may lie from the entry direction, and (as a
+# quaternion's norm) from a unit quaternion.
+ORIENTATION_TOLERANCE = 1e-9
+
+
+def _check_entry_orientation(request: PlanRequest) -> None:
+    """InputError naming entry.orientation unless it is a finite unit quaternion of a 3D request
+    whose x axis is the entry direction."""
+    q = request.entry_orientation
+    if request.dimensions != 3:
+        raise InputError("entry.orientation: only a 3D request has one; a 2D request's frame is "
+                         "its direction's")
+    if len(q) != 4 or not all(math.isfinite(c) for c in q):
+        raise InputError(f"entry.orientation: not 4 finite numbers: {_shown(q)}")
+    norm = math.sqrt(sum(c * c for c in q))
+    if abs(norm - 1.0) > ORIENTATION_TOLERANCE:
+        raise InputError(f"entry.orientation: not a unit quaternion (norm {norm:.9g})")
+    axis = rotate(quaternion_to_matrix(q), (1.0, 0.0, 0.0))
+    angle = 2.0 * math.asin(min(1.0, math.dist(axis, unit_vector(request.entry_direction)) / 2))
+    if angle > ORIENTATION_TOLERANCE:
+        raise InputError(f"entry.orientation: its x axis is {angle:.3g} rad from "
+                         "entry.direction; a tip frame's x axis is the tangent")
 
 
 def _check_sizes(request: PlanRequest, limits: RequestLimits) -> None:

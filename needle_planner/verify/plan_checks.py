@@ -22,11 +22,11 @@ import math
 
 from needle_planner.geometry.frames import (
     Matrix,
-    entry_frame,
     matmul,
     quaternion_to_matrix,
     rot_x,
     rotate,
+    start_frame,
     unit_vector,
 )
 from needle_planner.geometry.segments import segment_end
@@ -107,7 +107,8 @@ def verify_plan(
     if math.acos(max(-1.0, min(1.0, dot))) > ANGLE_TOLERANCE:
         problems.append("segment 0 does not point along the entry direction")
     else:
-        expected = matmul(entry_frame(request.entry_direction), rot_x(first.twist))
+        expected = matmul(start_frame(request.entry_direction, request.entry_orientation),
+                          rot_x(first.twist))
         angle = _rotation_angle(expected, quaternion_to_matrix(first.orientation))
         if angle > ANGLE_TOLERANCE:
             problems.append(

@@ -1,0 +1,417 @@
+"""The closed loop's rules, and a simulated insertion that runs them (no ROS).
+
+While the needle is inserted along a plan, the tip's estimate (tracking.estimator) is compared
+with the plan at the depth reached (tracking.deviation). `ClosedLoop.tick` decides, from the
+latest estimate, what happens next:
+
+- **passage**: the next waypoint counts as passed once the estimated tip has reached its
+  closest approach to it (the waypoint no longer ahead of the tip's normal plane), within
+  `passage_window` of where the executing plan passes it. Passed waypoints are not chased.
+- **replan**: when the deviation exceeds `position_tolerance` or `heading_tolerance`, or every
+  `replan_period` s, a plan from the estimated pose predicted forward to the take-over depth
+  (the depth reached plus `take_over_lead`) through the waypoints not yet passed
+  (`plan_from_pose`), verified, keeping the request's margin plus `clearance_allowance` (so a
+  path that strays by the estimate's error between replans still keeps the margin) and
+  `curvature_headroom` of the largest curvature left unused (a plan along the tightest arc
+  leaves the next one nothing to correct with; where no plan leaves it, the whole curvature
+  range is used). Not within
+  `settle_distance` before the next waypoint, nor where no arc the needle can bend reaches it:
+  there the plan in hand is kept (from a pose just before a waypoint any error needs more
+  curvature than the needle has, and the look-ahead loops round to it).
+- **pause**, with the reason: no feasible plan from the measured pose, a deviation past
+  `hard_limit`, no tracker pose for `tracking_timeout` s. The surgeon decides; nothing retracts.
+
+`simulate_insertion` inserts a plan in simulated tissue (tracking.tissue) at a constant speed,
+open loop or closed, and reports where the tip went: for benchmarks and tests. (The driver's
+ramps, where insertion holds while force and twist change, are not simulated: the twist turns
+at once at a segment's start.)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from needle_planner.collision.shape import shapes_of
+from needle_planner.geometry.frames import (
+    Frame,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+    start_frame,
+)
+from needle_planner.model.force_model import ForceModel
+from needle_planner.model.limits import RequestLimits
+from needle_planner.model.objective import CostWeights
+from needle_planner.model.plan import STATUS_INFEASIBLE, Plan, PlanRequest, failed
+from needle_planner.model.settings import check_settings, setting
+from needle_planner.replanning import DETOUR_WARNING_RATIO
+from needle_planner.search.planner import plan_request, renumbered
+from needle_planner.tracking.deviation import Deviation, deviation
+from needle_planner.tracking.estimator import (
+    EstimationError,
+    EstimatorSettings,
+    TipEstimate,
+    TipEstimator,
+    command_at,
+    commanded_motion,
+)
+from needle_planner.tracking.tissue import (
+    TissueSettings,
+    TissueSimulator,
+    TrackerModel,
+    TrackerSettings,
+)
+from needle_planner.verify import passage_depths
+
+
+@dataclass(frozen=True)
+class ClosedLoopSettings:
+    """When the closed loop replans and when it pauses (SI units)."""
+
+    position_tolerance: float = setting(
+        0.00005, "Deviation of the estimated tip from the plan (m) that replans", low=1e-6,
+        high=0.05)
+    heading_tolerance: float = setting(
+        math.radians(0.5), "Angle (rad) between the estimated and the planned tangent that "
+        "replans", low=1e-5, high=math.pi)
+    replan_period: float = setting(
+        0.0, "Time (s) between replans while inserting, whatever the deviation; 0: only on "
+        "deviation (a replan from a pose on the plan re-optimises it, and the look-ahead's "
+        "line before the tightest arc then postpones every turn)", low=0.0, high=60.0)
+    take_over_lead: float = setting(
+        0.0005, "Insertion (m) from the depth reached to where a new plan takes over: it must "
+        "cover the planning time at the insertion speed", low=0.0, high=0.05)
+    settle_distance: float = setting(
+        0.003, "No replan takes over closer than this (m, along the tip's tangent) before the "
+        "next waypoint", low=0.0, high=0.05)
+    hard_limit: float = setting(
+        0.003, "Deviation (m) past which the insertion pauses", low=1e-5, high=0.1)
+    tracking_timeout: float = setting(
+        0.25, "Time (s) without a tracker pose after which the insertion pauses", low=0.001,
+        high=60.0)
+    passage_window: float = setting(
+        0.003, "A waypoint is passed only within this (m of insertion) of where the executing "
+        "plan passes it", low=1e-5, high=0.1)
+    detour_ratio: float = setting(
+        DETOUR_WARNING_RATIO, "A replan longer than this times the chords from the pose through "
+        "the waypoints left loops, and is not taken", low=1.0, high=100.0)
+    replan_budget: float = setting(
+        0.02, "Search time (s) an anytime replan may take where the look-ahead's plan from the "
+        "pose loops; 0: the look-ahead only", low=0.0, high=10.0)
+    clearance_allowance: float = setting(
+        0.0002, "Clearance (m) kept beyond the request's margin by plans of the closed loop",
+        low=0.0, high=0.01)
+    curvature_headroom: float = setting(
+        0.2, "Share of the largest curvature that plans of the closed loop leave unused, for "
+        "the corrections of the plans after them", low=0.0, high=0.9)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+def closed_loop_request(request: PlanRequest, settings: ClosedLoopSettings,
+                        model: ForceModel) -> PlanRequest:
+    """The request as the closed loop plans it: its margin plus the clearance allowance where
+    it has obstacles, and a bending radius that leaves the curvature headroom unused of the
+    largest curvature the needle and the calibration allow."""
+    largest = min(1.0 / request.min_radius, model.curvature_max)
+    radius = 1.0 / (largest * (1.0 - settings.curvature_headroom))
+    margin = request.margin + (settings.clearance_allowance if request.obstacles else 0.0)
+    return replace(request, min_radius=radius, margin=margin)
+
+
+def plan_from_pose(request: PlanRequest, frame: Frame, passed: int, model: ForceModel,
+                   weights: CostWeights | None = None, budget: float | None = None,
+                   limits: RequestLimits | None = None) -> Plan:
+    """A plan from a measured tip `frame` (its position, tangent and, in 3D, the bending plane)
+    through the request's waypoints from index `passed` on, with its obstacles and margin, in
+    its mode; verified like any plan. Its reason names waypoints as the whole request does."""
+    tangent = frame.axis(0)
+    if request.dimensions == 2:
+        heading = math.atan2(tangent[1], tangent[0])
+        measured = replace(request, entry_position=(frame.position[0], frame.position[1], 0.0),
+                           entry_direction=(math.cos(heading), math.sin(heading), 0.0),
+                           waypoints=request.waypoints[passed:], entry_orientation=None)
+    else:
+        orientation = matrix_to_quaternion([list(row) for row in frame.rotation])
+        axis = quaternion_to_matrix(orientation)  # its own x axis: the two agree to rounding
+        measured = replace(request, entry_position=frame.position,
+                           entry_direction=tuple(axis[r][0] for r in range(3)),
+                           waypoints=request.waypoints[passed:], entry_orientation=orientation)
+    plan = plan_request(measured, model, weights, budget, limits)
+    if plan.ok:
+        return plan
+    reason = renumbered(plan.reason, passed).replace("entry.position", "the measured tip")
+    return replace(plan, reason=reason)
+
+
+@dataclass(frozen=True)
+class Replan:
+    """Take `plan` over at `depth` (m of insertion); it took `seconds` to make, for the
+    request's waypoints from `first_waypoint` on."""
+
+    plan: Plan
+    depth: float
+    seconds: float
+    first_waypoint: int
+
+
+@dataclass(frozen=True)
+class Pause:
+    """Hold depth, force and twist; `reason` says why."""
+
+    reason: str
+
+
+@dataclass
+class Executing:
+    """The plan the needle follows: its segments from `start_depth` (m of insertion), with the
+    ribbon at the absolute twist `start_twist` (rad) there, for the request's waypoints from
+    `first_waypoint` on."""
+
+    segments: tuple
+    start_depth: float
+    start_twist: float
+    first_waypoint: int
+    passages: list = field(default_factory=list)  # m of insertion where it passes each
+
+    @property
+    def end_depth(self) -> float:
+        return self.start_depth + sum(s.length for s in self.segments)
+
+    def pieces(self):
+        return commanded_motion(self.segments, self.start_depth, self.start_twist)
+
+
+class ClosedLoop:
+    """The closed loop's decisions over one insertion (see the module docstring)."""
+
+    def __init__(self, request: PlanRequest, plan: Plan, model: ForceModel,
+                 settings: ClosedLoopSettings | None = None, start_time: float = 0.0,
+                 weights: CostWeights | None = None, limits: RequestLimits | None = None):
+        self.request, self.model, self.weights, self.limits = request, model, weights, limits
+        self.settings = settings or ClosedLoopSettings()
+        self.passed = 0
+        self.last_replan = start_time
+        self.executing = self._executing(plan.segments, 0.0, 0.0, 0)
+        self.pending: Replan | None = None  # made, not yet taken over
+        self.latest: Deviation | None = None
+
+    def _executing(self, segments, depth: float, twist: float, first: int) -> Executing:
+        executing = Executing(tuple(segments), depth, twist, first)
+        executing.passages = [depth + d for d in
+                              passage_depths(segments, self.request.waypoints[first:])]
+        return executing
+
+    def take_over(self, replan: Replan, twist: float) -> bool:
+        """The driver has reached the replan's depth with the ribbon at the absolute `twist`
+        (rad): its plan is executed from here, True; False (the plan in hand kept) when a
+        waypoint it aims at was passed since it was made."""
+        self.pending = None
+        if self.passed != replan.first_waypoint:
+            return False
+        self.executing = self._executing(replan.plan.segments, replan.depth, twist,
+                                         replan.first_waypoint)
+        return True
+
+    def _acceptable(self, plan: Plan) -> Plan:
+        """The plan, or an infeasible one saying why when it loops: longer than
+        `detour_ratio` times the chords from the pose through the waypoints left."""
+        ratio = plan.metrics.polyline_ratio
+        if plan.ok and ratio > self.settings.detour_ratio:
+            return failed(STATUS_INFEASIBLE, f"the plan found is {ratio:.2f} times the chords "
+                          f"through the waypoints left, beyond detour_ratio "
+                          f"{self.settings.detour_ratio:g}: it loops")
+        return plan
+
+    def _in_reach(self, frame: Frame) -> bool:
+        """Whether a plan from `frame` can still aim at the next waypoint: at least
+        settle_distance ahead of it, and reached by an arc the needle can bend."""
+        x, y, z = frame.to_local(self.request.waypoints[self.passed])
+        if x < self.settings.settle_distance:
+            return False
+        largest = min(1.0 / self.request.min_radius, self.model.curvature_max)
+        return 2.0 * math.hypot(y, z) / (x * x + y * y + z * z) <= largest
+
+    def _update_passage(self, estimate: TipEstimate) -> None:
+        waypoints, executing = self.request.waypoints, self.executing
+        while self.passed < len(waypoints):
+            index = self.passed - executing.first_waypoint
+            if index >= len(executing.passages):
+                return
+            ahead = estimate.frame.to_local(waypoints[self.passed])[0]
+            if ahead > 0.0 or estimate.depth < executing.passages[index] - \
+                    self.settings.passage_window:
+                return
+            self.passed += 1
+
+    def tick(self, now: float, estimator: TipEstimator,
+             last_measurement: float) -> Replan | Pause | None:
+        """What to do at time `now` (s), from the latest estimate and the stamp (s) of the
+        latest measurement used."""
+        settings = self.settings
+        if now - last_measurement > settings.tracking_timeout:
+            return Pause(f"tracking lost: no tip pose for {now - last_measurement:.3f} s "
+                         f"(timeout {settings.tracking_timeout:g} s)")
+        estimate = estimator.estimate()
+        self._update_passage(estimate)
+        executing = self.executing
+        self.latest = off = deviation(executing.segments, executing.start_depth, estimate.frame,
+                                      estimate.depth)
+        if off.position > settings.hard_limit:
+            return Pause(f"deviation {off.position * 1e3:.3f} mm at {off.depth * 1e3:.1f} mm "
+                         f"of insertion, past the hard limit {settings.hard_limit * 1e3:g} mm")
+        if self.pending is not None or self.passed >= len(self.request.waypoints):
+            return None
+        due = off.position > settings.position_tolerance or \
+            off.heading > settings.heading_tolerance or \
+            (settings.replan_period > 0.0 and now - self.last_replan >= settings.replan_period)
+        if not due:
+            return None
+        depth = estimate.depth + settings.take_over_lead
+        index = self.passed - executing.first_waypoint
+        if index < len(executing.passages) and \
+                executing.passages[index] - depth < settings.settle_distance:
+            return None
+        if depth >= executing.end_depth:
+            return None
+        frame = estimator.ahead(executing.pieces(), depth)
+        if not self._in_reach(frame):
+            return None  # too late to aim at the next waypoint: the plan in hand is kept
+        started = time.perf_counter()
+        request = closed_loop_request(self.request, settings, self.model)
+        full = replace(request, min_radius=self.request.min_radius)
+        # The look-ahead first (milliseconds); where its plan loops, the anytime search within
+        # replan_budget, with the headroom and then without it.
+        searches = [("lookahead", None)]
+        if settings.replan_budget > 0.0:
+            searches.append(("anytime", settings.replan_budget))
+        bounds = [request, full] if settings.curvature_headroom > 0.0 else [request]
+        attempts = [(replace(bound, mode=mode), budget) for bound in bounds
+                    for mode, budget in searches]
+        for attempt, budget in attempts:
+            plan = self._acceptable(plan_from_pose(attempt, frame, self.passed, self.model,
+                                                   self.weights, budget, self.limits))
+            if plan.ok:
+                break
+        seconds = time.perf_counter() - started
+        self.last_replan = now
+        if not plan.ok:
+            return Pause(f"no feasible plan from the measured pose at {depth * 1e3:.1f} mm of "
+                         f"insertion: {plan.status}: {plan.reason}")
+        self.pending = Replan(plan, depth, seconds, self.passed)
+        return self.pending
+
+
+@dataclass
+class Insertion:
+    """What a simulated insertion did: the true tip path (m, (n, 3)), each waypoint's miss
+    distance (m; inf for one never reached), the path's least clearance from the obstacles
+    (m; inf without obstacles), the replans made (and taken over), why it paused ('' when it
+    reached the plan's end), the estimate's errors after each measurement (m, rad) and the
+    measurements rejected."""
+
+    path: np.ndarray
+    misses: list[float]
+    clearance: float
+    replans: list[Replan]
+    taken_over: int
+    pause: str
+    position_errors: list[float]
+    heading_errors: list[float]
+    rejected: int
+    depth: float
+
+
+def simulate_insertion(request: PlanRequest, plan: Plan, model: ForceModel,
+                       tissue: TissueSettings | None = None,
+                       tracker: TrackerSettings | None = None,
+                       loop: ClosedLoopSettings | None = None,
+                       estimator: EstimatorSettings | None = None,
+                       insertion_speed: float = 0.002, period: float = 0.01,
+                       weights: CostWeights | None = None,
+                       limits: RequestLimits | None = None) -> Insertion:
+    """Insert `plan` (an ok plan of `request`) at `insertion_speed` (m/s) in simulated tissue,
+    one step every `period` (s), with the tracker and the estimator running; open loop when
+    `loop` is None, else closed by ClosedLoop with those settings."""
+    if not plan.ok or not plan.segments:
+        raise ValueError(f"plan: only an ok plan is inserted, got {plan.status}")
+    start = Frame.of(request.entry_position, start_frame(request.entry_direction,
+                                                         request.entry_orientation))
+    sim = TissueSimulator(start, tissue)
+    sensor = TrackerModel(tracker, request.dimensions)
+    filt = TipEstimator(start, 0.0, estimator)
+    policy = ClosedLoop(request, plan, model, loop or ClosedLoopSettings(), 0.0, weights, limits)
+    errors_p, errors_h = [], []
+    replans, taken, pause = [], 0, ""
+    now, last_measurement = 0.0, 0.0
+    sensor.observe(0.0, sim.frame)
+
+    def advance_to(target: float, then: float) -> None:
+        """Insert to `target` (m) along the executing pieces, reaching it at time `then`."""
+        begin, depth = now, sim.depth
+        pieces = policy.executing.pieces()
+        while sim.depth < target:
+            piece = command_at(pieces, sim.depth)
+            end = min(target, piece.end_depth) if piece.end_depth > sim.depth else target
+            sim.advance(end, piece.curvature, piece.twist)
+            at = begin + (then - begin) * (end - depth) / (target - depth)
+            filt.predict(at, end, piece.curvature, piece.twist)
+
+    while sim.depth < policy.executing.end_depth - 1e-12:
+        then = now + period
+        target = min(sim.depth + insertion_speed * period, policy.executing.end_depth)
+        pending = policy.pending
+        if pending is not None and target >= pending.depth:
+            reach = (pending.depth - sim.depth) / (target - sim.depth) if target > sim.depth \
+                else 1.0
+            split = now + period * reach
+            advance_to(pending.depth, split)
+            twist = command_at(policy.executing.pieces(), pending.depth - 1e-12).twist
+            taken += policy.take_over(pending, twist)
+            now = split
+            target = min(target, policy.executing.end_depth)
+        advance_to(target, then)
+        now = then
+        sensor.observe(now, sim.frame)
+        for measurement in sensor.delivered(now):
+            try:
+                filt.measure(measurement)
+            except EstimationError:
+                continue
+            last_measurement = max(last_measurement, measurement.stamp)
+            truth_p, truth_r = sim.frame.position, sim.frame.rotation
+            est = filt.estimate().frame
+            errors_p.append(math.dist(est.position, truth_p))
+            tangent = [truth_r[r][0] for r in range(3)]
+            errors_h.append(math.acos(max(-1.0, min(1.0, sum(
+                a * b for a, b in zip(tangent, est.axis(0), strict=True))))))
+        if loop is None:
+            continue
+        action = policy.tick(now, filt, last_measurement)
+        if isinstance(action, Pause):
+            pause = action.reason
+            break
+        if isinstance(action, Replan):
+            replans.append(action)
+    path = np.array(sim.path, dtype=float)
+    shapes, _ = shapes_of(request)
+    clearance = min((min(shape.distance(tuple(p)) for p in path) for shape in shapes),
+                    default=math.inf)
+    return Insertion(path, [miss_distance(path, w) for w in request.waypoints], clearance,
+                     replans, taken, pause, errors_p, errors_h, filt.rejected, sim.depth)
+
+
+def miss_distance(path: np.ndarray, point) -> float:
+    """The least distance (m) from `point` to the polyline through `path`'s points."""
+    p = np.asarray(point, dtype=float)
+    if len(path) == 1:
+        return float(np.linalg.norm(path[0] - p))
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab),
+                                                              1e-30), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
