@@ -38,17 +38,29 @@ import numpy as np
 from needle_planner.collision.shape import shapes_of
 from needle_planner.geometry.frames import (
     Frame,
+    matmul,
     matrix_to_quaternion,
     quaternion_to_matrix,
+    rotate,
     start_frame,
 )
+from needle_planner.geometry.segments import plan_after, segment_end
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.force_model import ForceModel
 from needle_planner.model.limits import RequestLimits
-from needle_planner.model.objective import CostWeights
-from needle_planner.model.plan import STATUS_INFEASIBLE, Plan, PlanRequest, failed
-from needle_planner.model.settings import check_settings, setting
+from needle_planner.model.objective import CostWeights, Objective
+from needle_planner.model.plan import (
+    STATUS_INFEASIBLE,
+    STATUS_OK,
+    Plan,
+    PlanRequest,
+    Segment,
+    failed,
+)
+from needle_planner.model.settings import SettingError, check_settings, setting, specs
+from needle_planner.primitives.biarcs import RATIOS, biarc
 from needle_planner.replanning import DETOUR_WARNING_RATIO
-from needle_planner.search.planner import plan_request, renumbered
+from needle_planner.search.planner import plan_metrics, plan_request, renumbered
 from needle_planner.tracking.deviation import Deviation, deviation
 from needle_planner.tracking.estimator import (
     EstimationError,
@@ -64,7 +76,10 @@ from needle_planner.tracking.tissue import (
     TrackerModel,
     TrackerSettings,
 )
-from needle_planner.verify import passage_depths
+from needle_planner.verify import passage_depths, verify_plan
+
+# The least planning time limit a request may have (s).
+LEAST_PLANNING_TIME = next(s.low for s in specs(RequestLimits) if s.name == "planning_time_limit")
 
 
 @dataclass(frozen=True)
@@ -98,6 +113,13 @@ class ClosedLoopSettings:
     detour_ratio: float = setting(
         DETOUR_WARNING_RATIO, "A replan longer than this times the chords from the pose through "
         "the waypoints left loops, and is not taken", low=1.0, high=100.0)
+    # Where a correction rejoins the plan in hand (m past the take-over; at most the next
+    # waypoint): the nearest first, and the biarc that stays close to it keeps its clearance.
+    rejoin_lengths: tuple[float, ...] = (0.008, 0.016, math.inf)
+    replan_time_limit: float = setting(
+        0.1, "Time (s) a replan may take in all (its searches stop there, and the insertion "
+        "pauses if none found a plan): take_over_lead must cover it at the insertion speed",
+        low=LEAST_PLANNING_TIME, high=10.0)
     replan_budget: float = setting(
         0.02, "Search time (s) an anytime replan may take where the look-ahead's plan from the "
         "pose loops; 0: the look-ahead only", low=0.0, high=10.0)
@@ -110,6 +132,9 @@ class ClosedLoopSettings:
 
     def __post_init__(self) -> None:
         check_settings(self)
+        if not self.rejoin_lengths or not all(length > 0.0 for length in self.rejoin_lengths):
+            raise SettingError(f"rejoin_lengths: expected positive lengths (m), got "
+                               f"{self.rejoin_lengths!r}")
 
 
 def closed_loop_request(request: PlanRequest, settings: ClosedLoopSettings,
@@ -123,40 +148,106 @@ def closed_loop_request(request: PlanRequest, settings: ClosedLoopSettings,
     return replace(request, min_radius=radius, margin=margin)
 
 
-def plan_from_pose(request: PlanRequest, frame: Frame, passed: int, model: ForceModel,
-                   weights: CostWeights | None = None, budget: float | None = None,
-                   limits: RequestLimits | None = None) -> Plan:
-    """A plan from a measured tip `frame` (its position, tangent and, in 3D, the bending plane)
-    through the request's waypoints from index `passed` on, with its obstacles and margin, in
-    its mode; verified like any plan. Its reason names waypoints as the whole request does."""
+def pose_request(request: PlanRequest, frame: Frame, passed: int) -> PlanRequest:
+    """The request from a measured tip `frame` (its position, tangent and, in 3D, its bending
+    plane) through the request's waypoints from index `passed` on."""
     tangent = frame.axis(0)
     if request.dimensions == 2:
         heading = math.atan2(tangent[1], tangent[0])
-        measured = replace(request, entry_position=(frame.position[0], frame.position[1], 0.0),
-                           entry_direction=(math.cos(heading), math.sin(heading), 0.0),
-                           waypoints=request.waypoints[passed:], entry_orientation=None)
-    else:
-        orientation = matrix_to_quaternion([list(row) for row in frame.rotation])
-        axis = quaternion_to_matrix(orientation)  # its own x axis: the two agree to rounding
-        measured = replace(request, entry_position=frame.position,
-                           entry_direction=tuple(axis[r][0] for r in range(3)),
-                           waypoints=request.waypoints[passed:], entry_orientation=orientation)
-    plan = plan_request(measured, model, weights, budget, limits)
-    if plan.ok:
-        return plan
+        return replace(request, entry_position=(frame.position[0], frame.position[1], 0.0),
+                       entry_direction=(math.cos(heading), math.sin(heading), 0.0),
+                       waypoints=request.waypoints[passed:], entry_orientation=None)
+    orientation = matrix_to_quaternion([list(row) for row in frame.rotation])
+    axis = quaternion_to_matrix(orientation)  # its own x axis: the two agree to rounding
+    return replace(request, entry_position=frame.position,
+                   entry_direction=tuple(axis[r][0] for r in range(3)),
+                   waypoints=request.waypoints[passed:], entry_orientation=orientation)
+
+
+def _renamed(plan: Plan, passed: int) -> Plan:
+    """A failed plan of a pose request, its reason naming waypoints as the whole request
+    does and the entry as the measured tip."""
     reason = renumbered(plan.reason, passed).replace("entry.position", "the measured tip")
     return replace(plan, reason=reason)
+
+
+def plan_from_pose(request: PlanRequest, frame: Frame, passed: int, model: ForceModel,
+                   weights: CostWeights | None = None, budget: float | None = None,
+                   limits: RequestLimits | None = None) -> Plan:
+    """A plan from a measured tip `frame` (pose_request) with the request's obstacles and
+    margin, in its mode; verified like any plan. Its reason names waypoints as the whole
+    request does."""
+    plan = plan_request(pose_request(request, frame, passed), model, weights, budget, limits)
+    return plan if plan.ok else _renamed(plan, passed)
+
+
+def rejoin_plan(request: PlanRequest, executing: Executing, frame: Frame, passed: int,
+                depth: float, model: ForceModel, weights: CostWeights | None = None) -> Plan:
+    """A plan from a measured tip `frame` that rejoins the executing plan at `depth` (m of
+    insertion, at most where it passes the next waypoint, index `passed`): the cheapest biarc
+    (primitives.biarcs) to the plan's point there along its tangent, within the request's
+    curvature bounds, then the executing plan from there on, unchanged. So a small error gets
+    a small correction, and the rest of the plan keeps the choices made for the whole
+    request. Verified against the pose request; infeasible, saying why, where no biarc exists
+    or the plan fails its checks (its clearance)."""
+    started = time.perf_counter()
+    index = passed - executing.first_waypoint
+    if not 0 <= index < len(executing.passages) or depth > executing.passages[index] + 1e-9:
+        return failed(STATUS_INFEASIBLE, f"waypoints[{passed}]: the executing plan does not "
+                      f"pass it by {depth * 1e3:.3f} mm of insertion")
+    rest = plan_after(executing.segments, depth - executing.start_depth)
+    measured = pose_request(request, frame, passed)
+    bounds = curvature_bounds(measured, model)
+    objective = Objective(model, weights or CostWeights())
+    if rest:
+        target, rotation = rest[0].position, quaternion_to_matrix(rest[0].orientation)
+    else:  # the last waypoint: the plan's end
+        target, rotation = segment_end(executing.segments[-1])
+    tangent = rotate(rotation, (1.0, 0.0, 0.0))
+    best, best_cost = None, math.inf
+    for ratio in RATIOS:
+        parts = biarc(frame, target, tangent, ratio, bounds)
+        if parts is None:
+            continue
+        segments, current = [], frame
+        for twist, pieces in parts:
+            for curvature, length in pieces:
+                current = current.twisted(twist) if twist else current
+                segments.append(Segment(current.position, matrix_to_quaternion(
+                    [list(row) for row in current.rotation]), curvature, length, twist))
+                current = current.advance(curvature, length)
+                twist = 0.0
+        cost = objective.segments_cost(segments)
+        if cost < best_cost:
+            best, best_cost = (segments, current), cost
+    if best is None:
+        return failed(STATUS_INFEASIBLE, f"no biarc within the curvature bounds rejoins the "
+                      f"plan at {depth * 1e3:.3f} mm", time.perf_counter() - started)
+    segments, end = best
+    if rest and request.dimensions == 3:  # the roll from the biarc's end onto the plan's
+        relative = matmul([[end.rotation[r][c] for r in range(3)] for c in range(3)], rotation)
+        rest = (replace(rest[0], twist=math.atan2(relative[2][1], relative[1][1])), *rest[1:])
+    elif rest:
+        rest = (replace(rest[0], twist=0.0), *rest[1:])
+    segments = [*segments, *rest]
+    problems = verify_plan(segments, measured, bounds)
+    if problems:
+        return failed(STATUS_INFEASIBLE, f"the plan rejoining at {depth * 1e3:.3f} mm fails its "
+                      "checks: " + "; ".join(problems), time.perf_counter() - started)
+    return Plan(STATUS_OK, "", tuple(segments),
+                plan_metrics(segments, measured, objective, time.perf_counter() - started))
 
 
 @dataclass(frozen=True)
 class Replan:
     """Take `plan` over at `depth` (m of insertion); it took `seconds` to make, for the
-    request's waypoints from `first_waypoint` on."""
+    request's waypoints from `first_waypoint` on, by the search `how` says."""
 
     plan: Plan
     depth: float
     seconds: float
     first_waypoint: int
+    how: str = "lookahead"  # the search that made it, and whether it needed the headroom
 
 
 @dataclass(frozen=True)
@@ -273,7 +364,7 @@ class ClosedLoop:
             return None
         depth = estimate.depth + settings.take_over_lead
         index = self.passed - executing.first_waypoint
-        if index < len(executing.passages) and \
+        if index >= len(executing.passages) or \
                 executing.passages[index] - depth < settings.settle_distance:
             return None
         if depth >= executing.end_depth:
@@ -284,17 +375,45 @@ class ClosedLoop:
         started = time.perf_counter()
         request = closed_loop_request(self.request, settings, self.model)
         full = replace(request, min_radius=self.request.min_radius)
-        # The look-ahead first (milliseconds); where its plan loops, the anytime search within
-        # replan_budget, with the headroom and then without it.
+        # A biarc back onto the plan in hand at the next waypoint; where none keeps the bounds
+        # and the margin, the look-ahead from the pose (milliseconds); where its plans loop,
+        # the anytime search within replan_budget; each with the headroom and the allowance,
+        # then without the headroom, then without either; the searches within
+        # replan_time_limit.
         searches = [("lookahead", None)]
         if settings.replan_budget > 0.0:
             searches.append(("anytime", settings.replan_budget))
-        bounds = [request, full] if settings.curvature_headroom > 0.0 else [request]
-        attempts = [(replace(bound, mode=mode), budget) for bound in bounds
-                    for mode, budget in searches]
-        for attempt, budget in attempts:
-            plan = self._acceptable(plan_from_pose(attempt, frame, self.passed, self.model,
-                                                   self.weights, budget, self.limits))
+        bounds = [("", request)]
+        if settings.curvature_headroom > 0.0:
+            bounds.append((", whole curvature range", full))
+        if full.margin != self.request.margin:  # a tip that strayed into the allowance
+            bounds.append((", whole curvature range, bare margin",
+                           replace(full, margin=self.request.margin)))
+        limits = self.limits or RequestLimits()
+        plan, how = failed(STATUS_INFEASIBLE, "replan_time_limit reached"), ""
+        passage = executing.passages[index]
+        rejoins = sorted({min(passage, depth + length) for length in settings.rejoin_lengths})
+        for note, bound in bounds:  # first a correction that rejoins the plan in hand
+            for at in rejoins:
+                plan = rejoin_plan(bound, executing, frame, self.passed, at, self.model,
+                                   self.weights)
+                if plan.ok:
+                    how = f"rejoin at {(at - depth) * 1e3:.0f} mm" + note
+                    break
+            if plan.ok:
+                break
+        for mode, budget in searches if not plan.ok else ():
+            for note, bound in bounds:
+                left = settings.replan_time_limit - (time.perf_counter() - started)
+                if left < LEAST_PLANNING_TIME:
+                    break
+                plan = self._acceptable(plan_from_pose(
+                    replace(bound, mode=mode), frame,
+                    self.passed, self.model, self.weights, budget, replace(
+                        limits, planning_time_limit=min(left, limits.planning_time_limit))))
+                if plan.ok:
+                    how = mode + note
+                    break
             if plan.ok:
                 break
         seconds = time.perf_counter() - started
@@ -302,7 +421,7 @@ class ClosedLoop:
         if not plan.ok:
             return Pause(f"no feasible plan from the measured pose at {depth * 1e3:.1f} mm of "
                          f"insertion: {plan.status}: {plan.reason}")
-        self.pending = Replan(plan, depth, seconds, self.passed)
+        self.pending = Replan(plan, depth, seconds, self.passed, how)
         return self.pending
 
 

@@ -5,12 +5,14 @@ chained planar poses (frames.Pose2D.advance)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from needle_planner.geometry.frames import (
     Matrix,
     matmul,
+    matrix_to_quaternion,
     quaternion_multiply,
     quaternion_to_matrix,
     rot_z,
@@ -48,6 +50,25 @@ def plan_frame_at(segments, depth: float) -> tuple[tuple[float, float, float], M
             return segment_point(segment, s), rotation, i
         start += segment.length
     raise ValueError("segments: a plan with no segments has no frame")
+
+
+def plan_after(segments, depth: float, tolerance: float = 1e-9) -> tuple:
+    """The plan's segments from arc length `depth` (m) on: the one it falls in cut there (with
+    no twist: the ribbon is already turned), whole where `depth` is within `tolerance` (m) of
+    its start. Empty at or beyond the plan's end."""
+    start = 0.0
+    for i, segment in enumerate(segments):
+        end = start + segment.length
+        if depth <= start + tolerance:
+            return tuple(segments[i:])
+        if depth < end - tolerance:
+            position, rotation, _ = plan_frame_at((segment,), depth - start)
+            cut = replace(segment, position=position,
+                          orientation=matrix_to_quaternion(rotation),
+                          length=end - depth, twist=0.0)
+            return (cut, *segments[i + 1:])
+        start = end
+    return ()
 
 
 def sample_segment(segment, step: float) -> list[tuple[tuple[float, float, float], tuple]]:

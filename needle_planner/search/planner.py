@@ -160,8 +160,15 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         return failed(
             STATUS_INFEASIBLE, "plan failed verification: " + "; ".join(problems), elapsed()
         )
+    return Plan(STATUS_OK, "; ".join(notes), tuple(segments),
+                plan_metrics(segments, request, objective, elapsed()))
+
+
+def plan_metrics(segments, request: PlanRequest, objective: Objective,
+                 planning_time_s: float) -> Metrics:
+    """What a verified plan of `request` measures."""
     pieces = [(s.curvature, s.length) for s in segments]
-    metrics = Metrics(
+    return Metrics(
         length=sum(length for _, length in pieces),
         curvature_changes=curvature_changes([k for k, _ in pieces]),
         twists=sum(1 for s in segments if s.twist != 0.0),
@@ -169,9 +176,8 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         max_curvature=max(abs(k) for k, _ in pieces),
         min_clearance=plan_clearance(segments, request),
         polyline_ratio=sum(length for _, length in pieces) / polyline_length(request),
-        planning_time_s=elapsed(),
+        planning_time_s=planning_time_s,
     )
-    return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
 
 
 def renumbered(reason: str, passed: int) -> str:
