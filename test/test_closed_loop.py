@@ -1,0 +1,153 @@
+"""The closed loop: plans from a measured pose, passage decided from the estimate, replans that
+correct a miscalibrated needle, and pauses that say why."""
+
+import math
+from dataclasses import replace
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from needle_planner.closed_loop import (
+    ClosedLoop,
+    ClosedLoopSettings,
+    closed_loop_request,
+    plan_from_pose,
+    simulate_insertion,
+)
+from needle_planner.geometry.frames import Frame, matmul, rot_x, rot_z
+from needle_planner.geometry.segments import plan_frame_at
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.search.planner import plan_request
+from needle_planner.tracking.estimator import TipEstimator
+from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
+from needle_planner.verify import passage_depths
+
+MODEL = load_calibration(default_calibration_path())
+SCENARIOS = default_calibration_path().parent / "scenarios"
+# Replans by the look-ahead alone and never out of time: the anytime search and the time
+# limit make a run depend on the machine's speed, which a test must not.
+LOOP = ClosedLoopSettings(replan_budget=0.0, replan_time_limit=10.0)
+PAUSES = ("tracking lost", "deviation", "no feasible plan from the measured pose")
+
+
+def closed_loop_plan(name: str):
+    request = load_scenario(SCENARIOS / name).request
+    plan = plan_request(closed_loop_request(request, LOOP, MODEL), MODEL)
+    assert plan.ok, plan.reason
+    return request, plan
+
+
+def off_plan(plan, depth, side=0.0004, turn=0.02, roll=0.0) -> Frame:
+    """The plan's frame at `depth`, moved `side` (m) to its left, turned and rolled (rad)."""
+    position, rotation, _ = plan_frame_at(plan.segments, depth)
+    y = [rotation[r][1] for r in range(3)]
+    return Frame.of([p + side * c for p, c in zip(position, y, strict=True)],
+                    matmul(matmul(rotation, rot_z(turn)), rot_x(roll)))
+
+
+@pytest.mark.parametrize("name, roll", [("both_ways.yaml", 0.0), ("twisting_3d.yaml", 0.3)])
+def test_a_plan_from_a_measured_pose_starts_there_and_passes_the_waypoints_left(name, roll):
+    request, plan = closed_loop_plan(name)
+    passed = 1
+    depth = passage_depths(plan.segments, request.waypoints)[passed - 1] + 0.004
+    frame = off_plan(plan, depth, roll=roll)
+    replanned = plan_from_pose(request, frame, passed, MODEL)
+    assert replanned.ok, replanned.reason
+    first = replanned.segments[0]
+    assert math.dist(first.position, frame.position) < 1e-9
+    # the verified plan's request started from the measured frame, bending plane and all
+    remaining = request.waypoints[passed:]
+    assert len(passage_depths(replanned.segments, remaining)) == len(remaining)
+    assert replanned.metrics.min_clearance is None or \
+        replanned.metrics.min_clearance >= request.margin - 1e-9
+
+
+def test_a_plan_from_a_pose_names_waypoints_as_the_whole_request_does():
+    request, plan = closed_loop_plan("gentle.yaml")
+    # an obstacle half a millimetre from waypoints[2], inside the margin
+    near = replace(request, margin=0.001, obstacles=(
+        ((0.0605, 0.010, 0.0), (0.0610, 0.011, 0.0), (0.0605, 0.011, 0.0)),))
+    frame = Frame.of((0.025, 0.004, 0.0), rot_z(0.2))
+    answer = plan_from_pose(near, frame, 1, MODEL)
+    assert not answer.ok and answer.reason.startswith("waypoints[2] lies 0.500 mm from "
+                                                      "obstacles[0]"), answer.reason
+    inside = replace(near, obstacles=(((0.024, 0.003, 0.0), (0.026, 0.003, 0.0),
+                                       (0.025, 0.006, 0.0)),))
+    answer = plan_from_pose(inside, frame, 1, MODEL)
+    assert not answer.ok and answer.reason.startswith("the measured tip lies inside "
+                                                      "obstacles[0]"), answer.reason
+
+
+@pytest.mark.parametrize("name, gain", [("both_ways.yaml", 0.9), ("both_ways.yaml", 1.2),
+                                        ("twisting_3d.yaml", 1.1)])
+def test_the_closed_loop_passes_every_waypoint_a_blind_insertion_misses(name, gain):
+    request, plan = closed_loop_plan(name)
+    tissue = TissueSettings(gain=gain, disturbance_std=1.0, seed=11)
+    tracker = TrackerSettings(seed=12)
+    blind = simulate_insertion(request, plan, MODEL, tissue, tracker)
+    closed = simulate_insertion(request, plan, MODEL, tissue, tracker, LOOP)
+    assert closed.pause == "" and closed.replans and closed.taken_over == len(closed.replans)
+    assert max(closed.misses) < 0.0002
+    assert max(blind.misses) > 5 * max(closed.misses)
+    if request.obstacles:
+        assert closed.clearance >= request.margin
+
+
+def test_passage_is_decided_from_the_estimate():
+    """A waypoint counts as passed once the estimated tip has its closest approach behind it,
+    not when the plan says so."""
+    request, plan = closed_loop_plan("gentle.yaml")
+    loop = ClosedLoop(request, plan, MODEL, LOOP)
+    at = passage_depths(plan.segments, request.waypoints)[0]
+    estimator = TipEstimator(off_plan(plan, at - 0.001, side=0.0, turn=0.0), 0.0,
+                             depth=at - 0.001)
+    loop.tick(0.0, estimator, 0.0)
+    assert loop.passed == 0  # a millimetre short of it
+    estimator = TipEstimator(off_plan(plan, at + 0.0002, side=0.0, turn=0.0), 0.0,
+                             depth=at - 0.001)  # the plan says short of it; the tip is past
+    loop.tick(0.0, estimator, 0.0)
+    assert loop.passed == 1
+
+
+def test_tracking_lost_pauses_with_the_reason():
+    request, plan = closed_loop_plan("gentle.yaml")
+    run = simulate_insertion(request, plan, MODEL, TissueSettings(gain=1.1),
+                             TrackerSettings(outages=((2.0, 5.0),)), LOOP)
+    assert run.pause.startswith("tracking lost: no tip pose for 0.2")
+    assert "timeout 0.25 s" in run.pause
+    assert 0.0039 < run.depth < 0.0050  # about 2 s at 2 mm/s, then held
+
+
+def test_a_deviation_past_the_hard_limit_pauses_with_the_reason():
+    request, plan = closed_loop_plan("gentle.yaml")
+    lax = replace(LOOP, position_tolerance=0.05, heading_tolerance=math.pi, hard_limit=0.0005)
+    run = simulate_insertion(request, plan, MODEL, TissueSettings(gain=1.6), TrackerSettings(),
+                             lax)
+    assert run.pause.startswith("deviation ") and "past the hard limit 0.5 mm" in run.pause
+    assert not run.replans
+
+
+def test_no_feasible_plan_from_the_pose_pauses_with_the_reason():
+    request, plan = closed_loop_plan("both_ways.yaml")
+    # a needle that bends a third as much as commanded leaves every waypoint out of reach
+    run = simulate_insertion(request, plan, MODEL, TissueSettings(gain=0.3), TrackerSettings(),
+                             LOOP)
+    assert run.pause.startswith(PAUSES[1:]), run.pause
+    assert run.depth < plan.metrics.length
+
+
+@settings(max_examples=8, deadline=None)
+@given(gain=st.floats(0.85, 1.15), name=st.sampled_from(["gentle.yaml", "both_ways.yaml"]),
+       seed=st.integers(0, 1000))
+def test_every_closed_loop_run_passes_every_waypoint_or_pauses_saying_why(gain, name, seed):
+    request, plan = closed_loop_plan(name)
+    run = simulate_insertion(request, plan, MODEL,
+                             TissueSettings(gain=gain, disturbance_std=1.0, seed=seed),
+                             TrackerSettings(seed=seed + 1), LOOP)
+    if run.pause:
+        assert run.pause.startswith(PAUSES), run.pause
+    else:
+        assert max(run.misses) <= 0.0003, run.misses
