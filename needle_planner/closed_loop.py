@@ -7,17 +7,23 @@ latest estimate, what happens next:
 - **passage**: the next waypoint counts as passed once the estimated tip has reached its
   closest approach to it (the waypoint no longer ahead of the tip's normal plane), within
   `passage_window` of where the executing plan passes it. Passed waypoints are not chased.
-- **replan**: when the deviation exceeds `position_tolerance` or `heading_tolerance`, or every
-  `replan_period` s, a plan from the estimated pose predicted forward to the take-over depth
-  (the depth reached plus `take_over_lead`) through the waypoints not yet passed
-  (`plan_from_pose`), verified, keeping the request's margin plus `clearance_allowance` (so a
-  path that strays by the estimate's error between replans still keeps the margin) and
-  `curvature_headroom` of the largest curvature left unused (a plan along the tightest arc
-  leaves the next one nothing to correct with; where no plan leaves it, the whole curvature
-  range is used). Not within
-  `settle_distance` before the next waypoint, nor where no arc the needle can bend reaches it:
-  there the plan in hand is kept (from a pose just before a waypoint any error needs more
-  curvature than the needle has, and the look-ahead loops round to it).
+- **replan**: when the deviation exceeds `position_tolerance` or `heading_tolerance` (or every
+  `replan_period` s; off by default: a replan from a pose on the plan only re-decides it), from
+  the estimated pose predicted forward to the take-over depth (the depth reached plus
+  `take_over_lead`), through the waypoints not yet passed. First a correction
+  (`rejoin_plan`): a biarc from that pose back onto the executing plan 8 or 16 mm on
+  (`rejoin_lengths`, at most at the next waypoint), then the plan's remainder unchanged; only
+  where no biarc keeps the bounds and the margin, a new plan from the pose (`plan_from_pose`:
+  the look-ahead, then the anytime search within `replan_budget`, all within
+  `replan_time_limit`), one that loops (over `detour_ratio` times the chords left) refused.
+  Every plan is verified and keeps the request's margin plus `clearance_allowance` (so a path
+  that strays by the estimate's error still keeps the margin) and leaves `curvature_headroom`
+  of the largest curvature unused (a plan along the tightest arc leaves the next one nothing
+  to correct with); where none does, the whole curvature range, then the bare margin.
+  No replan within `settle_distance` of the next waypoint, nor where no arc the needle can
+  bend reaches it, and a correction that no biarc makes within `give_up_distance` of it is
+  given up: the plan in hand is kept (from a pose just before a waypoint any error needs more
+  curvature than the needle has, and a new plan loops round to it).
 - **pause**, with the reason: no feasible plan from the measured pose, a deviation past
   `hard_limit`, no tracker pose for `tracking_timeout` s. The surgeon decides; nothing retracts.
 
@@ -116,8 +122,12 @@ class ClosedLoopSettings:
     # Where a correction rejoins the plan in hand (m past the take-over; at most the next
     # waypoint): the nearest first, and the biarc that stays close to it keeps its clearance.
     rejoin_lengths: tuple[float, ...] = (0.008, 0.016, math.inf)
+    give_up_distance: float = setting(
+        0.008, "Nearer than this (m of insertion) to the next waypoint, a correction that no "
+        "biarc back onto the plan makes is given up and the plan in hand kept (a new plan from "
+        "there loops round to the waypoint)", low=0.0, high=0.1)
     replan_time_limit: float = setting(
-        0.1, "Time (s) a replan may take in all (its searches stop there, and the insertion "
+        0.2, "Time (s) a replan may take in all (its searches stop there, and the insertion "
         "pauses if none found a plan): take_over_lead must cover it at the insertion speed",
         low=LEAST_PLANNING_TIME, high=10.0)
     replan_budget: float = setting(
@@ -289,6 +299,7 @@ class ClosedLoop:
         self.last_replan = start_time
         self.executing = self._executing(plan.segments, 0.0, 0.0, 0)
         self.pending: Replan | None = None  # made, not yet taken over
+        self.given_up: set[int] = set()  # waypoints near which a correction was given up
         self.latest: Deviation | None = None
 
     def _executing(self, segments, depth: float, twist: float, first: int) -> Executing:
@@ -402,6 +413,9 @@ class ClosedLoop:
                     break
             if plan.ok:
                 break
+        if not plan.ok and passage - depth < settings.give_up_distance:
+            self.given_up.add(self.passed)
+            return None  # too near the waypoint for a new plan: the plan in hand is kept
         for mode, budget in searches if not plan.ok else ():
             for note, bound in bounds:
                 left = settings.replan_time_limit - (time.perf_counter() - started)
@@ -430,8 +444,9 @@ class Insertion:
     """What a simulated insertion did: the true tip path (m, (n, 3)), each waypoint's miss
     distance (m; inf for one never reached), the path's least clearance from the obstacles
     (m; inf without obstacles), the replans made (and taken over), why it paused ('' when it
-    reached the plan's end), the estimate's errors after each measurement (m, rad) and the
-    measurements rejected."""
+    reached the plan's end), the estimate's errors after each measurement (m, rad), the
+    measurements rejected, the depth reached (m) and the waypoints near which a correction was
+    given up."""
 
     path: np.ndarray
     misses: list[float]
@@ -443,6 +458,7 @@ class Insertion:
     heading_errors: list[float]
     rejected: int
     depth: float
+    given_up: int = 0
 
 
 def simulate_insertion(request: PlanRequest, plan: Plan, model: ForceModel,
@@ -521,7 +537,8 @@ def simulate_insertion(request: PlanRequest, plan: Plan, model: ForceModel,
     clearance = min((min(shape.distance(tuple(p)) for p in path) for shape in shapes),
                     default=math.inf)
     return Insertion(path, [miss_distance(path, w) for w in request.waypoints], clearance,
-                     replans, taken, pause, errors_p, errors_h, filt.rejected, sim.depth)
+                     replans, taken, pause, errors_p, errors_h, filt.rejected, sim.depth,
+                     len(policy.given_up))
 
 
 def miss_distance(path: np.ndarray, point) -> float:

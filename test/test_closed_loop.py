@@ -13,13 +13,15 @@ from needle_planner.closed_loop import (
     ClosedLoopSettings,
     closed_loop_request,
     plan_from_pose,
+    rejoin_plan,
     simulate_insertion,
 )
 from needle_planner.geometry.frames import Frame, matmul, rot_x, rot_z
-from needle_planner.geometry.segments import plan_frame_at
+from needle_planner.geometry.segments import plan_after, plan_frame_at
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
+from needle_planner.model.plan import STATUS_INFEASIBLE
 from needle_planner.search.planner import plan_request
 from needle_planner.tracking.estimator import TipEstimator
 from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
@@ -63,6 +65,28 @@ def test_a_plan_from_a_measured_pose_starts_there_and_passes_the_waypoints_left(
     assert len(passage_depths(replanned.segments, remaining)) == len(remaining)
     assert replanned.metrics.min_clearance is None or \
         replanned.metrics.min_clearance >= request.margin - 1e-9
+
+
+@pytest.mark.parametrize("name, roll", [("both_ways.yaml", 0.0), ("twisting_3d.yaml", 0.2)])
+def test_a_correction_rejoins_the_plan_in_hand_and_keeps_its_remainder(name, roll):
+    request, plan = closed_loop_plan(name)
+    loop = ClosedLoop(request, plan, MODEL, LOOP)
+    executing = loop.executing
+    depth = executing.passages[0] - 0.012
+    frame = off_plan(plan, depth, side=0.0002, turn=0.004, roll=roll)
+    at = depth + 0.008
+    corrected = rejoin_plan(request, executing, frame, 0, at, MODEL)
+    assert corrected.ok, corrected.reason
+    assert math.dist(corrected.segments[0].position, frame.position) < 1e-12
+    rest = plan_after(plan.segments, at)
+    kept = corrected.segments[-len(rest):]
+    assert [(s.position, s.orientation, s.curvature, s.length) for s in kept] == \
+        [(s.position, s.orientation, s.curvature, s.length) for s in rest]
+    assert sum(s.length for s in corrected.segments[:-len(rest)]) < 0.0081  # a short biarc
+    # no biarc makes a correction of 5 mm sideways over 8 mm
+    far = off_plan(plan, depth, side=0.005)
+    refused = rejoin_plan(request, executing, far, 0, at, MODEL)
+    assert refused.status == STATUS_INFEASIBLE and "no biarc" in refused.reason
 
 
 def test_a_plan_from_a_pose_names_waypoints_as_the_whole_request_does():

@@ -27,8 +27,8 @@ PLANNER = {
     "io": {"io", "model"},
     "replanning": {"model", "search"},
     "tracking": {"tracking", "geometry", "model"},
-    "closed_loop": {"model", "search", "geometry", "collision", "tracking", "replanning",
-                    "verify"},
+    "closed_loop": {"model", "search", "primitives", "geometry", "collision", "tracking",
+                    "replanning", "verify"},
     "ros": {"ros", "replanning", "closed_loop", "tracking", "search", "collision", "primitives",
             "geometry", "model", "verify", "io"},
     "tools": None,  # anything of the planner

@@ -17,7 +17,7 @@ from needle_planner.geometry.frames import (
     quaternion_to_matrix,
     rot_x,
 )
-from needle_planner.geometry.segments import plan_frame_at, segment_end
+from needle_planner.geometry.segments import plan_after, plan_frame_at, segment_end
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
@@ -200,6 +200,19 @@ def test_the_estimator_rejects_what_it_cannot_use():
         estimator.predict(0.05, 0.0003, 0.0, 0.0)
     before = estimator.estimate()
     assert estimator.rejected == 4 and before.frame.position[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_plan_after_a_depth_starts_where_the_plan_is_there():
+    _, plan = planned("twisting_3d.yaml")
+    total = plan.metrics.length
+    for depth in (0.0, plan.segments[0].length, 0.0371, total - 1e-4):
+        rest = plan_after(plan.segments, depth)
+        position, rotation, _ = plan_frame_at(plan.segments, depth)
+        assert math.dist(rest[0].position, position) < 1e-12
+        assert sum(s.length for s in rest) == pytest.approx(total - depth, abs=1e-12)
+        end, _ = segment_end(rest[-1])
+        assert math.dist(end, segment_end(plan.segments[-1])[0]) < 1e-12
+    assert plan_after(plan.segments, total) == ()
 
 
 def test_the_deviation_is_the_distance_and_angle_from_the_plan_at_the_depth():
