@@ -82,7 +82,7 @@ from needle_planner.tracking.tissue import (
     TrackerModel,
     TrackerSettings,
 )
-from needle_planner.verify import passage_depths, verify_plan
+from needle_planner.verify import passage_depths, plan_clearance, verify_plan
 
 # The least planning time limit a request may have (s).
 LEAST_PLANNING_TIME = next(s.low for s in specs(RequestLimits) if s.name == "planning_time_limit")
@@ -192,14 +192,16 @@ def plan_from_pose(request: PlanRequest, frame: Frame, passed: int, model: Force
 
 
 def rejoin_plan(request: PlanRequest, executing: Executing, frame: Frame, passed: int,
-                depth: float, model: ForceModel, weights: CostWeights | None = None) -> Plan:
+                depth: float, model: ForceModel, weights: CostWeights | None = None,
+                clearances: dict | None = None) -> Plan:
     """A plan from a measured tip `frame` that rejoins the executing plan at `depth` (m of
     insertion, at most where it passes the next waypoint, index `passed`): the cheapest biarc
     (primitives.biarcs) to the plan's point there along its tangent, within the request's
     curvature bounds, then the executing plan from there on, unchanged. So a small error gets
     a small correction, and the rest of the plan keeps the choices made for the whole
     request. Verified against the pose request; infeasible, saying why, where no biarc exists
-    or the plan fails its checks (its clearance)."""
+    or the plan fails its checks (its clearance). `clearances` keeps each whole segment's
+    clearance from one call to the next (the remainders share their segments)."""
     started = time.perf_counter()
     index = passed - executing.first_waypoint
     if not 0 <= index < len(executing.passages) or depth > executing.passages[index] + 1e-9:
@@ -244,8 +246,22 @@ def rejoin_plan(request: PlanRequest, executing: Executing, frame: Frame, passed
     if problems:
         return failed(STATUS_INFEASIBLE, f"the plan rejoining at {depth * 1e3:.3f} mm fails its "
                       "checks: " + "; ".join(problems), time.perf_counter() - started)
-    return Plan(STATUS_OK, "", tuple(segments),
-                plan_metrics(segments, measured, objective, time.perf_counter() - started))
+    new = len(segments) - len(rest) + 1  # the biarc's pieces and the segment it joins
+
+    def clearance(plan_segments, plan_request) -> float | None:
+        head = plan_clearance(plan_segments[:new], plan_request)
+        if head is None:
+            return None
+        cache = {} if clearances is None else clearances
+        for segment in plan_segments[new:]:
+            key = (segment.position, segment.orientation, segment.curvature, segment.length)
+            if key not in cache:
+                cache[key] = plan_clearance((segment,), plan_request)
+            head = min(head, cache[key])
+        return head
+
+    return Plan(STATUS_OK, "", tuple(segments), plan_metrics(
+        segments, measured, objective, time.perf_counter() - started, clearance))
 
 
 @dataclass(frozen=True)
@@ -300,6 +316,7 @@ class ClosedLoop:
         self.executing = self._executing(plan.segments, 0.0, 0.0, 0)
         self.pending: Replan | None = None  # made, not yet taken over
         self.given_up: set[int] = set()  # waypoints near which a correction was given up
+        self._clearances: dict = {}  # each segment's clearance, for the corrections' metrics
         self.latest: Deviation | None = None
 
     def _executing(self, segments, depth: float, twist: float, first: int) -> Executing:
@@ -407,7 +424,7 @@ class ClosedLoop:
         for note, bound in bounds:  # first a correction that rejoins the plan in hand
             for at in rejoins:
                 plan = rejoin_plan(bound, executing, frame, self.passed, at, self.model,
-                                   self.weights)
+                                   self.weights, self._clearances)
                 if plan.ok:
                     how = f"rejoin at {(at - depth) * 1e3:.0f} mm" + note
                     break

@@ -13,6 +13,7 @@ from needle_planner.closed_loop import (
     ClosedLoopSettings,
     closed_loop_request,
     plan_from_pose,
+    pose_request,
     rejoin_plan,
     simulate_insertion,
 )
@@ -25,7 +26,7 @@ from needle_planner.model.plan import STATUS_INFEASIBLE
 from needle_planner.search.planner import plan_request
 from needle_planner.tracking.estimator import TipEstimator
 from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
-from needle_planner.verify import passage_depths
+from needle_planner.verify import passage_depths, plan_clearance
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIOS = default_calibration_path().parent / "scenarios"
@@ -83,6 +84,14 @@ def test_a_correction_rejoins_the_plan_in_hand_and_keeps_its_remainder(name, rol
     assert [(s.position, s.orientation, s.curvature, s.length) for s in kept] == \
         [(s.position, s.orientation, s.curvature, s.length) for s in rest]
     assert sum(s.length for s in corrected.segments[:-len(rest)]) < 0.0081  # a short biarc
+    # its least clearance, from each segment's kept from one correction to the next, is the
+    # whole plan's
+    kept_clearances = {}
+    for _ in range(2):
+        again = rejoin_plan(request, executing, frame, 0, at, MODEL,
+                            clearances=kept_clearances)
+        assert again.metrics.min_clearance == plan_clearance(
+            again.segments, pose_request(request, frame, 0))
     # no biarc makes a correction of 5 mm sideways over 8 mm
     far = off_plan(plan, depth, side=0.005)
     refused = rejoin_plan(request, executing, far, 0, at, MODEL)

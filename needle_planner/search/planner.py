@@ -165,8 +165,9 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
 
 
 def plan_metrics(segments, request: PlanRequest, objective: Objective,
-                 planning_time_s: float) -> Metrics:
-    """What a verified plan of `request` measures."""
+                 planning_time_s: float, clearance=plan_clearance) -> Metrics:
+    """What a verified plan of `request` measures; `clearance(segments, request)` its least
+    clearance (m, None without obstacles)."""
     pieces = [(s.curvature, s.length) for s in segments]
     return Metrics(
         length=sum(length for _, length in pieces),
@@ -174,7 +175,7 @@ def plan_metrics(segments, request: PlanRequest, objective: Objective,
         twists=sum(1 for s in segments if s.twist != 0.0),
         work=objective.work(pieces),
         max_curvature=max(abs(k) for k, _ in pieces),
-        min_clearance=plan_clearance(segments, request),
+        min_clearance=clearance(segments, request),
         polyline_ratio=sum(length for _, length in pieces) / polyline_length(request),
         planning_time_s=planning_time_s,
     )
