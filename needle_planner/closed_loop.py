@@ -191,6 +191,11 @@ def plan_from_pose(request: PlanRequest, frame: Frame, passed: int, model: Force
     return plan if plan.ok else _renamed(plan, passed)
 
 
+def segment_key(segment: Segment) -> tuple:
+    """What a segment's clearance depends on (not its twist: the turn before it)."""
+    return (segment.position, segment.orientation, segment.curvature, segment.length)
+
+
 def rejoin_plan(request: PlanRequest, executing: Executing, frame: Frame, passed: int,
                 depth: float, model: ForceModel, weights: CostWeights | None = None,
                 clearances: dict | None = None) -> Plan:
@@ -254,7 +259,7 @@ def rejoin_plan(request: PlanRequest, executing: Executing, frame: Frame, passed
             return None
         cache = {} if clearances is None else clearances
         for segment in plan_segments[new:]:
-            key = (segment.position, segment.orientation, segment.curvature, segment.length)
+            key = segment_key(segment)
             if key not in cache:
                 cache[key] = plan_clearance((segment,), plan_request)
             head = min(head, cache[key])
@@ -313,16 +318,21 @@ class ClosedLoop:
         self.settings = settings or ClosedLoopSettings()
         self.passed = 0
         self.last_replan = start_time
+        self._clearances: dict = {}  # each segment's clearance, for the corrections' metrics
         self.executing = self._executing(plan.segments, 0.0, 0.0, 0)
         self.pending: Replan | None = None  # made, not yet taken over
         self.given_up: set[int] = set()  # waypoints near which a correction was given up
-        self._clearances: dict = {}  # each segment's clearance, for the corrections' metrics
         self.latest: Deviation | None = None
 
     def _executing(self, segments, depth: float, twist: float, first: int) -> Executing:
         executing = Executing(tuple(segments), depth, twist, first)
         executing.passages = [depth + d for d in
                               passage_depths(segments, self.request.waypoints[first:])]
+        # Each segment's clearance now, not in the corrections to come, which rejoin it.
+        for segment in segments if self.request.obstacles else ():
+            key = segment_key(segment)
+            if key not in self._clearances:
+                self._clearances[key] = plan_clearance((segment,), self.request)
         return executing
 
     def take_over(self, replan: Replan, twist: float) -> bool:
