@@ -77,6 +77,7 @@ from needle_planner.tracking.estimator import (
     commanded_motion,
 )
 from needle_planner.tracking.tissue import (
+    SimulationError,
     TissueSettings,
     TissueSimulator,
     TrackerModel,
@@ -500,7 +501,7 @@ def simulate_insertion(request: PlanRequest, plan: Plan, model: ForceModel,
     one step every `period` (s), with the tracker and the estimator running; open loop when
     `loop` is None, else closed by ClosedLoop with those settings."""
     if not plan.ok or not plan.segments:
-        raise ValueError(f"plan: only an ok plan is inserted, got {plan.status}")
+        raise SimulationError(f"plan: only an ok plan is inserted, got {plan.status}")
     start = Frame.of(request.entry_position, start_frame(request.entry_direction,
                                                          request.entry_orientation))
     sim = TissueSimulator(start, tissue)

@@ -22,7 +22,7 @@ from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import load_calibration
-from needle_planner.model.plan import STATUS_INVALID_INPUT, Segment
+from needle_planner.model.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, Segment, failed
 from needle_planner.search.planner import plan_request
 from needle_planner.tracking.deviation import deviation
 from needle_planner.tracking.estimator import (
@@ -120,6 +120,9 @@ def test_the_simulator_refuses_going_back_and_values_not_finite():
         sim.advance(0.02, math.nan, 0.0)
     with pytest.raises(SimulationError, match="drift"):
         TissueSettings(drift=(0.0, math.inf, 0.0))
+    request, _ = planned("gentle.yaml")
+    with pytest.raises(SimulationError, match="plan: only an ok plan"):
+        simulate_insertion(request, failed(STATUS_INFEASIBLE, "no plan"), MODEL)
 
 
 def test_the_tracker_samples_at_its_rate_and_delivers_after_its_latency():
