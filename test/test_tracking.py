@@ -97,6 +97,14 @@ def test_a_constant_gain_bends_the_arc_of_gain_times_the_curvature(gain):
     assert math.isclose(tangent[0], math.cos(executed * length), abs_tol=1e-12)
 
 
+def test_drift_carries_the_tip_sideways_by_its_rate_times_the_insertion():
+    drift = (0.0, 0.05, -0.02)  # m per m of insertion
+    sim = TissueSimulator(ENTRY, TissueSettings(drift=drift))
+    insert(sim, commanded_motion([Segment((0, 0, 0), (0, 0, 0, 1), 0.0, 0.04, 0.0)]))
+    assert math.dist(sim.frame.position, (0.04, 0.05 * 0.04, -0.02 * 0.04)) < 1e-12
+    assert sim.frame.axis(0) == (1.0, 0.0, 0.0)  # the tissue moves, the tip does not turn
+
+
 def test_the_disturbance_is_seeded_and_of_its_stated_spread():
     settings = TissueSettings(disturbance_std=2.0, disturbance_length=0.002, seed=7)
     runs = []
