@@ -26,7 +26,7 @@ from dataclasses import replace
 
 from needle_planner.collision.checker import PlanarChecker, SpatialChecker
 from needle_planner.collision.shape import shapes_of
-from needle_planner.geometry.frames import Frame, Pose2D, entry_frame
+from needle_planner.geometry.frames import Frame, Pose2D, start_frame
 from needle_planner.geometry.segments import segment_end
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.force_model import ForceModel
@@ -65,9 +65,9 @@ def plan_request(
     """Plan a request; the plan is verified before it is returned, whatever its status.
     `budget`: s the anytime mode may improve on the look-ahead (None: ANYTIME_BUDGET);
     `limits`: what the request may ask (None: the defaults)."""
-    return _named(_plan(request, Objective(model, weights or CostWeights()),
-                        time.perf_counter(), budget=budget, limits=limits or RequestLimits()),
-                  model)
+    plan = _plan(request, Objective(model, weights or CostWeights()), time.perf_counter(),
+                 budget=budget, limits=limits or RequestLimits())
+    return with_calibration(plan, model)
 
 
 def plan_continuation(
@@ -92,14 +92,14 @@ def plan_continuation(
         validate_request(request, limits)
         passed = passed_waypoints(executing, executed_waypoints, depth, request)
     except InputError as error:
-        return _named(failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started),
-                      model)
-    plan = _named(_plan(request, Objective(model, weights or CostWeights()), started,
-                        truncated(executing, depth), passed, budget, limits), model)
+        refused = failed(STATUS_INVALID_INPUT, str(error), time.perf_counter() - started)
+        return with_calibration(refused, model)
+    plan = with_calibration(_plan(request, Objective(model, weights or CostWeights()), started,
+                                  truncated(executing, depth), passed, budget, limits), model)
     return replace(plan, splice_depth=depth) if plan.ok else plan
 
 
-def _named(plan: Plan, model: ForceModel) -> Plan:
+def with_calibration(plan: Plan, model: ForceModel) -> Plan:
     """The plan naming the calibration it was made with (Plan.calibration_id)."""
     return replace(plan, calibration_id=model.identity, calibration_source=model.source_line)
 
@@ -154,9 +154,7 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
                       f" s reached before the {request.mode} search ended", elapsed())
     if isinstance(segments, NoSolution):
         reason = segments.reason
-        if passed:  # name waypoints as the request does, not from the first one left
-            reason = re.sub(r"waypoints\[(\d+)\]", lambda m: f"waypoints[{int(m[1]) + passed}]",
-                            reason)
+        reason = renumbered(reason, passed)
         return failed(STATUS_INFEASIBLE, reason, elapsed())
     segments = [*prefix, *segments]
     length = sum(s.length for s in segments)
@@ -169,18 +167,33 @@ def _plan(request: PlanRequest, objective: Objective, started: float, prefix=(),
         return failed(
             STATUS_INFEASIBLE, "plan failed verification: " + "; ".join(problems), elapsed()
         )
+    return Plan(STATUS_OK, "; ".join(notes), tuple(segments),
+                plan_metrics(segments, request, objective, elapsed()))
+
+
+def plan_metrics(segments, request: PlanRequest, objective: Objective,
+                 planning_time_s: float, clearance=plan_clearance) -> Metrics:
+    """What a verified plan of `request` measures; `clearance(segments, request)` its least
+    clearance (m, None without obstacles)."""
     pieces = [(s.curvature, s.length) for s in segments]
-    metrics = Metrics(
+    return Metrics(
         length=sum(length for _, length in pieces),
         curvature_changes=curvature_changes([k for k, _ in pieces]),
         twists=sum(1 for s in segments if s.twist != 0.0),
         work=objective.work(pieces),
         max_curvature=max(abs(k) for k, _ in pieces),
-        min_clearance=plan_clearance(segments, request),
+        min_clearance=clearance(segments, request),
         polyline_ratio=sum(length for _, length in pieces) / polyline_length(request),
-        planning_time_s=elapsed(),
+        planning_time_s=planning_time_s,
     )
-    return Plan(STATUS_OK, "; ".join(notes), tuple(segments), metrics)
+
+
+def renumbered(reason: str, passed: int) -> str:
+    """A reason that names waypoints of a request without its first `passed` ones, naming them
+    as the whole request does."""
+    if not passed:
+        return reason
+    return re.sub(r"waypoints\[(\d+)\]", lambda m: f"waypoints[{int(m[1]) + passed}]", reason)
 
 
 # An anytime plan longer than this times the waypoint polyline, with an arc that turns more
@@ -203,7 +216,8 @@ def _start_of(request: PlanRequest, prefix):
     prefix; a Pose2D in 2D, a Frame in 3D."""
     if not prefix:
         if request.dimensions == 3:
-            return Frame.of(request.entry_position, entry_frame(request.entry_direction)), None
+            return Frame.of(request.entry_position, start_frame(request.entry_direction,
+                                                               request.entry_orientation)), None
         (x, y, _), (dx, dy, _) = request.entry_position, request.entry_direction
         return Pose2D(x, y, math.atan2(dy, dx)), None
     position, rotation = segment_end(prefix[-1])
