@@ -234,6 +234,10 @@ def test_biarc_of_a_planar_s_bend_is_two_equal_arcs():
 @given(unit_vectors, st.floats(-math.pi, math.pi), positions, unit_vectors,
        st.sampled_from(RATIOS))
 @settings(max_examples=300)
+# Nearly straight ahead: both arcs turn less than STRAIGHT and are built as lines, which end a
+# nanometre off (found by hypothesis; the build refused what the grid offered).
+@example((1.0, 0.0, 0.0), 0.0, (0.03125, 1e-9, 0.0), (1.0, 0.0, 0.0), 0.5)
+@example((1.0, 0.0, 0.0), 0.0, (0.05, 2e-9, 0.0), (1.0, 1e-9, 0.0), 2.0)
 def test_biarc_reaches_the_point_along_the_tangent_within_bounds(direction, roll, point,
                                                                  tangent, ratio):
     start = Frame.of((0.0, 0.0, 0.0), entry_frame(_unit(direction))).twisted(roll)

@@ -105,9 +105,12 @@ def biarc(frame: Frame, point, tangent, ratio: float, bounds: CurvatureBounds):
         twist, piece = part
         current = (current.twisted(twist) if twist else current).advance(*piece)
         parts.append((twist, (piece,)))
+    # An arc turning less than STRAIGHT is built as a line (as the cost grid takes it), which
+    # ends up to its tangent lengths times that angle off the arc's end: that much is allowed
+    # (under 1e-7 m, the verifier's, for biarcs under a metre), and no more.
     missed = math.dist(current.position, tuple(point))
-    if missed > END_TOLERANCE * max(1.0, math.sqrt(vv)) or np.linalg.norm(
-            np.array(current.axis(0)) - t1) > END_TOLERANCE * 1e3:
+    if missed > max(END_TOLERANCE * max(1.0, math.sqrt(vv)), STRAIGHT * (a + b)) or \
+            np.linalg.norm(np.array(current.axis(0)) - t1) > END_TOLERANCE * 1e3:
         return None
     return parts
 
