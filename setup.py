@@ -34,6 +34,7 @@ setup(
             "needle-calibrate = needle_planner.tools.calibrate:main",
             "needle-record = needle_planner.tools.record:main",
             "needle-replay = needle_planner.tools.replay:main",
+            "needle-report = needle_planner.tools.report:main",
             "driver = needle_driver.ros.driver_node:main",
         ],
     },

@@ -1,0 +1,94 @@
+"""needle-report: one page of a recorded session, from the recording alone: which plan was
+driven, its clearance along its depth, the identity every plan names; bad recordings named."""
+
+from dataclasses import replace
+
+import pytest
+from conftest import run_tool
+from needle_msgs.msg import DriverStatus, TendonCommand
+from rclpy.serialization import serialize_message
+
+from needle_planner.io.recording import RecordingWriter
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.ros.convert import obstacle_msgs, plan_msg, waypoint_list_msg
+from needle_planner.ros.topics import TOPICS
+from needle_planner.search.planner import plan_request
+from needle_planner.tools import report
+
+MODEL = load_calibration(default_calibration_path())
+SCENARIO = load_scenario(default_calibration_path().parent / "scenarios" / "obstacles.yaml")
+
+
+def record_session(path, plans, statuses):
+    """A recording with `plans` [(plan id, Plan, continues)], a command per status and
+    `statuses` [(state, plan id, depth, fault)], 0.1 s apart."""
+    writer = RecordingWriter(path)
+    for name in ("plan", "tendon_command", "driver_status"):
+        writer.add_topic(name, TOPICS[name].type_name, TOPICS[name].qos)
+    request = waypoint_list_msg(SCENARIO.request)
+    obstacles = obstacle_msgs(SCENARIO.request)
+    t = 0
+    for plan_id, plan, continues in plans:
+        t += 1
+        writer.write("plan", serialize_message(plan_msg(plan, plan_id, request, obstacles,
+                                                        continues)), t)
+    for i, (state, plan_id, depth, fault) in enumerate(statuses):
+        t = 1_000_000_000 + i * 100_000_000
+        writer.write("tendon_command", serialize_message(TendonCommand(
+            plan_id=plan_id, insertion_depth=depth, tendon_force=1.0, twist=0.0)), t)
+        writer.write("driver_status", serialize_message(DriverStatus(
+            state=state, plan_id=plan_id, measured_depth=depth, measured_force=0.9,
+            fault=fault)), t + 1)
+    writer.close()
+
+
+def test_the_report_finds_the_driven_plan_and_its_clearance(tmp_path):
+    plan = plan_request(SCENARIO.request, MODEL)
+    assert plan.ok and SCENARIO.request.obstacles
+    other = replace(plan, calibration_id="sha256:0000000000000000")
+    path = tmp_path / "session.mcap"
+    record_session(path, [(1, plan, 0), (2, other, 0)], [
+        (DriverStatus.STATE_ARMED, 1, 0.0, ""), (DriverStatus.STATE_EXECUTING, 1, 0.002, ""),
+        (DriverStatus.STATE_FAULT, 1, 0.003, "emergency stop")])
+    session = report.read_session(path)
+    assert [p[0] for p in session.plans] == [1, 2]
+    plan_id, driven, request, was_driven = report.driven_plan(session)
+    assert (plan_id, was_driven) == (1, True)  # plan 2 arrived but was never executed
+    depths, distances = report.clearance_along(driven, request)
+    assert depths[-1] == pytest.approx(plan.metrics.length, rel=1e-6)
+    assert distances.min() >= plan.metrics.min_clearance - 1e-9  # the plan's least, sampled
+    assert distances.min() >= request.margin * (1 - 1e-9)
+    out = tmp_path / "report.png"
+    result = run_tool(report.main, path, "-o", out)
+    assert result.returncode == 0, result.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "2 plans, 3 commands, 3 statuses" in result.stdout
+
+
+def test_a_plan_too_big_to_read_is_left_out_and_said(tmp_path, monkeypatch):
+    plan = plan_request(SCENARIO.request, MODEL)
+    monkeypatch.setattr(report, "MOST_SEGMENTS", len(plan.segments) - 1)
+    path = tmp_path / "session.mcap"
+    record_session(path, [(1, plan, 0)], [(DriverStatus.STATE_IDLE, 0, 0.0, "")])
+    session = report.read_session(path)
+    assert session.plans == []
+    assert any(f"{len(plan.segments)} segments" in note for note in session.notes)
+    assert run_tool(report.main, path, "-o", tmp_path / "r.png").returncode == 0
+
+
+@pytest.mark.parametrize("content, said", [
+    (b"", "empty file"), (b"not an mcap at all", "not an MCAP file")])
+def test_a_bad_recording_is_named_and_nothing_is_written(tmp_path, content, said):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    out = tmp_path / "r.png"
+    result = run_tool(report.main, path, "-o", out)
+    assert result.returncode == 2 and said in result.stderr and str(path) in result.stderr
+    assert "Traceback" not in result.stderr and not out.exists()
+
+
+def test_the_report_is_a_png(tmp_path):
+    result = run_tool(report.main, tmp_path / "x.mcap", "-o", tmp_path / "r.pdf")
+    assert result.returncode == 2 and "give a .png name" in result.stderr
