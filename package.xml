@@ -15,12 +15,21 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-can</exec_depend>
+  <exec_depend>python3-cantools-pip</exec_depend>
+  <!-- Run dependencies with no rosdep key (pip only, pinned in requirements.txt, which
+       scripts/setup installs): mcap (recordings), crccheck (the CAN checksum, through
+       cantools). -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- Test dependencies from requirements.txt alone: rosbags, mcap-ros2-support (recordings
+       read by other readers), ruff (the linter). -->
 
   <export>
     <build_type>ament_python</build_type>
