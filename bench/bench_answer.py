@@ -21,6 +21,7 @@ node's and DDS's part. Baseline, in the same run: a bare DDS round trip of a sma
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -141,14 +142,20 @@ def answers(node, requests: list[PlanRequest], count: int) -> tuple[list[float],
     return totals, own
 
 
-def measure(requests: int, domain: int) -> tuple[float, list]:
+def measure(requests: int, domain: int, prefix: tuple[str, ...] = (),
+            profile: str | None = None) -> tuple[float, list]:
     """(the bare round trip's median s, rows (name, waypoints -> plan times s, the planner's
-    own times s or None)): the planner and the echo node started for the run, on `domain`."""
+    own times s or None)): the planner and the echo node started for the run, on `domain`,
+    under the command `prefix` (another network namespace: bench_two_hosts) with the Fast DDS
+    `profile` (None: this process's)."""
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=os.environ.copy(),
+    env = os.environ.copy()
+    if profile is not None:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
+    echo = subprocess.Popen([*prefix, sys.executable, "-c", ECHO], env=env,
                             stderr=subprocess.DEVNULL)
-    planner = subprocess.Popen([str(PLANNER), "--ros-args", "--params-file",
-                                str(REPO / "config" / "planner.yaml")], env=os.environ.copy(),
+    planner = subprocess.Popen([*prefix, str(PLANNER), "--ros-args", "--params-file",
+                                str(REPO / "config" / "planner.yaml")], env=env,
                                stderr=subprocess.DEVNULL)
     rclpy.init()
     node = rclpy.create_node("bench_console")
@@ -172,8 +179,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--requests", type=int, default=40, help="per family")
     parser.add_argument("--domain", type=int, default=57, help="ROS_DOMAIN_ID to use")
+    parser.add_argument("--planner-netns", help="start the planner and the echo node in this "
+                        "network namespace (bench_two_hosts)")
+    parser.add_argument("--planner-profile", help="their Fast DDS profile")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
-    trip, rows = measure(args.requests, args.domain)
+    prefix = ("ip", "netns", "exec", args.planner_netns) if args.planner_netns else ()
+    trip, rows = measure(args.requests, args.domain, prefix, args.planner_profile)
+    if args.json:
+        print(json.dumps({"trip": trip, "rows": rows}))
+        return 0
     print(f"waypoints -> plan over DDS, {args.requests} requests per family (ms); "
           "baseline: a bare round trip in the same run\n")
     print("| what | median | p90 | max | planner's own, median | median - own | "

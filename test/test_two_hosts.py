@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import ipaddress
 import json
-import os
-import subprocess
 import sys
 import uuid
 from pathlib import Path
 
+import netns
 import pytest
 from conftest import BIN_DIR, REPO_ROOT, overlay_env
+from netns import ADDRESSES, inside
 from test_loopback import PUBLISHER, SUBSCRIBER, inet_sockets
 
 from needle_planner.ros.deployment import load_hosts, profile_xml
@@ -27,44 +27,16 @@ pytestmark = pytest.mark.integration  # processes over DDS
 CLIENT = Path(__file__).resolve().parent / "console_client.py"
 GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
 SUBNET = ipaddress.IPv4Network("192.0.2.0/24")
-ADDRESSES = {"workstation": "192.0.2.1", "robot": "192.0.2.2"}
-
-
-def _ip(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10,
-                          check=False)
 
 
 @pytest.fixture
 def namespaces():
-    """{host: namespace name}, joined by a veth pair with ADDRESSES on it; removed after."""
-    if os.geteuid() != 0:
-        pytest.skip("network namespaces need root (CI runs as root)")
-    tag = uuid.uuid4().hex[:6]
-    names = {host: f"np{tag}{host[0]}" for host in ADDRESSES}
-    made = []
+    """{host: namespace name} of netns.two_hosts(), or the test skipped saying why."""
     try:
-        for name in names.values():
-            result = _ip("netns", "add", name)
-            if result.returncode != 0:
-                pytest.skip(f"cannot make a network namespace here: {result.stderr.strip()}")
-            made.append(name)
-        a, b = names["workstation"], names["robot"]
-        commands = [
-            ("link", "add", f"v{tag}a", "netns", a, "type", "veth", "peer", "name", f"v{tag}b",
-             "netns", b),
-            ("-n", a, "addr", "add", f"{ADDRESSES['workstation']}/24", "dev", f"v{tag}a"),
-            ("-n", b, "addr", "add", f"{ADDRESSES['robot']}/24", "dev", f"v{tag}b"),
-            ("-n", a, "link", "set", f"v{tag}a", "up"), ("-n", b, "link", "set", f"v{tag}b", "up"),
-            ("-n", a, "link", "set", "lo", "up"), ("-n", b, "link", "set", "lo", "up"),
-        ]
-        for command in commands:
-            result = _ip(*command)
-            assert result.returncode == 0, f"ip {' '.join(command)}: {result.stderr}"
-        yield names
-    finally:
-        for name in made:
-            _ip("netns", "del", name)
+        with netns.two_hosts() as (names, _):
+            yield names
+    except netns.NoNamespaces as reason:
+        pytest.skip(str(reason))
 
 
 def test_a_plan_crosses_between_two_hosts_bound_to_their_own_addresses(namespaces, tmp_path,
@@ -83,28 +55,26 @@ def test_a_plan_crosses_between_two_hosts_bound_to_their_own_addresses(namespace
                          ROS_LOG_DIR=str(tmp_path / f"log_{host}"))
     # Nothing in either namespace reaches beyond the pair: its routes are the pair's subnet.
     for name in namespaces.values():
-        routes = _ip("-n", name, "-j", "route", "show").stdout
+        routes = netns.ip("-n", name, "-j", "route", "show").stdout
         assert all(route["dst"] != "default" and ipaddress.IPv4Network(route["dst"]) == SUBNET
                    for route in json.loads(routes or "[]")), routes
 
-    def inside(host, args):
-        return ["ip", "netns", "exec", namespaces[host], *map(str, args)]
-
-    planner = processes.start(inside("workstation", [
+    workstation, robot = namespaces["workstation"], namespaces["robot"]
+    planner = processes.start(inside(workstation, [
         BIN_DIR / "planner", "--ros-args", "--params-file", REPO_ROOT / "config" / "planner.yaml"]),
         env=env["workstation"], name="planner")
     assert planner.wait_for_output("planner ready", 20.0, stream="stderr"), planner.describe()
     requests = tmp_path / "requests.json"
     requests.write_text(json.dumps([{"scenario": str(GENTLE)}]))
-    console = processes.start(inside("robot", [sys.executable, CLIENT, requests, 15.0]),
+    console = processes.start(inside(robot, [sys.executable, CLIENT, requests, 15.0]),
                               env=env["robot"], name="console")
     assert console.wait_for_output('"status": "ok"', 40.0), (
         "no plan crossed the pair\n" + console.describe() + "\n" + planner.describe())
     # Two processes that stay up while their sockets are looked at, one on each host.
     token = uuid.uuid4().hex
-    listener = processes.start(inside("robot", [sys.executable, "-c", SUBSCRIBER, 30]),
+    listener = processes.start(inside(robot, [sys.executable, "-c", SUBSCRIBER, 30]),
                                env=env["robot"], name="listener")
-    talker = processes.start(inside("workstation", [sys.executable, "-c", PUBLISHER, token, 30]),
+    talker = processes.start(inside(workstation, [sys.executable, "-c", PUBLISHER, token, 30]),
                              env=env["workstation"], name="talker")
     assert listener.wait_for_output(f"received {token}", 25.0), (
         listener.describe() + "\n" + talker.describe())
