@@ -17,7 +17,7 @@ POLICY = REPO_ROOT / "config" / "sros2" / "policy.xml"
 STARTS = {"planner": "planner", "driver": "driver", "needle-console": "console",
           "needle-demo": "demo_operator", "needle-record": "needle_record",
           "needle-replay": "needle_replay"}
-NO_NODE = {"needle-plan", "needle-calibrate"}
+NO_NODE = {"needle-plan", "needle-calibrate", "needle-report"}
 
 
 def test_every_entry_point_that_starts_a_node_has_a_profile():

@@ -106,9 +106,10 @@ def _request_plan(node: ConsoleNode, scenario, args) -> int:
         print(f"needle-console: no plan within {args.timeout} s", file=sys.stderr)
         return 3
     plan = plan_from_msg(node.answer)
-    print(plan_table(plan, f"plan {node.answer.plan_id} from the planner "
-                           f"{node.answer.software_version or '(no version)'}: {plan.status}",
+    print(plan_table(plan, f"plan {node.answer.plan_id} from the planner: {plan.status}",
                      DETOUR_WARNING_RATIO), flush=True)
+    print(f"  made by needle_planner {node.answer.software_version or '(no version named)'}",
+          flush=True)
     if args.plot:
         from needle_planner.tools.plot import plot_plans
 
