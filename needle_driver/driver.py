@@ -9,6 +9,12 @@ reaches the bus.
 
 The operator's calls (`start`, `pause`, `resume`, `stop`, `emergency_stop`) and
 `receive_plan` answer (ok, message), as a ROS service or the console shows them.
+
+Plans are armed and started only while the driver is `active` (the node's lifecycle state
+active). `deactivate` is a safe stop that holds: zero force, insertion stopped, the plan
+dropped, the command going on every period (a FAULT stays until `stop` acknowledges it).
+`stop` and `emergency_stop` work in every state. `first_status` is set by the first valid
+status frame read (the node's configure waits for it).
 """
 
 from __future__ import annotations
@@ -94,6 +100,7 @@ class Driver:
         on_command: Callable[[Command, int, int], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
+        active: bool = True,
     ) -> None:
         self.bus, self.model = bus, model
         self.config = config or DriverConfig()
@@ -111,6 +118,28 @@ class Driver:
         self.health = _Health()
         self.max_depth = self.protocol.signal_range("NeedleCommand", "InsertionDepth")[1]
         self._last_heartbeat = -math.inf
+        self.active = active
+        self.first_status = threading.Event()  # set by the first valid status frame read
+
+    # --- the lifecycle --------------------------------------------------------------------
+    def activate(self) -> Answer:
+        """Plans may be armed and started from now on."""
+        with self.lock:
+            self.active = True
+            return True, f"active ({self.status.state.name})"
+
+    def deactivate(self) -> Answer:
+        """A safe stop that holds: a zero-force safe-stop command, insertion stopped, the plan
+        dropped, back to IDLE (zero force at the depth reached, every period); no plan is armed
+        or started until `activate`. A FAULT stays a FAULT: it still needs `stop`."""
+        with self.lock:
+            self.active = False
+            self._send_command(0.0, self.status.commanded_depth, 0.0, CommandMode.SAFE_STOP)
+            if self.status.state == DriverState.FAULT:
+                return True, f"inactive, still in FAULT ({self.status.fault})"
+            self.stream = None
+            self.status = self._fresh_status(DriverState.IDLE, self.status.plan_id)
+            return True, "inactive: zero force, insertion stopped"
 
     # --- plans ----------------------------------------------------------------------------
     def receive_plan(self, plan: Plan, request: PlanRequest | None, plan_id: int = 0,
@@ -119,7 +148,10 @@ class Driver:
         not ok). One that is ok is armed (or, when it `continues` the executing plan, taken
         over: `load_plan`); refused, it is a FAULT. One that is not ok (the request changed and
         cannot be met) arms nothing, and pauses an insertion: the executing plan no longer goes
-        where the console asks, so the needle holds until the operator decides."""
+        where the console asks, so the needle holds until the operator decides. While the
+        driver is not active a plan is ignored (no fault: nothing was executing)."""
+        if not self.active:
+            return False, f"plan {plan_id} ignored: the driver is not active"
         if not plan.ok:
             with self.lock:
                 if self.status.state == DriverState.EXECUTING:
@@ -156,7 +188,10 @@ class Driver:
             self.status = self._fresh_status(DriverState.ARMED, plan_id)
 
     def _check_can_arm(self, plan_id: int) -> None:
-        """PlanRefused (a FAULT, unless in FAULT already) unless a new plan may be armed now."""
+        """PlanRefused (a FAULT, unless in FAULT already or inactive) unless a new plan may be
+        armed now."""
+        if not self.active:
+            raise PlanRefused("the driver is not active")
         if self.status.state in (DriverState.EXECUTING, DriverState.PAUSED):
             self._fault(Fault.PLAN, "a new plan arrived during execution")
             raise PlanRefused(self.status.fault)
@@ -209,7 +244,9 @@ class Driver:
 
     def _executing_stream(self, plan_id: int, continues: int) -> CommandStream:
         """The stream a continuation of plan `continues` would take over; PlanRefused (a FAULT)
-        when the driver is not inserting that plan."""
+        when the driver is not inserting that plan (no fault when it is inactive)."""
+        if not self.active:
+            raise PlanRefused("the driver is not active")
         state, stream = self.status.state, self.stream
         if state not in INSERTED or stream is None or continues != self.status.plan_id:
             reason = (f"plan {plan_id} refused: it continues plan {continues}, but the driver "
@@ -271,6 +308,8 @@ class Driver:
     # --- the operator's calls ---------------------------------------------------------------
     def start(self) -> Answer:
         with self.lock:
+            if not self.active:
+                return False, "cannot start: the driver is not active"
             if self.status.state != DriverState.ARMED:
                 return False, f"cannot start in {self.status.state.name}"
             if self.status.bus_state == BusState.BUS_OFF:
@@ -288,6 +327,8 @@ class Driver:
 
     def resume(self) -> Answer:
         with self.lock:
+            if not self.active:
+                return False, "cannot resume: the driver is not active"
             if self.status.state != DriverState.PAUSED:
                 return False, f"cannot resume in {self.status.state.name}"
             self.status.state = DriverState.EXECUTING
@@ -410,6 +451,7 @@ class Driver:
                 continue
             self.health.last_counter = status.counter
             self.health.bad_in_row = 0
+            self.first_status.set()
             if self.status.bus_state == BusState.BUS_OFF:  # frames flow: the controller is back
                 self.status.bus_state = BusState.ERROR_ACTIVE
                 self.status.tx_errors = self.status.rx_errors = None

@@ -1,7 +1,8 @@
 """An operator stand-in for test_driver_node: python operator_client.py STEPS.json
 
 Runs a list of steps (publish a scenario's waypoints, wait for a driver state, a progress or plans,
-call a Trigger service, forge a plan, a huge plan or a driver_status from this node, spin,
+call a driver's Trigger service or a lifecycle transition (its answer and the state after it),
+set the driver's parameters, forge a plan, a huge plan or a driver_status from this node, spin,
 mark), records every tendon_command, driver_status and driver diagnostics entry it receives, and
 prints one JSON line at the end: the events of the steps (with how many commands and statuses had
 arrived by then), the commands, the statuses, the diagnostics and the last plan it saw.
@@ -12,8 +13,12 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from needle_msgs.msg import DriverStatus, Segment, TendonCommand, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from needle_planner.io.scenario import load_scenario
@@ -26,6 +31,7 @@ from needle_planner.ros.topics import (
     PLAN,
     TENDON_COMMAND,
     WAYPOINTS,
+    of_driver,
     profile,
 )
 
@@ -61,6 +67,18 @@ def spin_until(done, seconds):
 
 def event(kind, **fields):
     events.append({"step": kind, "commands": len(commands), "statuses": len(statuses), **fields})
+
+
+def call(kind, name, request, timeout):
+    """The answer of the driver's service `name` (of type `kind`)."""
+    client = services.get(name) or services.setdefault(
+        name, node.create_client(kind, of_driver(name)))
+    if not spin_until(client.service_is_ready, timeout):
+        report(3, f"service {name} not available within {timeout} s")
+    future = client.call_async(request)
+    if not spin_until(future.done, timeout):
+        report(3, f"service {name} did not answer within {timeout} s")
+    return future.result()
 
 
 def report(code, error=""):
@@ -104,14 +122,19 @@ for step in steps:
         event("wait_progress")
     elif "call" in step:
         name = step["call"]
-        client = services.setdefault(name, node.create_client(Trigger, name))
-        if not spin_until(client.service_is_ready, timeout):
-            report(3, f"service {name} not available within {timeout} s")
-        future = client.call_async(Trigger.Request())
-        if not spin_until(future.done, timeout):
-            report(3, f"service {name} did not answer within {timeout} s")
-        answer = future.result()
+        answer = call(Trigger, name, Trigger.Request(), timeout)
         event("call", name=name, success=answer.success, message=answer.message)
+    elif "lifecycle" in step:  # a transition by its label: configure, activate, ...
+        label = step["lifecycle"]
+        answer = call(ChangeState, "change_state",
+                      ChangeState.Request(transition=Transition(label=label)), timeout)
+        state = call(GetState, "get_state", GetState.Request(), timeout).current_state.label
+        event("lifecycle", name=label, success=answer.success, state=state)
+    elif "set" in step:  # the driver's parameters: {"name": value, ...}
+        request = SetParameters.Request(parameters=[
+            Parameter(name, value=value).to_parameter_msg() for name, value in step["set"].items()])
+        answer = call(SetParameters, "set_parameters", request, timeout)
+        event("set", results=[[r.successful, r.reason] for r in answer.results])
     elif "wait_plans" in step:  # until this many plans have arrived
         count = int(step["wait_plans"])
         if not spin_until(lambda count=count: len(plans) >= count, timeout):

@@ -82,10 +82,16 @@ def start_nodes(processes, env, *driver_extra: str, planner: bool = True,
     return started
 
 
-def run_client(processes, env, tmp_path, steps, nodes) -> dict:
-    """Run the client's `steps`; return its report (asserting it ran them all)."""
+# The managed driver configured and activated through its lifecycle services, as a launch
+# file (or `ros2 lifecycle set`) would.
+BRING_UP = [{"lifecycle": "configure", "timeout": 20}, {"lifecycle": "activate"}]
+
+
+def run_client(processes, env, tmp_path, steps, nodes, bring_up: bool = True) -> dict:
+    """Run the client's `steps` (after BRING_UP's, asserting they succeeded, unless not
+    `bring_up`); return its report (asserting it ran them all)."""
     steps_file = tmp_path / "steps.json"
-    steps_file.write_text(json.dumps(steps))
+    steps_file.write_text(json.dumps((BRING_UP if bring_up else []) + steps))
     client = processes.start([sys.executable, CLIENT, steps_file], env=env, name="client")
     context = lambda: "\n".join(p.describe() for p in (client, *nodes))  # noqa: E731
     try:
@@ -99,6 +105,10 @@ def run_client(processes, env, tmp_path, steps, nodes) -> dict:
     assert code == 0 and not report["error"], f"client: {report['error']}\n" + context()
     for proc in nodes:
         assert proc.returncode is None, f"{proc.name} exited\n" + proc.describe()
+    if bring_up:
+        up = [e for e in report["events"] if e["step"] == "lifecycle"][:2]
+        assert [(e["success"], e["state"]) for e in up] == [(True, "inactive"),
+                                                             (True, "active")], up
     return report
 
 
@@ -422,7 +432,7 @@ def test_a_driver_status_from_another_node_than_the_trusted_driver_is_ignored(
         {"spin": 0.3},
         {"publish": str(moved)},
         {"wait_plans": 2, "timeout": 20},
-    ], [planner])
+    ], [planner], bring_up=False)
     stop_cleanly(planner)
     assert len(report["plans"]) == 2, report["plans"]
     assert report["plans"][-1][2] == 0, report["plans"]  # continues no plan
@@ -465,36 +475,48 @@ def test_pause_holds_the_depth_and_resume_goes_on(processes, ros_env, tmp_path):
     assert report["statuses"][-1][0] == DONE and report["statuses"][-1][1] == 1.0
 
 
+def lifecycle(report) -> list:
+    return [(e["name"], e["success"], e["state"]) for e in report["events"]
+            if e["step"] == "lifecycle"]
+
+
+def assert_refused_configure(report, driver, named: str) -> None:
+    """configure failed naming `named`: unconfigured, no status and no command (no bus), the
+    services and the diagnostics say why, the log too, and no traceback."""
+    assert lifecycle(report)[0] == ("configure", False, "unconfigured"), report["events"]
+    start = calls(report)["start"]
+    assert start["success"] is False and "configure failed" in start["message"], start
+    assert named in start["message"], start
+    assert report["statuses"] == [] and report["commands"] == []
+    errors = [d for d in report["diagnostics"] if d["level"] == 2]  # ERROR
+    assert errors and named in errors[-1]["message"], report["diagnostics"][-3:]
+    assert errors[-1]["values"]["lifecycle_state"] == "unconfigured"
+    stop_cleanly(driver)
+    assert named in driver.stderr()  # the reason is logged too
+    assert "Traceback" not in driver.stderr()
+
+
 @pytest.mark.parametrize(
     "arguments, named",
     [
         (["-p", "interface:=bogus", "-p", "simulate_actuator:=false"], "bogus"),
-        # The one change for the robot, on a machine without a CAN interface: a clear fault.
+        # The one change for the robot, on a machine without a CAN interface: a clear failure.
         (["-p", "interface:=socketcan"], "socketcan"),
     ],
     ids=["bogus", "socketcan-without-can0"],
 )
-def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path, arguments, named):
+def test_a_bad_interface_fails_configure_not_the_process(processes, ros_env, tmp_path,
+                                                         arguments, named):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     nodes = start_nodes(processes, env, *arguments, planner=False)
     report = run_client(processes, env, tmp_path, [
-        {"wait_state": "FAULT", "timeout": 20},
+        {"lifecycle": "configure", "timeout": 20},
         {"call": "start"},
-        {"spin": 0.5},
-    ], nodes)
+        {"spin": 1.2},  # the diagnostics, at 1 Hz
+    ], nodes, bring_up=False)
     (driver,) = nodes
-    assert driver.returncode is None, driver.describe()
-
-    start = calls(report)["start"]
-    assert start["success"] is False
-    assert named in start["message"] and "interface" in start["message"], start
-    statuses = report["statuses"]
-    assert statuses and all(s[0] == FAULT for s in statuses), statuses[:3]
-    assert all(named in s[3] for s in statuses), statuses[:3]
-    assert report["commands"] == []  # never a command without a bus
-    stop_cleanly(driver)
-    assert named in driver.stderr()  # the reason is logged too
-    assert "Traceback" not in driver.stderr()
+    assert "interface" in calls(report)["start"]["message"]
+    assert_refused_configure(report, driver, named)
 
 
 @pytest.mark.parametrize(
@@ -506,24 +528,126 @@ def test_bad_interface_is_a_fault_not_a_crash(processes, ros_env, tmp_path, argu
     ],
     ids=["missing", "missing-key", "bad-value"],
 )
-def test_bad_calibration_is_a_fault_naming_the_key(processes, ros_env, tmp_path, content, named):
+def test_a_bad_calibration_fails_configure_naming_the_key(processes, ros_env, tmp_path,
+                                                          content, named):
     calibration = tmp_path / "calibration.yaml"
     if content is not None:
         calibration.write_text(content)
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     nodes = start_nodes(processes, env, "-p", f"calibration_file:={calibration}", planner=False)
     report = run_client(processes, env, tmp_path, [
-        {"wait_state": "FAULT", "timeout": 20},
+        {"lifecycle": "configure", "timeout": 20},
         {"call": "start"},
-    ], nodes)
+        {"spin": 1.2},
+    ], nodes, bring_up=False)
     (driver,) = nodes
-    assert driver.returncode is None, driver.describe()
-    assert calls(report)["start"]["success"] is False
-    fault = report["statuses"][-1][3]
-    assert str(calibration) in fault and named in fault, fault
-    assert report["commands"] == []
+    assert str(calibration) in calls(report)["start"]["message"]
+    assert_refused_configure(report, driver, named)
+
+
+def test_configure_waits_for_the_actuator_and_is_retried_without_a_restart(processes, ros_env,
+                                                                           tmp_path):
+    """No actuator answers: configure fails after configure_timeout, saying so. The bus
+    settings cannot change while configured, but can while unconfigured: with the actuator
+    there, configure is tried again in the same process and succeeds; a cleanup and a second
+    configure work too."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", "simulate_actuator:=false",
+                        "-p", "configure_timeout:=0.3", planner=False)
+    report = run_client(processes, env, tmp_path, [
+        {"lifecycle": "activate"},  # not a transition of unconfigured: refused
+        {"lifecycle": "configure", "timeout": 20},
+        {"call": "start"},
+        {"set": {"simulate_actuator": True}},
+        {"lifecycle": "configure"},
+        {"set": {"channel": "can1"}},  # configured: refused
+        {"lifecycle": "activate"},
+        {"wait_state": "IDLE", "timeout": 5},
+        {"lifecycle": "deactivate"},
+        {"lifecycle": "cleanup"},
+        {"lifecycle": "configure"},
+        {"spin": 0.3},
+    ], nodes, bring_up=False)
+    (driver,) = nodes
     stop_cleanly(driver)
-    assert "Traceback" not in driver.stderr()
+    assert lifecycle(report) == [
+        ("activate", False, "unconfigured"), ("configure", False, "unconfigured"),
+        ("configure", True, "inactive"), ("activate", True, "active"),
+        ("deactivate", True, "inactive"), ("cleanup", True, "unconfigured"),
+        ("configure", True, "inactive")]
+    start = calls(report)["start"]
+    assert start["success"] is False and "no valid actuator status on virtual:can0 within " \
+        "0.3 s" in start["message"], start
+    sets = [e["results"] for e in report["events"] if e["step"] == "set"]
+    assert sets[0] == [[True, ""]]
+    assert sets[1][0][0] is False and "set only while unconfigured (now inactive" \
+        in sets[1][0][1], sets
+    assert report["statuses"] and report["statuses"][-1][0] == IDLE
+    assert {c[2] for c in report["commands"]} == {0.0}  # configured: zero force, every period
+    assert "configure failed: no valid actuator status" in driver.stderr()
+
+
+def test_a_plan_that_came_before_activate_is_checked_once_active(processes, ros_env, tmp_path):
+    """The plan topic is latched: a driver activated after the plan came still arms it (the
+    latest one held while unconfigured or inactive), never before it is active."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env)
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_plans": 1, "timeout": 20},
+        {"spin": 0.5},
+        {"lifecycle": "configure", "timeout": 20},
+        {"spin": 0.5},
+        {"mark": "inactive"},
+        {"lifecycle": "activate"},
+        {"wait_state": "ARMED", "timeout": 10},
+    ], nodes, bring_up=False)
+    for proc in nodes:
+        stop_cleanly(proc)
+    assert lifecycle(report) == [("configure", True, "inactive"), ("activate", True, "active")]
+    inactive = report["statuses"][:marks(report)["inactive"]["statuses"]]
+    assert inactive and {s[0] for s in inactive} == {IDLE}
+    assert report["statuses"][-1][5] == report["plans"][-1][0]
+
+
+def test_deactivate_mid_insertion_is_a_safe_stop_that_holds_then_shutdown_closes_the_bus(
+        processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
+    report = run_client(processes, env, tmp_path, [
+        *started_to(0.2),
+        {"mark": "deactivate"},
+        {"lifecycle": "deactivate"},
+        {"spin": 0.5},
+        {"mark": "held"},
+        {"call": "start"},
+        {"call": "resume"},
+        {"lifecycle": "activate"},
+        {"lifecycle": "shutdown"},
+        {"spin": 0.5},
+        {"mark": "after"},
+        {"spin": 0.5},
+    ], nodes)
+    driver = nodes[-1]
+    for proc in nodes:
+        stop_cleanly(proc)
+    assert lifecycle(report)[2:] == [("deactivate", True, "inactive"),
+                                     ("activate", True, "active"),
+                                     ("shutdown", True, "finalized")]
+    commands = report["commands"]
+    stopped = commands[marks(report)["deactivate"]["commands"]:marks(report)["held"]["commands"]]
+    first = next(i for i, c in enumerate(stopped) if c[0] != MODE_INSERT)
+    assert stopped[first][0] == MODE_SAFE_STOP and stopped[first][2] == 0.0, stopped[first]
+    held = stopped[first:]
+    assert len(held) > 30 and {c[2] for c in held} == {0.0}  # 0.5 s at 100 Hz, zero force
+    assert {c[0] for c in held[1:]} == {MODE_IDLE}
+    assert len({c[1] for c in held}) == 1 and held[0][1] > 0.0  # where the needle was
+    assert report["statuses"][marks(report)["held"]["statuses"] - 1][0] == IDLE
+    assert not calls(report)["start"]["success"] and not calls(report)["resume"]["success"]
+    # Shut down: the last command zero force, then none (the bus is closed).
+    after = commands[marks(report)["after"]["commands"]:]
+    assert after == [] and commands[-1][2] == 0.0, after[:3]
+    assert "shut down from active" in driver.stderr()
 
 
 # --- the demo (needle-demo: planner, driver, console and the demo's own operator node) ----------

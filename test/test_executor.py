@@ -281,6 +281,50 @@ def test_received_plans_are_armed_refused_or_pause_the_insertion(rig):
     assert r.driver.status.state == FAULT
 
 
+def test_an_inactive_driver_arms_and_starts_nothing_and_faults_on_nothing(rig):
+    r = rig()
+    r.driver.deactivate()
+    assert r.driver.receive_plan(PLAN, SCENARIO.request, plan_id=4) == (
+        False, "plan 4 ignored: the driver is not active")
+    assert r.driver.start() == (False, "cannot start: the driver is not active")
+    r.tick(5)
+    assert r.driver.status.state == IDLE and r.driver.status.fault == ""
+    assert {(c["Mode"], c["TendonForce"]) for c in r.commands()[-5:]} == {(CommandMode.IDLE, 0.0)}
+    r.driver.activate()
+    assert r.driver.receive_plan(PLAN, SCENARIO.request, plan_id=5)[0]
+    assert r.driver.start() == (True, "executing")
+
+
+def test_deactivate_mid_insertion_is_a_safe_stop_that_holds(rig):
+    r = rig()
+    start_midway(r)
+    depth = r.driver.status.commanded_depth
+    assert r.driver.deactivate() == (True, "inactive: zero force, insertion stopped")
+    r.tick(20)
+    after = r.commands()[-21:]
+    assert after[0]["Mode"] == MODE_SAFE_STOP and after[0]["TendonForce"] == 0.0
+    assert {(c["Mode"], c["TendonForce"]) for c in after[1:]} == {(CommandMode.IDLE, 0.0)}
+    assert all(c["InsertionDepth"] == pytest.approx(depth, abs=1e-5) for c in after)
+    assert r.driver.status.state == IDLE and r.driver.stream is None
+    assert r.driver.resume()[0] is False
+    # Activated again: the needle is in, so a plan from the entry is refused (a fault).
+    r.driver.activate()
+    assert r.driver.receive_plan(PLAN, SCENARIO.request, plan_id=6)[0] is False
+    assert r.driver.status.state == FAULT
+
+
+def test_deactivate_keeps_a_fault_until_it_is_acknowledged(rig):
+    r = rig()
+    start_midway(r)
+    r.driver.emergency_stop()
+    ok, message = r.driver.deactivate()
+    assert ok and message == "inactive, still in FAULT (emergency stop)"
+    r.tick(3)
+    assert r.driver.status.state == FAULT
+    assert {c["Mode"] for c in r.commands()[-3:]} == {MODE_SAFE_STOP}
+    assert r.driver.stop() == (True, "idle")
+
+
 def start_midway(r, ticks=40):  # inside the first arc: ramp 20 ticks, arc 80 ticks
     r.driver.load_plan(PLAN, SCENARIO.request)
     r.driver.start()

@@ -14,7 +14,7 @@ from conftest import REPO_ROOT
 
 ROS = {"rclpy", "rcl_interfaces", "needle_msgs", "std_msgs", "std_srvs", "geometry_msgs",
        "nav_msgs", "visualization_msgs", "diagnostic_msgs", "builtin_interfaces", "launch",
-       "launch_ros"}
+       "launch_ros", "lifecycle_msgs", "action_msgs"}
 # What each part of the planner may import from the planner (itself always).
 PLANNER = {
     "model": {"model"},

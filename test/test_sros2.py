@@ -37,7 +37,7 @@ def test_the_shipped_policy_grants_exactly_the_table():
 def test_a_policy_that_grants_more_or_less_is_told_apart():
     text = POLICY.read_text()
     more = text.replace("<topic>plan</topic>", "<topic>plan</topic><topic>start</topic>", 1)
-    less = text.replace("<service>start</service>", "", 1)
+    less = text.replace("<service>~/start</service>", "", 1)
     expected = {i.node: sros2.permissions(i) for i in NODES}
     assert sros2.read_policy(more) != expected and sros2.read_policy(less) != expected
     with pytest.raises(ValueError, match="not one ALLOW"):
@@ -93,7 +93,7 @@ def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch
             for node in nodes:
                 assert _used(player, node.get_name()) == expected[node.get_name()]
         finally:
-            driver.shutdown()
+            driver.close()
             recorder.writer.close()
             for node in nodes:
                 node.destroy_node()

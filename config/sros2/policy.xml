@@ -40,23 +40,29 @@
             <topic>parameter_events</topic>
             <topic>rosout</topic>
             <topic>tendon_command</topic>
+            <topic>~/transition_event</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>plan</topic>
           </topics>
           <services reply="ALLOW">
-            <service>emergency_stop</service>
-            <service>pause</service>
-            <service>resume</service>
-            <service>start</service>
-            <service>stop</service>
+            <service>~/change_state</service>
             <service>~/describe_parameters</service>
+            <service>~/emergency_stop</service>
+            <service>~/get_available_states</service>
+            <service>~/get_available_transitions</service>
             <service>~/get_parameter_types</service>
             <service>~/get_parameters</service>
+            <service>~/get_state</service>
+            <service>~/get_transition_graph</service>
             <service>~/get_type_description</service>
             <service>~/list_parameters</service>
+            <service>~/pause</service>
+            <service>~/resume</service>
             <service>~/set_parameters</service>
             <service>~/set_parameters_atomically</service>
+            <service>~/start</service>
+            <service>~/stop</service>
           </services>
         </profile>
       </profiles>
@@ -108,7 +114,9 @@
             <service>~/set_parameters_atomically</service>
           </services>
           <services request="ALLOW">
-            <service>start</service>
+            <service>driver/change_state</service>
+            <service>driver/get_state</service>
+            <service>driver/start</service>
           </services>
         </profile>
       </profiles>

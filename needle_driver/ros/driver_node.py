@@ -1,5 +1,14 @@
 """The driver node: plan in; tendon commands over CAN; status, diagnostics and services out.
 
+A managed (lifecycle) node. It starts unconfigured, with no bus. configure loads the
+calibration and the DBC, opens the bus (and the simulated actuator with it, when asked), starts
+the command loop and waits up to `configure_timeout` for the actuator's first valid status;
+failing, it closes what it opened, logs the reason, reports it in the diagnostics and returns
+FAILURE (configure may be tried again). activate lets plans be armed and started; deactivate is
+the driver's safe stop that holds (`Driver.deactivate`); cleanup stops the command loop and
+closes the bus; shutdown, from any state, is a safe stop first. Once a bus is open the command
+loop never stops commanding until the bus is closed.
+
 A wiring diagram only: the state machine is needle_driver.driver, the command stream
 needle_driver.stream, the bus and the simulated actuator needle_driver.bus and .simulator, the
 parameters needle_driver.config.
@@ -15,13 +24,13 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from needle_msgs.msg import DriverStatus, TendonCommand
 from needle_msgs.msg import Plan as PlanMsg
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from needle_driver.bus import BusError, TappedBus, open_bus, open_can_log
-from needle_driver.codes import Fault
 from needle_driver.config import DriverConfig, DriverSetup
 from needle_driver.driver import Driver
 from needle_driver.error_frames import BusState
@@ -33,6 +42,7 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import CalibrationError, load_calibration
 from needle_planner.model.plan import InputError
+from needle_planner.model.settings import specs
 from needle_planner.ros import parameters
 from needle_planner.ros.convert import plan_from_msg, plan_msg_prefix, request_from_plan_msg
 from needle_planner.ros.spin import spin_until_stopped
@@ -43,19 +53,24 @@ from needle_planner.ros.topics import (
     PLAN,
     TENDON_COMMAND,
     UNKNOWN_NODE,
+    private,
     profile,
     publishers_of,
     source_problem,
 )
 
+# What configure reads and the operator may change between configures.
+SET_WHILE_UNCONFIGURED = frozenset(spec.name for spec in specs(DriverSetup)
+                                   if not spec.read_only)
 GRAPH_GRACE = 1.0  # s a plan waits for the graph to name a publisher it does not know yet
 
 
-class DriverNode(Node):
+class DriverNode(LifecycleNode):
     def __init__(self) -> None:
         super().__init__("driver")
         parameters.declare(self, DriverSetup)
         parameters.declare(self, DriverConfig)
+        self.add_on_set_parameters_callback(self._set_only_while_unconfigured)
         self.command_pub = self.create_publisher(TendonCommand, TENDON_COMMAND.name,
                                                  profile(TENDON_COMMAND.qos))
         self.status_pub = self.create_publisher(DriverStatus, DRIVER_STATUS.name,
@@ -65,44 +80,161 @@ class DriverNode(Node):
         self.driver: Driver | None = None
         self.simulator: ActuatorSimulator | None = None
         self.loop: CommandLoop | None = None
-        self.setup_error = ""
+        self.lifecycle_state = "unconfigured"
+        self.setup_error = ""  # why the last configure failed ("" once one succeeded)
         self.plans_ignored, self.ignored_reason = 0, ""
         setup = self.driver_setup = parameters.read(self, DriverSetup)
         # Plans are checked on the inbox's thread: neither the command loop nor the services
         # (stop, emergency_stop) wait for a check.
         self.inbox = Inbox(self._handle_plan, self._plan_superseded).start()
-        try:
-            self._open(setup, parameters.read(self, DriverConfig))
-        except (BusError, CalibrationError, ProtocolError, ValueError) as error:
-            self.setup_error = str(error)
-            self.get_logger().error(f"driver not started: {error}")
         # Raw: the plan's bytes go to the inbox, which reads its size before building it.
-        self.create_subscription(PlanMsg, PLAN.name, self.inbox.put, profile(PLAN.qos), raw=True)
+        self.create_subscription(PlanMsg, PLAN.name, self._on_plan, profile(PLAN.qos), raw=True)
+        self.held_plan: bytes | None = None  # the latest plan that came while not active
         for name in DRIVER_SERVICES:
-            self.create_service(Trigger, name, self._service(name))
+            self.create_service(Trigger, private(name), self._service(name))
+        self._refuse_invalid_transitions()
         self.create_timer(1.0 / setup.status_rate_hz, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
         self._last_state = None
 
+    # --- the lifecycle ------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        setup = self.driver_setup = parameters.read(self, DriverSetup)
+        try:
+            config = parameters.read(self, DriverConfig)
+            self._open(setup, config)
+        except (BusError, CalibrationError, ProtocolError, ValueError) as error:
+            return self._configure_failed(str(error))
+        if not self.driver.first_status.wait(setup.configure_timeout):
+            s = self.driver.snapshot()
+            return self._configure_failed(
+                f"no valid actuator status on {setup.interface}:{setup.channel} within "
+                f"{setup.configure_timeout:g} s ({s.frames_read} frames read, {s.bad_frames} bad"
+                + (f"; last bus error: {s.last_bus_error}" if s.last_bus_error else "") + ")")
+        self.setup_error = ""
+        self.lifecycle_state = "inactive"
+        self.get_logger().info(
+            f"configured: driver on {setup.interface}:{setup.channel} at "
+            f"{config.command_rate_hz:g} Hz" + (" with the simulated actuator"
+                                                if self.simulator else ""))
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure_failed(self, reason: str) -> TransitionCallbackReturn:
+        self._close()
+        self.setup_error = reason
+        self.get_logger().error(f"configure failed: {reason}")
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.FAILURE
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().info(self.driver.activate()[1])
+        self.lifecycle_state = "active"
+        held, self.held_plan = self.held_plan, None
+        if held is not None:  # the plan topic is latched: as if it came now
+            self.get_logger().info(f"plan {_plan_id(held)}, held while not active, to check")
+            self.inbox.put(held)
+        self.publish_status()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().info(self.driver.deactivate()[1])
+        self.lifecycle_state = "inactive"
+        self.publish_status()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close()
+        self.lifecycle_state = "unconfigured"
+        self.get_logger().info("cleaned up: the bus is closed")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close()
+        self.lifecycle_state = "finalized"
+        self.get_logger().info(f"shut down from {state.label}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close()
+        self.lifecycle_state = "unconfigured"
+        self.get_logger().error(f"error in {state.label}: safe stop, the bus closed")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _set_only_while_unconfigured(self, changes) -> SetParametersResult:
+        """DriverSetup's settable parameters (what configure opens) change only while there is
+        nothing open: unconfigured."""
+        names = [p.name for p in changes if p.name in SET_WHILE_UNCONFIGURED]
+        if names and self.lifecycle_state != "unconfigured":
+            return SetParametersResult(successful=False, reason=(
+                f"{', '.join(names)}: set only while unconfigured (now {self.lifecycle_state}: "
+                "deactivate and clean up first)"))
+        return SetParametersResult(successful=True)
+
+    def _refuse_invalid_transitions(self) -> None:
+        """rclpy's change_state raises on a transition the current state does not have (a
+        traceback out of the executor): answer success false and log it instead."""
+        service = self._service_change_state
+        handle = service.callback
+
+        def change_state(request, response):
+            try:
+                return handle(request, response)
+            except Exception as error:  # noqa: BLE001 - rclpy raises RCLError
+                transition = request.transition.label or str(request.transition.id)
+                self.get_logger().error(f"change_state {transition} refused in "
+                                        f"{self.lifecycle_state}: {error}")
+                response.success = False
+                return response
+
+        service.callback = change_state
+
     def _open(self, setup: DriverSetup, config: DriverConfig) -> None:
+        """Open what the driver runs on, the command loop started; on an error, whatever was
+        opened is closed again before it is raised."""
         model = load_calibration(setup.calibration_file or default_calibration_path())
         protocol = Protocol(setup.dbc_file or None, setup.can_base_id or None)
         bus_faults = parse_bus_faults(setup.simulated_bus_faults)
-        if setup.simulate_actuator and setup.interface == "virtual":
-            self.simulator = ActuatorSimulator(setup.channel, protocol,
-                                               bus_faults=bus_faults).start()
-        elif bus_faults:
-            self.get_logger().warn("simulated_bus_faults ignored: no simulated actuator on "
-                                   f"{setup.interface}:{setup.channel}")
-        listeners = [open_can_log(setup.can_log)] if setup.can_log else []
-        bus = TappedBus(open_bus(setup.interface, setup.channel, protocol.receive_filters()),
-                        listeners, setup.channel)
-        self.driver = Driver(bus, model, config, protocol, on_command=self.publish_command)
+        try:
+            if setup.simulate_actuator and setup.interface == "virtual":
+                self.simulator = ActuatorSimulator(setup.channel, protocol,
+                                                   bus_faults=bus_faults).start()
+            elif bus_faults:
+                self.get_logger().warn("simulated_bus_faults ignored: no simulated actuator on "
+                                       f"{setup.interface}:{setup.channel}")
+            listeners = [open_can_log(setup.can_log)] if setup.can_log else []
+            bus = TappedBus(open_bus(setup.interface, setup.channel, protocol.receive_filters()),
+                            listeners, setup.channel)
+        except BaseException:
+            self._close()
+            raise
+        self.driver = Driver(bus, model, config, protocol, on_command=self.publish_command,
+                             active=False)
         self.loop = CommandLoop(self.driver).start()
-        self.get_logger().info(
-            f"driver on {setup.interface}:{setup.channel} at {config.command_rate_hz:g} Hz"
-            + (" with the simulated actuator" if self.simulator else "")
-        )
+
+    def _close(self) -> None:
+        """A safe stop (when a bus is open), then the command loop stopped, the bus and the
+        simulated actuator closed."""
+        driver, loop, simulator = self.driver, self.loop, self.simulator
+        self.driver = self.loop = self.simulator = None
+        if driver is not None:
+            driver.deactivate()
+        if loop is not None:
+            loop.stop()
+        if driver is not None:
+            driver.bus.shutdown()
+        if simulator is not None:
+            simulator.stop()
+
+    def _on_plan(self, raw: bytes) -> None:
+        """A plan's bytes to the inbox while active; otherwise held (the latest) until
+        activate, as the latched topic would give it to a driver activated later."""
+        driver = self.driver
+        if driver is not None and driver.active:
+            self.inbox.put(raw)
+            return
+        self.held_plan = raw
+        self.get_logger().info(f"plan {_plan_id(raw)} held: the driver is "
+                               f"{self.lifecycle_state}; it is checked once activated")
 
     def _plan_superseded(self, dropped: bytes, newer: bytes) -> None:
         self.get_logger().warn(f"plan {_plan_id(dropped)} dropped before it was checked: plan "
@@ -116,8 +248,10 @@ class DriverNode(Node):
 
     def _take_plan(self, raw: bytes) -> None:
         """A plan's bytes: from the trusted planner? small enough? then read, checked, armed."""
-        if self.driver is None:
-            self.get_logger().error(f"plan {_plan_id(raw)} ignored: {self.setup_error}")
+        driver = self.driver
+        if driver is None or not driver.active:  # deactivated while the plan waited
+            self.get_logger().warn(f"plan {_plan_id(raw)} ignored: the driver is "
+                                   f"{self.lifecycle_state}, not active")
             return
         untrusted = self._plan_source_problem()
         if untrusted:
@@ -127,13 +261,13 @@ class DriverNode(Node):
             return
         try:
             plan_id, segments = plan_msg_prefix(raw)
-            too_big = plan_size_problem(segments, self.driver.config, len(raw))
+            too_big = plan_size_problem(segments, driver.config, len(raw))
             if too_big:  # refused before anything builds its segments
                 raise InputError(too_big)
             msg = deserialize_message(raw, PlanMsg)
         except Exception as error:  # noqa: BLE001 - whatever the bytes are, a refusal
             reason = f"plan {_plan_id(raw)} refused: {error}"
-            self.driver.refuse(reason)
+            driver.refuse(reason)
             self.get_logger().error(reason)
             return
         plan = plan_from_msg(msg)
@@ -143,13 +277,13 @@ class DriverNode(Node):
                 request = request_from_plan_msg(msg)
             except InputError as error:
                 reason = f"plan {plan_id} refused: {error}"
-                self.driver.refuse(reason)
+                driver.refuse(reason)
                 self.get_logger().error(reason)
                 return
-        ok, message = self.driver.receive_plan(plan, request, plan_id, msg.continues_plan_id)
+        ok, message = driver.receive_plan(plan, request, plan_id, msg.continues_plan_id)
         if ok:
             self.get_logger().info(message)
-        elif self.driver.snapshot().state == DriverState.FAULT:
+        elif driver.snapshot().state == DriverState.FAULT:
             self.get_logger().error(message)
         else:
             self.get_logger().warn(message)
@@ -168,11 +302,12 @@ class DriverNode(Node):
 
     def _service(self, name: str):
         def handle(request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-            if self.driver is None:
+            driver = self.driver
+            if driver is None:
                 response.success = False
-                response.message = f"driver not started: {self.setup_error}"
+                response.message = f"driver {self._not_configured()}"
                 return response
-            response.success, response.message = getattr(self.driver, name)()
+            response.success, response.message = getattr(driver, name)()
             self.get_logger().info(f"{name}: {response.message}")
             self.publish_status()
             return response
@@ -194,15 +329,21 @@ class DriverNode(Node):
             if self.context.ok():
                 raise  # a real failure; while shutting down the context goes away under us
 
+    def _not_configured(self) -> str:
+        """Why there is no driver, for a service's answer or the diagnostics."""
+        if self.setup_error:
+            return f"{self.lifecycle_state}: configure failed: {self.setup_error}"
+        return f"{self.lifecycle_state}: no bus open until configured"
+
     def publish_status(self) -> None:
+        """driver_status, while configured (a driver with no bus has no state to report:
+        the diagnostics say why)."""
+        driver = self.driver
+        if driver is None:
+            return
         msg = DriverStatus()
         msg.header.stamp = self.get_clock().now().to_msg()
-        if self.driver is None:
-            msg.state, msg.fault_code = DriverState.FAULT, Fault.SETUP
-            msg.fault = f"driver not started: {self.setup_error}"
-            self.status_pub.publish(msg)
-            return
-        s = self.driver.snapshot()
+        s = driver.snapshot()
         msg.state, msg.plan_id, msg.segment_index = s.state, s.plan_id, s.segment_index
         msg.progress, msg.commanded_depth = s.progress, s.commanded_depth
         msg.commanded_force = s.commanded_force
@@ -219,10 +360,13 @@ class DriverNode(Node):
                 self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
-        if self.driver is None:
-            level, message, values = DiagnosticStatus.ERROR, self.setup_error, []
+        driver = self.driver
+        if driver is None:
+            level = DiagnosticStatus.ERROR if self.setup_error else DiagnosticStatus.WARN
+            message = self._not_configured()
+            values = [KeyValue(key="lifecycle_state", value=self.lifecycle_state)]
         else:
-            s = self.driver.snapshot()
+            s = driver.snapshot()
             if s.state == DriverState.FAULT or s.bus_state == BusState.BUS_OFF:
                 level = DiagnosticStatus.ERROR
             elif s.bus_state != BusState.ERROR_ACTIVE:  # warning, error-passive
@@ -233,6 +377,7 @@ class DriverNode(Node):
             if s.bus_state != BusState.ERROR_ACTIVE:
                 message += f"; CAN {s.bus_state.name}"
             values = [
+                KeyValue(key="lifecycle_state", value=self.lifecycle_state),
                 KeyValue(key="state", value=s.state.name),
                 KeyValue(key="plan_id", value=str(s.plan_id)),
                 KeyValue(key="frames_sent", value=str(s.frames_sent)),
@@ -252,24 +397,20 @@ class DriverNode(Node):
             values.append(KeyValue(key="plans_ignored", value=str(self.plans_ignored)))
             if self.ignored_reason:
                 values.append(KeyValue(key="last_ignored_plan", value=self.ignored_reason))
-            if self.loop is not None:
-                values.append(KeyValue(key="missed_periods", value=str(self.loop.stats.missed)))
+            loop = self.loop
+            if loop is not None:
+                values.append(KeyValue(key="missed_periods", value=str(loop.stats.missed)))
         array = DiagnosticArray(status=[DiagnosticStatus(
             level=level, name="needle_driver: driver", message=message, hardware_id="actuator",
             values=values)])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 
-    def shutdown(self) -> None:
+    def close(self) -> None:
+        """The process ends (SIGINT, SIGTERM): the inbox stopped, then as a shutdown
+        transition would, a safe stop first and the bus closed."""
         self.inbox.stop()
-        if self.driver is not None:
-            self.driver.stop()
-        if self.loop is not None:
-            self.loop.stop()
-        if self.driver is not None:
-            self.driver.bus.shutdown()
-        if self.simulator is not None:
-            self.simulator.stop()
+        self._close()
 
 
 def _plan_id(raw: bytes) -> str:
@@ -291,7 +432,7 @@ def main(args: list[str] | None = None) -> None:
     except ExternalShutdownException:
         pass
     finally:
-        node.shutdown()
+        node.close()
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -39,8 +39,27 @@ TOPICS = {topic.name: topic for topic in (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH,
                                           TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)}
 # What needle-record records by default.
 RECORDED = (WAYPOINTS, OBSTACLES, PLAN, TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS)
-# The driver's std_srvs/Trigger services, by the Driver method each calls.
+# The driver's std_srvs/Trigger services, by the Driver method each calls; each under the
+# node's private name (`private`: /driver/start).
 DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
+# A managed (lifecycle) node's services (lifecycle_msgs/srv) and its transition events.
+LIFECYCLE_SERVICES = ("change_state", "get_state", "get_available_states",
+                      "get_available_transitions", "get_transition_graph")
+TRANSITION_EVENT = Topic("~/transition_event", "lifecycle_msgs/msg/TransitionEvent",
+                         Qos(10, True, False))
+DRIVER_NODE = "driver"
+
+
+def private(name: str) -> str:
+    """A node's private name for one of its services (`~/name`)."""
+    return f"~/{name}"
+
+
+def of_driver(name: str) -> str:
+    """The name another node in the same namespace calls a driver service by."""
+    return f"{DRIVER_NODE}/{name}"
+
+
 # Topics that only show what happened (views, reports): no node of the suite acts on them, so a
 # replay publishes them by default. Every other topic is, or may be, a command: the requests
 # make a planner plan, a plan makes a driver arm (or fault, mid-insertion), driver_status is
@@ -75,11 +94,15 @@ IMPLICIT_REPLIES = tuple(f"~/{name}" for name in (
 NODES = (
     Interfaces("planner", publishes=(PLAN, PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS),
                subscribes=(WAYPOINTS, OBSTACLES, DRIVER_STATUS)),
-    Interfaces("driver", publishes=(TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS),
-               subscribes=(PLAN,), replies=DRIVER_SERVICES),
+    Interfaces(DRIVER_NODE,
+               publishes=(TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS, TRANSITION_EVENT),
+               subscribes=(PLAN,),
+               replies=tuple(private(name) for name in DRIVER_SERVICES + LIFECYCLE_SERVICES)),
     Interfaces("console", publishes=(WAYPOINTS, OBSTACLES), subscribes=(PLAN,)),
     Interfaces("demo_operator", publishes=(WAYPOINTS,),
-               subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN), requests=("start",)),
+               subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN),
+               requests=tuple(of_driver(name) for name in ("start", "change_state",
+                                                            "get_state"))),
     Interfaces("needle_record", subscribes=RECORDED),
     Interfaces("needle_replay", publishes=VIEWS),
 )

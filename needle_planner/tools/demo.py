@@ -3,7 +3,8 @@
 Starts the planner node and the driver node (simulated actuator on a virtual CAN channel, all
 CAN traffic written to a candump log) as processes; a second process publishes a bundled
 scenario's waypoints as the surgical console would, prints the plan it receives and writes the
-plot. The demo itself then waits for the driver to arm the plan, starts it, shows the insertion
+plot. The demo itself first configures and activates the (managed) driver through its lifecycle
+services, then waits for the driver to arm the plan, starts it, shows the insertion
 depth as it goes and ends with a summary. Partway in (`--move-at`), it moves the last waypoint
 as a surgeon would (`--move-last`) and republishes the waypoints: the planner replans from where
 the needle is, and the driver takes the new plan over without stopping. Exit status 0 only when
@@ -125,6 +126,8 @@ class Operator:
 
     def __init__(self) -> None:
         import rclpy
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
         from needle_msgs.msg import DriverStatus, TendonCommand
         from needle_msgs.msg import Plan as PlanMsg
         from rclpy.signals import SignalHandlerOptions
@@ -135,10 +138,12 @@ class Operator:
             PLAN,
             TENDON_COMMAND,
             WAYPOINTS,
+            of_driver,
             profile,
         )
 
         self.rclpy, self.Trigger = rclpy, Trigger
+        self.ChangeState, self.GetState, self.Transition = ChangeState, GetState, Transition
         # The demo handles SIGINT and SIGTERM itself, so its children are always stopped.
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("demo_operator")
@@ -152,7 +157,10 @@ class Operator:
         self.node.create_subscription(TendonCommand, TENDON_COMMAND.name, self._on_command,
                                       profile(TENDON_COMMAND.qos, depth=1000))
         self.node.create_subscription(PlanMsg, PLAN.name, self._on_plan, profile(PLAN.qos))
-        self.start_client = self.node.create_client(Trigger, "start")
+        self.start_client = self.node.create_client(Trigger, of_driver("start"))
+        self.change_state_client = self.node.create_client(ChangeState,
+                                                           of_driver("change_state"))
+        self.get_state_client = self.node.create_client(GetState, of_driver("get_state"))
         from needle_msgs.msg import WaypointList
 
         self.waypoints_pub = self.node.create_publisher(WaypointList, WAYPOINTS.name,
@@ -189,16 +197,32 @@ class Operator:
             self.spin(0.02)
         return bool(done())
 
-    def call_start(self, children: Children, timeout: float = 10.0) -> str:
-        if not self.spin_until(self.start_client.service_is_ready, timeout, children):
-            raise Demo(f"the driver's start service did not appear within {timeout} s")
-        future = self.start_client.call_async(self.Trigger.Request())
+    def _call(self, client, request, what: str, children: Children, timeout: float):
+        if not self.spin_until(client.service_is_ready, timeout, children):
+            raise Demo(f"the driver's {what} service did not appear within {timeout} s")
+        future = client.call_async(request)
         if not self.spin_until(future.done, timeout, children):
-            raise Demo(f"the driver's start service did not answer within {timeout} s")
-        answer = future.result()
+            raise Demo(f"the driver's {what} service did not answer within {timeout} s")
+        return future.result()
+
+    def call_start(self, children: Children, timeout: float = 10.0) -> str:
+        answer = self._call(self.start_client, self.Trigger.Request(), "start", children,
+                            timeout)
         if not answer.success:
             raise Demo(f"the driver refused to start: {answer.message}")
         return answer.message
+
+    def transition(self, label: str, children: Children, timeout: float = 15.0) -> str:
+        """A lifecycle transition of the driver (configure, activate...); the state it is in
+        after it, or Demo when it failed."""
+        request = self.ChangeState.Request(transition=self.Transition(label=label))
+        answer = self._call(self.change_state_client, request, "change_state", children,
+                            timeout)
+        state = self._call(self.get_state_client, self.GetState.Request(), "get_state",
+                           children, timeout).current_state.label
+        if not answer.success:
+            raise Demo(f"the driver's lifecycle {label} failed (now {state}; its log says why)")
+        return state
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -374,6 +398,8 @@ def _run(args, move, env, children: Children, can_log: Path, recording: Path):
     try:
         _start_nodes(children, env, args, can_log, recording)
         op = Operator()
+        for label in ("configure", "activate"):
+            print(f"driver lifecycle {label}: {op.transition(label, children)}", flush=True)
         console = children.start(
             "console",
             _tool("needle-console", "needle_planner.tools.console")
