@@ -58,6 +58,7 @@ class DriverSnapshot:
     progress: float = 0.0
     commanded_depth: float = 0.0
     commanded_force: float = 0.0
+    commanded_twist: float = 0.0
     measured: Status | None = None
     fault_code: Fault = Fault.NONE
     fault: str = ""
@@ -306,12 +307,16 @@ class Driver:
         return profile
 
     # --- the operator's calls ---------------------------------------------------------------
-    def start(self) -> Answer:
+    def start(self, plan_id: int | None = None) -> Answer:
+        """Execute the armed plan (when `plan_id` is given, only if it is that plan)."""
         with self.lock:
             if not self.active:
                 return False, "cannot start: the driver is not active"
             if self.status.state != DriverState.ARMED:
                 return False, f"cannot start in {self.status.state.name}"
+            if plan_id is not None and plan_id != self.status.plan_id:
+                return False, (f"cannot start plan {plan_id}: plan {self.status.plan_id} is "
+                               "armed")
             if self.status.bus_state == BusState.BUS_OFF:
                 return False, "cannot start: the CAN controller is bus-off"
             self.health = _Health(last_status_time=self.clock())
@@ -551,6 +556,7 @@ class Driver:
             return
         if self._send(frame):
             self.status.commanded_force, self.status.commanded_depth = force, depth
+            self.status.commanded_twist = twist
             self.status.frames_sent += 1
             self.status.max_abs_force = max(self.status.max_abs_force, abs(force))
             if self.on_command is not None:

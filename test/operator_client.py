@@ -2,7 +2,8 @@
 
 Runs a list of steps (publish a scenario's waypoints, wait for a driver state, a progress or plans,
 call a driver's Trigger service or a lifecycle transition (its answer and the state after it),
-set the driver's parameters, forge a plan, a huge plan or a driver_status from this node, spin,
+set the driver's parameters, send an ExecutePlan goal, cancel it or wait for its result (the
+feedback recorded), forge a plan, a huge plan or a driver_status from this node, spin,
 mark), records every tendon_command, driver_status and driver diagnostics entry it receives, and
 prints one JSON line at the end: the events of the steps (with how many commands and statuses had
 arrived by then), the commands, the statuses, the diagnostics and the last plan it saw.
@@ -15,9 +16,11 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
+from needle_msgs.action import ExecutePlan
 from needle_msgs.msg import DriverStatus, Segment, TendonCommand, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from rcl_interfaces.srv import SetParameters
+from rclpy.action import ActionClient
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
@@ -28,6 +31,7 @@ from needle_planner.ros.convert import plan_from_msg, waypoint_list_msg
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_STATUS,
+    EXECUTE_PLAN,
     PLAN,
     TENDON_COMMAND,
     WAYPOINTS,
@@ -56,6 +60,9 @@ node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, driver_diagnostics,
                          profile(DIAGNOSTICS.qos))
 waypoints_pub = node.create_publisher(WaypointList, WAYPOINTS.name, profile(WAYPOINTS.qos))
 services = {}
+executor_client = ActionClient(node, ExecutePlan, of_driver(EXECUTE_PLAN))
+goal = {"handle": None, "result": None}
+feedback = []
 
 
 def spin_until(done, seconds):
@@ -90,6 +97,7 @@ def report(code, error=""):
         "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
                       s.measured_depth] for s in statuses],
         "diagnostics": diagnostics,
+        "feedback": feedback,
         "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
                  if plans else None),
         "plans": [[p.plan_id, p.status, p.continues_plan_id, p.splice_depth,
@@ -130,6 +138,34 @@ for step in steps:
                       ChangeState.Request(transition=Transition(label=label)), timeout)
         state = call(GetState, "get_state", GetState.Request(), timeout).current_state.label
         event("lifecycle", name=label, success=answer.success, state=state)
+    elif "execute" in step:  # an ExecutePlan goal: the id given, or the last plan seen's
+        plan_id = int(step["execute"]) if step["execute"] is not True else \
+            (plans[-1].plan_id if plans else 0)
+        if not spin_until(executor_client.server_is_ready, timeout):
+            report(3, f"execute_plan not available within {timeout} s")
+        sent = executor_client.send_goal_async(
+            ExecutePlan.Goal(plan_id=plan_id),
+            feedback_callback=lambda f: feedback.append(
+                [f.feedback.state, f.feedback.plan_id, f.feedback.progress,
+                 f.feedback.commanded_depth, f.feedback.commanded_force,
+                 f.feedback.measured_force, f.feedback.segment_index]))
+        if not spin_until(sent.done, timeout):
+            report(3, f"execute_plan did not answer within {timeout} s")
+        goal["handle"] = sent.result()
+        goal["result"] = goal["handle"].get_result_async() if goal["handle"].accepted else None
+        event("execute", plan_id=plan_id, accepted=goal["handle"].accepted)
+    elif "cancel" in step:
+        canceled = goal["handle"].cancel_goal_async()
+        if not spin_until(canceled.done, timeout):
+            report(3, f"the cancel did not answer within {timeout} s")
+        event("cancel", goals_canceling=len(canceled.result().goals_canceling))
+    elif "wait_result" in step:
+        if goal["result"] is None or not spin_until(goal["result"].done, timeout):
+            report(3, f"no execute_plan result within {timeout} s")
+        answer = goal["result"].result()
+        event("result", status=answer.status, state=answer.result.state,
+              fault_code=answer.result.fault_code, plan_id=answer.result.plan_id,
+              depth=answer.result.depth, reason=answer.result.reason)
     elif "set" in step:  # the driver's parameters: {"name": value, ...}
         request = SetParameters.Request(parameters=[
             Parameter(name, value=value).to_parameter_msg() for name, value in step["set"].items()])

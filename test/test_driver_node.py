@@ -227,6 +227,75 @@ def test_a_plan_is_executed_to_the_end(processes, ros_env, tmp_path):
     assert max(v["InsertionDepth"] for v in sent) == pytest.approx(depths[-1], abs=1e-5)
 
 
+SUCCEEDED, CANCELED, ABORTED = 4, 5, 6  # action_msgs/GoalStatus
+
+
+def results(report) -> list:
+    return [e for e in report["events"] if e["step"] == "result"]
+
+
+def test_execute_plan_runs_the_armed_plan_to_done_with_feedback(processes, ros_env, tmp_path):
+    """An ExecutePlan goal for another plan than the armed one is aborted, saying which is
+    armed; one for the armed plan starts it, feeds back depth, segment, force and twist, and
+    succeeds at DONE."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"execute": 999},
+        {"wait_result": True, "timeout": 5},
+        {"execute": True},
+        {"wait_result": True, "timeout": 25},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+    plan_id = report["plan"]["plan_id"]
+    wrong, done = results(report)
+    assert wrong["status"] == ABORTED and wrong["state"] == ARMED, wrong
+    assert wrong["reason"] == f"cannot start plan 999: plan {plan_id} is armed", wrong
+    assert done["status"] == SUCCEEDED and done["state"] == DONE, done
+    assert done["plan_id"] == plan_id and done["reason"] == f"done: plan {plan_id} executed"
+    length = sum(s["length"] for s in report["plan"]["segments"])
+    assert done["depth"] == pytest.approx(length, abs=1e-9)
+    feedback = report["feedback"]
+    assert len(feedback) > 100, len(feedback)  # ~10 s at status_rate_hz 20
+    progress = [f[2] for f in feedback]
+    assert progress == sorted(progress) and progress[-1] == 1.0
+    assert {f[0] for f in feedback} == {EXECUTING, DONE} and feedback[-1][0] == DONE
+    assert {f[1] for f in feedback} == {plan_id}
+    assert max(abs(f[4]) for f in feedback) > 0.5  # the plan bends: force commanded ...
+    assert max(abs(f[5]) for f in feedback) > 0.5  # ... and measured
+    assert {f[6] for f in feedback} == set(range(len(report["plan"]["segments"])))
+
+
+def test_canceling_execute_plan_pauses_and_holds(processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"execute": True},
+        {"wait_progress": 0.2, "timeout": 10},
+        {"cancel": True},
+        {"wait_result": True, "timeout": 5},
+        {"spin": 0.3},
+        {"mark": "held"},
+        {"spin": 0.5},
+        {"mark": "end"},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+    (canceled,) = results(report)
+    assert canceled["status"] == CANCELED and canceled["state"] == PAUSED, canceled
+    assert canceled["reason"] == "canceled: paused" and canceled["depth"] > 0.0, canceled
+    held = report["commands"][marks(report)["held"]["commands"]:marks(report)["end"]["commands"]]
+    assert len(held) > 30 and {c[0] for c in held} == {MODE_HOLD}, held[:3]
+    assert {c[1] for c in held} == {canceled["depth"]}  # held where the cancel stopped it
+    assert len({c[2] for c in held}) == 1  # and the force kept
+    assert report["statuses"][-1][0] == PAUSED
+
+
 def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes, ros_env,
                                                                        tmp_path):
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))

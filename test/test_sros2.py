@@ -37,7 +37,7 @@ def test_the_shipped_policy_grants_exactly_the_table():
 def test_a_policy_that_grants_more_or_less_is_told_apart():
     text = POLICY.read_text()
     more = text.replace("<topic>plan</topic>", "<topic>plan</topic><topic>start</topic>", 1)
-    less = text.replace("<service>~/start</service>", "", 1)
+    less = text.replace("<action>~/execute_plan</action>", "", 1)
     expected = {i.node: sros2.permissions(i) for i in NODES}
     assert sros2.read_policy(more) != expected and sros2.read_policy(less) != expected
     with pytest.raises(ValueError, match="not one ALLOW"):
@@ -45,15 +45,25 @@ def test_a_policy_that_grants_more_or_less_is_told_apart():
 
 
 def _used(probe, node: str) -> dict[tuple[str, str], set[str]]:
-    """What the graph says a node in the root namespace created, in the policy's terms."""
+    """What the graph says a node in the root namespace created, in the policy's terms: an
+    action's own topics and services (`NAME/_action/...`) as the action."""
+    from rclpy.action.graph import (
+        get_action_client_names_and_types_by_node,
+        get_action_server_names_and_types_by_node,
+    )
+
     def names(found) -> set[str]:
-        return {name.replace(f"/{node}/", "~/", 1).lstrip("/") for name, _ in found}
+        return {name.replace(f"/{node}/", "~/", 1).lstrip("/") for name, _ in found
+                if "/_action/" not in name}
 
     return {
         ("topics", "publish"): names(probe.get_publisher_names_and_types_by_node(node, "/")),
         ("topics", "subscribe"): names(probe.get_subscriber_names_and_types_by_node(node, "/")),
         ("services", "reply"): names(probe.get_service_names_and_types_by_node(node, "/")),
         ("services", "request"): names(probe.get_client_names_and_types_by_node(node, "/")),
+        ("actions", "execute"): names(get_action_server_names_and_types_by_node(probe, node,
+                                                                               "/")),
+        ("actions", "call"): names(get_action_client_names_and_types_by_node(probe, node, "/")),
     }
 
 

@@ -64,6 +64,9 @@
             <service>~/start</service>
             <service>~/stop</service>
           </services>
+          <actions execute="ALLOW">
+            <action>~/execute_plan</action>
+          </actions>
         </profile>
       </profiles>
     </enclave>
@@ -116,8 +119,10 @@
           <services request="ALLOW">
             <service>driver/change_state</service>
             <service>driver/get_state</service>
-            <service>driver/start</service>
           </services>
+          <actions call="ALLOW">
+            <action>driver/execute_plan</action>
+          </actions>
         </profile>
       </profiles>
     </enclave>

@@ -9,6 +9,11 @@ the driver's safe stop that holds (`Driver.deactivate`); cleanup stops the comma
 closes the bus; shutdown, from any state, is a safe stop first. Once a bus is open the command
 loop never stops commanding until the bus is closed.
 
+Execution: the `~/execute_plan` action (needle_msgs/action/ExecutePlan) starts the armed plan
+and follows it with feedback at `status_rate_hz` to DONE, FAULT or a stop; a cancel pauses and
+holds. The std_srvs/Trigger services (`~/start` ...) stay for the console. The action's
+execution waits on a thread of the node's MultiThreadedExecutor, beside the other callbacks.
+
 A wiring diagram only: the state machine is needle_driver.driver, the command stream
 needle_driver.stream, the bus and the simulated actuator needle_driver.bus and .simulator, the
 parameters needle_driver.config.
@@ -17,15 +22,19 @@ parameters needle_driver.config.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 import traceback
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from needle_msgs.action import ExecutePlan
 from needle_msgs.msg import DriverStatus, TendonCommand
 from needle_msgs.msg import Plan as PlanMsg
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
@@ -50,6 +59,7 @@ from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_SERVICES,
     DRIVER_STATUS,
+    EXECUTE_PLAN,
     PLAN,
     TENDON_COMMAND,
     UNKNOWN_NODE,
@@ -93,6 +103,12 @@ class DriverNode(LifecycleNode):
         for name in DRIVER_SERVICES:
             self.create_service(Trigger, private(name), self._service(name))
         self._refuse_invalid_transitions()
+        self.closing = threading.Event()
+        # Reentrant: a cancel is taken while the goal's execution waits.
+        self.execute_server = ActionServer(
+            self, ExecutePlan, private(EXECUTE_PLAN), self._execute_plan,
+            callback_group=ReentrantCallbackGroup(),
+            cancel_callback=lambda goal: CancelResponse.ACCEPT)
         self.create_timer(1.0 / setup.status_rate_hz, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
         self._last_state = None
@@ -314,6 +330,45 @@ class DriverNode(LifecycleNode):
 
         return handle
 
+    # --- the ExecutePlan action --------------------------------------------------------------
+    def _execute_plan(self, goal) -> ExecutePlan.Result:
+        """Start the goal's plan and follow it: feedback every status period, until DONE,
+        FAULT, a stop or deactivate (IDLE), a cancel (pause: PAUSED), or the node closing."""
+        plan_id = goal.request.plan_id
+        driver = self.driver
+        if driver is None:
+            return _ended(goal.abort, plan_id, None, f"driver {self._not_configured()}")
+        ok, message = driver.start(plan_id)
+        self.get_logger().info(f"execute_plan {plan_id}: {message}")
+        if not ok:
+            return _ended(goal.abort, plan_id, driver.snapshot(), message)
+        period = 1.0 / self.driver_setup.status_rate_hz
+        while True:
+            s = driver.snapshot()
+            goal.publish_feedback(ExecutePlan.Feedback(
+                state=s.state, plan_id=s.plan_id, segment_index=s.segment_index,
+                progress=s.progress, commanded_depth=s.commanded_depth,
+                measured_depth=s.measured.measured_depth if s.measured else 0.0,
+                commanded_force=s.commanded_force,
+                measured_force=s.measured.measured_force if s.measured else 0.0,
+                commanded_twist=s.commanded_twist,
+                measured_twist=s.measured.measured_twist if s.measured else 0.0))
+            if s.state == DriverState.DONE:
+                return _ended(goal.succeed, plan_id, s, f"done: plan {s.plan_id} executed")
+            if s.state == DriverState.FAULT:
+                return _ended(goal.abort, plan_id, s, f"fault: {s.fault}")
+            if s.state in (DriverState.IDLE, DriverState.ARMED):
+                return _ended(goal.abort, plan_id, s, "stopped: the plan was dropped (stop "
+                              f"or deactivate; the driver is {self.lifecycle_state})")
+            if goal.is_cancel_requested:
+                answer = driver.pause()[1] if s.state == DriverState.EXECUTING else "held"
+                self.get_logger().info(f"execute_plan {plan_id} canceled: {answer}")
+                return _ended(goal.canceled, plan_id, driver.snapshot(),
+                              f"canceled: {answer}")
+            if self.closing.wait(period) or self.driver is not driver:
+                return _ended(goal.abort, plan_id, driver.snapshot(),
+                              f"the driver closed the bus ({self.lifecycle_state})")
+
     def publish_command(self, command, plan_id: int, segment_index: int) -> None:
         if not self.context.ok():  # shutting down: the command went out, nobody listens
             return
@@ -409,8 +464,19 @@ class DriverNode(LifecycleNode):
     def close(self) -> None:
         """The process ends (SIGINT, SIGTERM): the inbox stopped, then as a shutdown
         transition would, a safe stop first and the bus closed."""
+        self.closing.set()
         self.inbox.stop()
         self._close()
+
+
+def _ended(finish, plan_id: int, s, reason: str) -> ExecutePlan.Result:
+    """An ExecutePlan result from the driver's snapshot `s` (None: no driver), after `finish`
+    (the goal's succeed, abort or canceled)."""
+    finish()
+    if s is None:
+        return ExecutePlan.Result(state=DriverState.IDLE, plan_id=plan_id, reason=reason)
+    return ExecutePlan.Result(state=s.state, fault_code=s.fault_code, plan_id=s.plan_id,
+                              depth=s.commanded_depth, reason=reason)
 
 
 def _plan_id(raw: bytes) -> str:
@@ -428,7 +494,9 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = DriverNode()
     try:
-        spin_until_stopped(node)
+        # Threads: an ExecutePlan goal's execution waits on one, the other callbacks go on.
+        spin_until_stopped(node, executor=MultiThreadedExecutor(num_threads=3,
+                                                                context=node.context))
     except ExternalShutdownException:
         pass
     finally:

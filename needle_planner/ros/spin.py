@@ -51,12 +51,13 @@ def stop_on_signals() -> list[int]:
     return stopping
 
 
-def spin_until_stopped(node, period: float = 0.1) -> None:
-    """Run the node's callbacks until SIGINT, SIGTERM or the context's shutdown."""
+def spin_until_stopped(node, period: float = 0.1, executor=None) -> None:
+    """Run the node's callbacks until SIGINT, SIGTERM or the context's shutdown (on
+    `executor`, by default a SingleThreadedExecutor of the node's context)."""
     stopping = stop_on_signals()
     # One executor for the node's life: rclpy.spin_once adds and removes the node on every
     # call, rebuilding what the executor waits on before each message.
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = executor or SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
         while not stopping and rclpy.ok(context=node.context):

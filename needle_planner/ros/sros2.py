@@ -19,9 +19,9 @@ from needle_planner.ros.topics import IMPLICIT_PUBLISHES, IMPLICIT_REPLIES, NODE
 POLICY_VERSION = "0.2.0"
 ENCLAVE_ROOT = "/needle"
 # A permission of a profile: ("topics", "publish"), ("topics", "subscribe"),
-# ("services", "reply") or ("services", "request").
+# ("services", "reply"), ("services", "request"), ("actions", "execute") or ("actions", "call").
 KINDS = (("topics", "publish"), ("topics", "subscribe"), ("services", "reply"),
-         ("services", "request"))
+         ("services", "request"), ("actions", "execute"), ("actions", "call"))
 
 
 def enclave_of(node: str) -> str:
@@ -35,6 +35,8 @@ def permissions(interfaces: Interfaces) -> dict[tuple[str, str], set[str]]:
         ("topics", "subscribe"): {t.name for t in interfaces.subscribes},
         ("services", "reply"): set(interfaces.replies) | set(IMPLICIT_REPLIES),
         ("services", "request"): set(interfaces.requests),
+        ("actions", "execute"): set(interfaces.executes),
+        ("actions", "call"): set(interfaces.calls),
     }
 
 
@@ -80,8 +82,8 @@ def read_policy(text: str) -> dict[str, dict[tuple[str, str], set[str]]]:
                 if len(modes) != 1 or modes[0] not in allowed or \
                         element.get(modes[0][1]) != "ALLOW":
                     raise ValueError(f"node {node!r}: <{element.tag} {element.attrib}> is not "
-                                     "one ALLOW of topics publish/subscribe or services "
-                                     "reply/request")
+                                     "one ALLOW of topics publish/subscribe, services "
+                                     "reply/request or actions execute/call")
                 allowed[modes[0]] |= {child.text or "" for child in element}
             found[node] = allowed
     return found

@@ -47,6 +47,8 @@ LIFECYCLE_SERVICES = ("change_state", "get_state", "get_available_states",
                       "get_available_transitions", "get_transition_graph")
 TRANSITION_EVENT = Topic("~/transition_event", "lifecycle_msgs/msg/TransitionEvent",
                          Qos(10, True, False))
+# The driver's action (needle_msgs/action/ExecutePlan), under its private name.
+EXECUTE_PLAN = "execute_plan"
 DRIVER_NODE = "driver"
 
 
@@ -80,6 +82,8 @@ class Interfaces:
     subscribes: tuple[Topic, ...] = ()
     replies: tuple[str, ...] = ()  # services it offers
     requests: tuple[str, ...] = ()  # services it calls
+    executes: tuple[str, ...] = ()  # actions it serves
+    calls: tuple[str, ...] = ()  # actions it calls
 
 
 # Every rclpy node's own: its log, its parameter events and its parameter services.
@@ -97,12 +101,13 @@ NODES = (
     Interfaces(DRIVER_NODE,
                publishes=(TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS, TRANSITION_EVENT),
                subscribes=(PLAN,),
-               replies=tuple(private(name) for name in DRIVER_SERVICES + LIFECYCLE_SERVICES)),
+               replies=tuple(private(name) for name in DRIVER_SERVICES + LIFECYCLE_SERVICES),
+               executes=(private(EXECUTE_PLAN),)),
     Interfaces("console", publishes=(WAYPOINTS, OBSTACLES), subscribes=(PLAN,)),
     Interfaces("demo_operator", publishes=(WAYPOINTS,),
                subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN),
-               requests=tuple(of_driver(name) for name in ("start", "change_state",
-                                                            "get_state"))),
+               requests=tuple(of_driver(name) for name in ("change_state", "get_state")),
+               calls=(of_driver(EXECUTE_PLAN),)),
     Interfaces("needle_record", subscribes=RECORDED),
     Interfaces("needle_replay", publishes=VIEWS),
 )

@@ -4,11 +4,11 @@ Starts the planner node and the driver node (simulated actuator on a virtual CAN
 CAN traffic written to a candump log) as processes; a second process publishes a bundled
 scenario's waypoints as the surgical console would, prints the plan it receives and writes the
 plot. The demo itself first configures and activates the (managed) driver through its lifecycle
-services, then waits for the driver to arm the plan, starts it, shows the insertion
-depth as it goes and ends with a summary. Partway in (`--move-at`), it moves the last waypoint
-as a surgeon would (`--move-last`) and republishes the waypoints: the planner replans from where
-the needle is, and the driver takes the new plan over without stopping. Exit status 0 only when
-the plan was executed to the end without a fault.
+services, then waits for the driver to arm the plan, starts it (an ExecutePlan goal), shows the
+insertion depth as it goes and ends with a summary. Partway in (`--move-at`), it moves the last
+waypoint as a surgeon would (`--move-last`) and republishes the waypoints: the planner replans
+from where the needle is, and the driver takes the new plan over without stopping. Exit status
+0 only when the plan was executed to the end without a fault.
 """
 
 from __future__ import annotations
@@ -128,13 +128,15 @@ class Operator:
         import rclpy
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState, GetState
+        from needle_msgs.action import ExecutePlan
         from needle_msgs.msg import DriverStatus, TendonCommand
         from needle_msgs.msg import Plan as PlanMsg
+        from rclpy.action import ActionClient
         from rclpy.signals import SignalHandlerOptions
-        from std_srvs.srv import Trigger
 
         from needle_planner.ros.topics import (
             DRIVER_STATUS,
+            EXECUTE_PLAN,
             PLAN,
             TENDON_COMMAND,
             WAYPOINTS,
@@ -142,7 +144,7 @@ class Operator:
             profile,
         )
 
-        self.rclpy, self.Trigger = rclpy, Trigger
+        self.rclpy, self.ExecutePlan = rclpy, ExecutePlan
         self.ChangeState, self.GetState, self.Transition = ChangeState, GetState, Transition
         # The demo handles SIGINT and SIGTERM itself, so its children are always stopped.
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -157,7 +159,8 @@ class Operator:
         self.node.create_subscription(TendonCommand, TENDON_COMMAND.name, self._on_command,
                                       profile(TENDON_COMMAND.qos, depth=1000))
         self.node.create_subscription(PlanMsg, PLAN.name, self._on_plan, profile(PLAN.qos))
-        self.start_client = self.node.create_client(Trigger, of_driver("start"))
+        self.execute_client = ActionClient(self.node, ExecutePlan, of_driver(EXECUTE_PLAN))
+        self.result = None  # the ExecutePlan goal's result future, once accepted
         self.change_state_client = self.node.create_client(ChangeState,
                                                            of_driver("change_state"))
         self.get_state_client = self.node.create_client(GetState, of_driver("get_state"))
@@ -205,12 +208,21 @@ class Operator:
             raise Demo(f"the driver's {what} service did not answer within {timeout} s")
         return future.result()
 
-    def call_start(self, children: Children, timeout: float = 10.0) -> str:
-        answer = self._call(self.start_client, self.Trigger.Request(), "start", children,
-                            timeout)
-        if not answer.success:
-            raise Demo(f"the driver refused to start: {answer.message}")
-        return answer.message
+    def execute(self, plan_id: int, children: Children, timeout: float = 10.0) -> str:
+        """Send the driver an ExecutePlan goal for `plan_id`; its result comes in `result`."""
+        if not self.spin_until(self.execute_client.server_is_ready, timeout, children):
+            raise Demo(f"the driver's execute_plan action did not appear within {timeout} s")
+        sent = self.execute_client.send_goal_async(self.ExecutePlan.Goal(plan_id=plan_id))
+        if not self.spin_until(sent.done, timeout, children):
+            raise Demo(f"the driver's execute_plan action did not answer within {timeout} s")
+        goal = sent.result()
+        if not goal.accepted:
+            raise Demo(f"the driver did not accept the execute_plan goal for plan {plan_id}")
+        self.result = goal.get_result_async()
+        if self.spin_until(self.result.done, 0.2, children):  # refused at once: why
+            raise Demo(f"the driver did not execute plan {plan_id}: "
+                       f"{self.result.result().result.reason}")
+        return "executing"
 
     def transition(self, label: str, children: Children, timeout: float = 15.0) -> str:
         """A lifecycle transition of the driver (configure, activate...); the state it is in
@@ -246,7 +258,8 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
     if op.status.state == DriverState.FAULT:
         raise Demo(f"the driver is in FAULT: {op.status.fault}")
     op.spin_until(lambda: op.plan is not None, 2.0, children)  # for the length and segments
-    print(f"driver armed plan {op.status.plan_id}; start: {op.call_start(children)}", flush=True)
+    print(f"driver armed plan {op.status.plan_id}; execute_plan: "
+          f"{op.execute(op.status.plan_id, children)}", flush=True)
 
     total = op.plan.metrics.length if op.plan is not None else None
     segments = len(op.plan.segments) if op.plan is not None else None
@@ -281,6 +294,9 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
                         deadline = time.monotonic() + total / speed * 1.5 + 10.0
     bar.close()
     op.spin_until(lambda: False, 0.2, children)  # the last commands on their way
+    if op.spin_until(op.result.done, 5.0, children):
+        result = op.result.result().result
+        print(f"execute_plan result: {_state_name(result.state)}: {result.reason}", flush=True)
     if last is None or last.state not in (DriverState.DONE, DriverState.FAULT, DriverState.IDLE):
         raise Demo(f"the plan did not finish within {budget:.0f} s")
 
