@@ -1,11 +1,14 @@
 """The simulated actuator, and fault injection for tests, benchmarks and the demo.
 
-`ActuatorSimulator` plays the actuator on a python-can virtual channel: it decodes the driver's
-frames with the same DBC and answers with status frames, as the device would. It also plays the
+`ActuatorSimulator` plays the actuator on a python-can bus (a virtual channel in the driver's
+process, or any interface and channel in a process of its own: needle_driver.simulator_cli): it
+decodes the driver's frames with the same DBC and answers with status frames, as the device
+would. It also plays the
 driver's CAN controller reporting bus trouble: `inject` sends the error frame a SocketCAN
 controller would (`BusFault`: warning, error-passive, bus-off, restarted, missing ACK), now or at
-a depth of the needle (`bus_faults`, `parse_bus_faults`). `SendFaults` wraps a bus whose sends
-can be made to fail, as a broken bus would.
+a depth of the needle (`bus_faults`, `parse_bus_faults`); after a bus-off the controller
+restarts by itself `restart_after` seconds later when given (SocketCAN's restart-ms).
+`SendFaults` wraps a bus whose sends can be made to fail, as a broken bus would.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from enum import Enum
 
 import can
 
+from needle_driver.bus import open_bus
 from needle_driver.codes import ActuatorState, CommandMode
 from needle_driver.error_frames import (
     PASSIVE_LEVEL,
@@ -131,7 +135,7 @@ class InjectedFaults:
 
 
 class ActuatorSimulator(Worker):
-    """The actuator on a virtual CAN channel.
+    """The actuator on a CAN channel (`interface`, by default python-can's virtual one).
 
     Tendon force follows the command as a first-order lag (time constant `force_tau`, s);
     insertion moves toward the commanded depth at most `max_speed` (m/s); twist follows at most
@@ -150,9 +154,13 @@ class ActuatorSimulator(Worker):
         status_period: float = 0.005,
         command_timeout: float = 0.1,
         bus_faults: tuple[tuple[float, BusFault], ...] = (),
+        interface: str = "virtual",
+        restart_after: float | None = None,
     ) -> None:
         self.protocol = protocol or Protocol()
-        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.bus = open_bus(interface, channel)  # a BusError naming them if it cannot
+        self.restart_after = restart_after
+        self.bus_off_since: float | None = None
         self.force_tau, self.max_speed = force_tau, max_speed
         self.max_twist_rate, self.status_period = max_twist_rate, status_period
         self.command_timeout = command_timeout
@@ -185,9 +193,9 @@ class ActuatorSimulator(Worker):
     def inject(self, fault: BusFault) -> None:
         """Send `fault`'s error frame now; bus-off silences the simulator until a restart."""
         if fault == BusFault.BUS_OFF:
-            self.bus_off = True
+            self.bus_off, self.bus_off_since = True, time.perf_counter()
         elif fault == BusFault.RESTART:
-            self.bus_off = False
+            self.bus_off, self.bus_off_since = False, None
         self.injected.append(fault)
         try:
             self.bus.send(bus_fault_frame(fault))
@@ -234,6 +242,9 @@ class ActuatorSimulator(Worker):
                                                           math.tau)))
         while self.scheduled and self.depth >= self.scheduled[0][0]:
             self.inject(self.scheduled.pop(0)[1])
+        if self.bus_off and self.restart_after is not None and \
+                time.perf_counter() - self.bus_off_since >= self.restart_after:
+            self.inject(BusFault.RESTART)  # the controller restarts by itself
         if not self.stopped:
             moving = abs(self.target_depth - self.depth) > 1e-7
             self.state = ActuatorState.MOVING if moving else (

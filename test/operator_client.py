@@ -1,12 +1,13 @@
 """An operator stand-in for test_driver_node: python operator_client.py STEPS.json
 
 Runs a list of steps (publish a scenario's waypoints, wait for a driver state, a progress or plans,
-call a driver's Trigger service or a lifecycle transition (its answer and the state after it),
-set the driver's parameters, send an ExecutePlan goal, cancel it or wait for its result (the
-feedback recorded), forge a plan, a huge plan or a driver_status from this node, spin,
-mark), records every tendon_command, driver_status and driver diagnostics entry it receives, and
-prints one JSON line at the end: the events of the steps (with how many commands and statuses had
-arrived by then), the commands, the statuses, the diagnostics and the last plan it saw.
+call a driver's Trigger service or a lifecycle transition (its answer and the state after it), wait
+for a diagnostics value, set the driver's parameters, send an ExecutePlan goal, cancel it or wait
+for its result (the feedback recorded), forge a plan, a huge plan or a driver_status from this
+node, spin, mark), records every tendon_command, driver_status and driver diagnostics entry it
+receives, and prints one JSON line at the end: the events of the steps (with how many commands and
+statuses had arrived by then), the commands, the statuses, the diagnostics and the last plan it
+saw.
 """
 import json
 import sys
@@ -166,6 +167,13 @@ for step in steps:
         event("result", status=answer.status, state=answer.result.state,
               fault_code=answer.result.fault_code, plan_id=answer.result.plan_id,
               depth=answer.result.depth, reason=answer.result.reason)
+    elif "wait_diagnostic" in step:  # [key, value]: a driver diagnostics entry from now on
+        key, value = step["wait_diagnostic"]
+        since = len(diagnostics)
+        if not spin_until(lambda key=key, value=value, since=since: any(
+                d["values"].get(key) == value for d in diagnostics[since:]), timeout):
+            report(3, f"no diagnostics with {key} {value} within {timeout} s")
+        event("wait_diagnostic")
     elif "set" in step:  # the driver's parameters: {"name": value, ...}
         request = SetParameters.Request(parameters=[
             Parameter(name, value=value).to_parameter_msg() for name, value in step["set"].items()])

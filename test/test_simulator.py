@@ -10,7 +10,7 @@ from needle_driver.bus import BusError, TappedBus, open_bus
 from needle_driver.codes import CommandMode, Fault
 from needle_driver.config import DriverConfig
 from needle_driver.driver import Driver
-from needle_driver.error_frames import BusState
+from needle_driver.error_frames import BusState, decode_error_frame
 from needle_driver.loop import CommandLoop
 from needle_driver.simulator import (
     ActuatorSimulator,
@@ -213,3 +213,46 @@ def test_the_simulated_actuator_keeps_sending_status_through_a_frame_flood():
     finally:
         simulator.stop()
         peer.shutdown()
+
+
+def test_after_a_bus_off_the_simulated_controller_restarts_by_itself_when_told():
+    """restart_after (SocketCAN's restart-ms): bus-off silences the simulator, then a restarted
+    error frame, then status frames again."""
+    channel = f"test-sim-{next(_channels)}"
+    simulator = ActuatorSimulator(channel, restart_after=0.05)
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        simulator.inject(BusFault.BUS_OFF)  # before it runs: no status frame was sent first
+        simulator.start()
+        error_frames = []
+        deadline = time.monotonic() + 5.0
+        while len(error_frames) < 2 and time.monotonic() < deadline:
+            frame = peer.recv(timeout=1.0)
+            if frame is not None and frame.is_error_frame:
+                error_frames.append(decode_error_frame(frame))
+            elif frame is not None and error_frames:
+                raise AssertionError("a status frame while bus-off")
+        assert [e.describe() for e in error_frames] == [
+            "bus-off", "controller restarted (tx errors 0, rx errors 0)"]
+        status = peer.recv(timeout=1.0)
+        assert status is not None and not status.is_error_frame
+        assert simulator.injected == [BusFault.BUS_OFF, BusFault.RESTART]
+    finally:
+        simulator.stop()
+        peer.shutdown()
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--channel", "x", "--restart-ms", "-5"], "--restart-ms: expected whole milliseconds"),
+    (["--channel", "x", "--bus-faults", "foo@0.01"], "'foo' is not one of"),
+    (["--channel", "x", "--can-base-id", "0x033"], "can base ID 0x33"),
+    (["--interface", "bogus", "--channel", "x"], "'bogus' is not a python-can interface"),
+])
+def test_the_standalone_simulator_names_what_it_cannot_use(args, named):
+    from conftest import run_tool
+
+    from needle_driver.simulator_cli import main
+
+    result = run_tool(main, *args)
+    assert result.returncode == 2 and named in result.stderr, result
+    assert "Traceback" not in result.stderr

@@ -13,11 +13,12 @@ from needle_planner.ros import sros2
 from needle_planner.ros.topics import NODES, PLAN, RECORDED, TOPICS, message_class, source_problem
 
 POLICY = REPO_ROOT / "config" / "sros2" / "policy.xml"
-# setup.py's entry points by the node each starts; needle-plan and needle-calibrate start none.
+# setup.py's entry points by the node each starts; needle-plan, needle-calibrate and
+# needle-actuator-sim start none.
 STARTS = {"planner": "planner", "driver": "driver", "needle-console": "console",
           "needle-demo": "demo_operator", "needle-record": "needle_record",
           "needle-replay": "needle_replay"}
-NO_NODE = {"needle-plan", "needle-calibrate"}
+NO_NODE = {"needle-plan", "needle-calibrate", "needle-actuator-sim"}
 
 
 def test_every_entry_point_that_starts_a_node_has_a_profile():
