@@ -57,6 +57,6 @@ class Fault(IntEnum):
     EMERGENCY_STOP = 7  # the operator's emergency stop
     ACTUATOR = 8  # the actuator reports a fault
     INSERTION = 9  # the needle stays behind the command for too long
-    SETUP = 10  # the driver could not start (bus, calibration or DBC)
+    SETUP = 10  # unused: a failed configure publishes no status (the value kept)
     BUS_OFF = 11  # the CAN controller went bus-off while the needle was inserted
     NO_ACK = 12  # frames sent not acknowledged (no actuator on the bus) while inserted
