@@ -36,6 +36,7 @@ setup(
             "needle-replay = needle_planner.tools.replay:main",
             "needle-report = needle_planner.tools.report:main",
             "driver = needle_driver.ros.driver_node:main",
+            "needle-actuator-sim = needle_driver.simulator_cli:main",
         ],
     },
 )

@@ -13,11 +13,12 @@ from needle_planner.ros import sros2
 from needle_planner.ros.topics import NODES, PLAN, RECORDED, TOPICS, message_class, source_problem
 
 POLICY = REPO_ROOT / "config" / "sros2" / "policy.xml"
-# setup.py's entry points by the node each starts; needle-plan and needle-calibrate start none.
+# setup.py's entry points by the node each starts; needle-plan, needle-calibrate and
+# needle-actuator-sim start none.
 STARTS = {"planner": "planner", "driver": "driver", "needle-console": "console",
           "needle-demo": "demo_operator", "needle-record": "needle_record",
           "needle-replay": "needle_replay"}
-NO_NODE = {"needle-plan", "needle-calibrate", "needle-report"}
+NO_NODE = {"needle-plan", "needle-calibrate", "needle-report", "needle-actuator-sim"}
 
 
 def test_every_entry_point_that_starts_a_node_has_a_profile():
@@ -37,7 +38,7 @@ def test_the_shipped_policy_grants_exactly_the_table():
 def test_a_policy_that_grants_more_or_less_is_told_apart():
     text = POLICY.read_text()
     more = text.replace("<topic>plan</topic>", "<topic>plan</topic><topic>start</topic>", 1)
-    less = text.replace("<service>start</service>", "", 1)
+    less = text.replace("<action>~/execute_plan</action>", "", 1)
     expected = {i.node: sros2.permissions(i) for i in NODES}
     assert sros2.read_policy(more) != expected and sros2.read_policy(less) != expected
     with pytest.raises(ValueError, match="not one ALLOW"):
@@ -45,15 +46,25 @@ def test_a_policy_that_grants_more_or_less_is_told_apart():
 
 
 def _used(probe, node: str) -> dict[tuple[str, str], set[str]]:
-    """What the graph says a node in the root namespace created, in the policy's terms."""
+    """What the graph says a node in the root namespace created, in the policy's terms: an
+    action's own topics and services (`NAME/_action/...`) as the action."""
+    from rclpy.action.graph import (
+        get_action_client_names_and_types_by_node,
+        get_action_server_names_and_types_by_node,
+    )
+
     def names(found) -> set[str]:
-        return {name.replace(f"/{node}/", "~/", 1).lstrip("/") for name, _ in found}
+        return {name.replace(f"/{node}/", "~/", 1).lstrip("/") for name, _ in found
+                if "/_action/" not in name}
 
     return {
         ("topics", "publish"): names(probe.get_publisher_names_and_types_by_node(node, "/")),
         ("topics", "subscribe"): names(probe.get_subscriber_names_and_types_by_node(node, "/")),
         ("services", "reply"): names(probe.get_service_names_and_types_by_node(node, "/")),
         ("services", "request"): names(probe.get_client_names_and_types_by_node(node, "/")),
+        ("actions", "execute"): names(get_action_server_names_and_types_by_node(probe, node,
+                                                                               "/")),
+        ("actions", "call"): names(get_action_client_names_and_types_by_node(probe, node, "/")),
     }
 
 
@@ -93,7 +104,7 @@ def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch
             for node in nodes:
                 assert _used(player, node.get_name()) == expected[node.get_name()]
         finally:
-            driver.shutdown()
+            driver.close()
             recorder.writer.close()
             for node in nodes:
                 node.destroy_node()
