@@ -7,7 +7,9 @@ other python-can interface by name, or `virtual` together with the actuator simu
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import can
 
@@ -77,9 +79,13 @@ class TappedBus(can.BusABC):
         self.bus.shutdown()
 
 
-def open_can_log(path: str) -> can.Listener:
-    """A python-can log writer chosen by the file's extension (.log candump, .asc, .blf...)."""
+def open_can_log(path: str, identity: dict[str, str] | None = None) -> can.Listener:
+    """A python-can log writer chosen by the file's extension (.log candump, .asc, .blf...),
+    and beside it PATH.json with `identity` (what made the log: software version, calibration,
+    DBC), since a candump log has no place for it."""
     try:
+        if identity is not None:
+            Path(path + ".json").write_text(json.dumps(identity, indent=2) + "\n")
         return can.Logger(path)
     except (ValueError, OSError) as error:
         raise BusError(f"cannot write the CAN log {path!r}: {error}") from None

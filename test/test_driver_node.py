@@ -23,6 +23,7 @@ import pytest
 from conftest import BIN_DIR, INSTALL_PREFIX, REPO_ROOT
 
 from needle_driver.codes import CommandMode
+from needle_planner import __version__
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
@@ -214,8 +215,12 @@ def test_a_plan_is_executed_to_the_end(processes, ros_env, tmp_path):
             assert command[2] == pytest.approx(signed[command[3]], abs=1e-9), command
     assert {c[3] for c in run} == set(range(len(segments)))
 
-    # The CAN log: every frame decodes with the DBC and carries a valid checksum.
+    # The CAN log: every frame decodes with the DBC and carries a valid checksum; beside it,
+    # what made it (a candump log has no place for that).
     assert can_log.is_file() and can_log.stat().st_size > 0
+    identity = json.loads(Path(f"{can_log}.json").read_text())
+    assert identity["software_version"] == __version__
+    assert identity["calibration_id"] == load_calibration(default_calibration_path()).identity
     frames = read_can_log(can_log)
     sent = [values for name, rx, values in frames if name == "NeedleCommand" and not rx]
     assert len(sent) >= len(report["commands"])

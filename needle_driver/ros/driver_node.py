@@ -47,6 +47,7 @@ from needle_driver.loop import CommandLoop, Inbox
 from needle_driver.protocol import Protocol, ProtocolError
 from needle_driver.simulator import ActuatorSimulator, parse_bus_faults
 from needle_driver.stream import plan_size_problem
+from needle_planner import __version__
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import CalibrationError, load_calibration
@@ -217,7 +218,11 @@ class DriverNode(LifecycleNode):
             elif bus_faults:
                 self.get_logger().warn("simulated_bus_faults ignored: no simulated actuator on "
                                        f"{setup.interface}:{setup.channel}")
-            listeners = [open_can_log(setup.can_log)] if setup.can_log else []
+            identity = {"software_version": __version__, "calibration_id": model.identity,
+                        "calibration_source": model.source_line,
+                        "dbc_file": setup.dbc_file or "(bundled)",
+                        "can_base_id": hex(setup.can_base_id)}
+            listeners = [open_can_log(setup.can_log, identity)] if setup.can_log else []
             bus = TappedBus(open_bus(setup.interface, setup.channel, protocol.receive_filters()),
                             listeners, setup.channel)
         except BaseException:
