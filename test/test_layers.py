@@ -82,7 +82,7 @@ def test_driver_uses_only_the_planners_model_and_verifier(path, imported):
         top = name.split(".")[0]
         if not node:
             assert top not in ROS, f"{path}: imports {name}: the driver's core has no ROS"
-        if top == "needle_planner":
+        if top == "needle_planner" and name != "needle_planner":  # the root: its __version__
             assert name.split(".")[1] in allowed, f"{path}: imports {name}"
 
 
