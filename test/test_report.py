@@ -92,3 +92,23 @@ def test_a_bad_recording_is_named_and_nothing_is_written(tmp_path, content, said
 def test_the_report_is_a_png(tmp_path):
     result = run_tool(report.main, tmp_path / "x.mcap", "-o", tmp_path / "r.pdf")
     assert result.returncode == 2 and "give a .png name" in result.stderr
+
+
+def test_a_topic_of_another_type_or_bytes_that_do_not_decode_are_left_out_and_said(tmp_path):
+    from std_msgs.msg import String
+
+    path = tmp_path / "odd.mcap"
+    writer = RecordingWriter(path)
+    writer.add_topic("tip_pose", "std_msgs/msg/String", TOPICS["diagnostics"].qos)
+    writer.add_topic("driver_status", TOPICS["driver_status"].type_name,
+                     TOPICS["driver_status"].qos)
+    writer.write("tip_pose", serialize_message(String(data="not a pose")), 1)
+    writer.write("driver_status", b"\x00\x01\x00\x00\x07", 2)  # CDR header, then too short
+    writer.close()
+    session = report.read_session(path)
+    assert session.tip == [] and session.statuses == []
+    assert any("tip_pose: type std_msgs/msg/String, not geometry_msgs/msg/PoseStamped" in n
+               for n in session.notes), session.notes
+    assert any("driver_status: a message that does not decode" in n for n in session.notes)
+    result = run_tool(report.main, path, "-o", tmp_path / "r.png")
+    assert result.returncode == 0 and "Traceback" not in result.stderr

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
 from needle_planner.collision.shape import shapes_of  # noqa: E402
-from needle_planner.geometry.segments import sample_plan  # noqa: E402
+from needle_planner.geometry.segments import plan_frame_at, sample_plan  # noqa: E402
 from needle_planner.io.recording import RecordingError, read_recording  # noqa: E402
 from needle_planner.model.driver_state import DriverState  # noqa: E402
 from needle_planner.model.plan import InputError  # noqa: E402
@@ -39,7 +39,10 @@ from needle_planner.ros.convert import (  # noqa: E402
 )
 from needle_planner.ros.topics import DRIVER_STATUS, PLAN, TENDON_COMMAND, message_class  # noqa: E402,E501
 
-TIP_POSE = "tip_pose"  # geometry_msgs/PoseStamped, where a recording has it
+TIP_POSE = "tip_pose"  # where a recording has it
+# The type each topic the report reads must have (a recording by another tool may differ).
+TYPES = {PLAN.name: PLAN.type_name, TENDON_COMMAND.name: TENDON_COMMAND.type_name,
+         DRIVER_STATUS.name: DRIVER_STATUS.type_name, TIP_POSE: "geometry_msgs/msg/PoseStamped"}
 MOST_SEGMENTS = 1000  # a recorded plan with more (a forged one) is left out, said so
 MOST_POINTS = 5000  # points of one series drawn (evenly thinned beyond)
 CLEARANCE_POINTS = 1000  # depths the clearance is measured at along the driven plan
@@ -69,12 +72,20 @@ def read_session(path: Path) -> Session:
     if not messages:
         raise RecordingError(f"{path}: none of {', '.join(sorted(topics))} is recorded")
     start = messages[0].log_time_ns
+    skipped: Counter[str] = Counter()
     for message in messages:
         topic, t = message.topic.lstrip("/"), (message.log_time_ns - start) * 1e-9
+        if message.type_name != TYPES[topic]:
+            skipped[f"{topic}: type {message.type_name}, not {TYPES[topic]}"] += 1
+            continue
         if topic == PLAN.name:
             _add_plan(session, message.data)
             continue
-        decoded = deserialize_message(message.data, message_class(message.type_name))
+        try:
+            decoded = deserialize_message(message.data, message_class(message.type_name))
+        except Exception as error:  # rclpy says only that the bytes are not the type's CDR
+            skipped[f"{topic}: a message that does not decode ({error})"] += 1
+            continue
         if topic == TENDON_COMMAND.name:
             session.commands.append((t, decoded.insertion_depth, decoded.tendon_force,
                                      decoded.twist))
@@ -85,6 +96,7 @@ def read_session(path: Path) -> Session:
         else:
             p = decoded.pose.position
             session.tip.append((p.x, p.y, p.z))
+    session.notes += [f"{why}: {count} left out" for why, count in skipped.items()]
     return session
 
 
@@ -98,7 +110,11 @@ def _add_plan(session: Session, data: bytes) -> None:
         session.notes.append(f"plan {plan_id}: {segments} segments, over {MOST_SEGMENTS}: "
                              "left out")
         return
-    msg = deserialize_message(data, message_class(PLAN.type_name))
+    try:
+        msg = deserialize_message(data, message_class(PLAN.type_name))
+    except Exception as error:  # a prefix that reads, bytes after it that do not
+        session.notes.append(f"plan {plan_id}: does not decode ({error}): left out")
+        return
     session.software.add(msg.software_version or "(no version)")
     plan = plan_from_msg(msg)
     if not plan.ok:
@@ -160,7 +176,7 @@ def write_report(session: Session, path: Path, title: str) -> None:
                    label=f"plan {plan_id}" + (f" (continues {continues})" if continues else "")
                    + (", driven" if bold else ""))
         if continues and plan.splice_depth > 0.0:
-            at = _point_at(plan, plan.splice_depth)
+            at, _, _ = plan_frame_at(plan.segments, plan.splice_depth)
             paths.plot([at[0] * 1e3], [at[1] * 1e3], "kx", ms=9)
     if session.plans:
         request = session.plans[-1][2]
@@ -191,7 +207,11 @@ def write_report(session: Session, path: Path, title: str) -> None:
         axis.set_xlabel("depth (mm)")
         axis.set_ylabel(f"{what} ({unit})")
         axis.grid(True, alpha=0.3)
-        axis.legend(fontsize=8)
+        if axis.get_lines():
+            axis.legend(fontsize=8)
+        else:
+            axis.text(0.5, 0.5, "nothing recorded", ha="center", va="center",
+                      transform=axis.transAxes)
 
     if driven is not None and driven[2].obstacles:
         depths, distances = clearance_along(driven[1], driven[2])
@@ -229,17 +249,6 @@ def write_report(session: Session, path: Path, title: str) -> None:
     figure.tight_layout(rect=(0, 0.02, 1, 0.96))
     figure.savefig(path, dpi=100)
     plt.close(figure)
-
-
-def _point_at(plan, depth: float):
-    """The plan's position at `depth` (m of insertion) along it."""
-    from needle_planner.geometry.segments import segment_point
-
-    for segment in plan.segments:
-        if depth <= segment.length:
-            return segment_point(segment, depth)
-        depth -= segment.length
-    return segment_point(plan.segments[-1], plan.segments[-1].length)
 
 
 def main(argv: list[str] | None = None) -> int:
