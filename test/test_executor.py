@@ -711,17 +711,12 @@ def test_a_continuation_that_does_not_fit_the_insertion_is_a_fault(rig, case, re
 
 # --- hostile plans and frames (issue 13) ---------------------------------------------------
 
-def test_a_plan_is_checked_while_the_command_loop_goes_on_commanding(rig, monkeypatch):
-    """The checks of a continuation hold no lock: while the verifier runs (held here until the
-    test lets it go), every tick still sends its command, and the checked plan is swapped in
-    after."""
+def check_held(r, plan, changed, monkeypatch):
+    """Load the continuation `plan` (for request `changed`) as plan 2 on a thread of its own,
+    its verifier held until the test sets the returned event; returns (release, the thread,
+    the list its answer goes to), once the verifier is running."""
     import needle_driver.driver as driver_module
 
-    r = rig()
-    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
-    r.driver.start()
-    r.tick(60)
-    plan, changed = continuation(r.driver.stream.depth + 0.004)
     entered, release = threading.Event(), threading.Event()
     real_verify = driver_module.verify_plan
 
@@ -736,6 +731,19 @@ def test_a_plan_is_checked_while_the_command_loop_goes_on_commanding(rig, monkey
         r.driver.load_plan(plan, changed, plan_id=2, continues=1)))
     checker.start()
     assert entered.wait(30)
+    return release, checker, answers
+
+
+def test_a_plan_is_checked_while_the_command_loop_goes_on_commanding(rig, monkeypatch):
+    """The checks of a continuation hold no lock: while the verifier runs (held here until the
+    test lets it go), every tick still sends its command, and the checked plan is swapped in
+    after."""
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    plan, changed = continuation(r.driver.stream.depth + 0.004)
+    release, checker, answers = check_held(r, plan, changed, monkeypatch)
     before = len(r.commands())
     r.tick(10)  # would wait for the lock (forever) if the check held it
     during = r.commands()[before:]
@@ -750,28 +758,13 @@ def test_a_plan_is_checked_while_the_command_loop_goes_on_commanding(rig, monkey
 def test_insertion_stops_at_the_splice_while_a_continuation_is_checked(rig, monkeypatch):
     """A check longer than the insertion needs to reach the splice (a loaded machine): the
     command holds its depth there, still sent every period, and the plan then takes over."""
-    import needle_driver.driver as driver_module
-
     r = rig()
     r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
     r.driver.start()
     r.tick(60)
     splice = r.driver.stream.depth + 0.001  # 5 periods of insertion ahead
     plan, changed = continuation(splice)
-    entered, release = threading.Event(), threading.Event()
-    real_verify = driver_module.verify_plan
-
-    def slow_verify(*args):
-        entered.set()
-        assert release.wait(30)
-        return real_verify(*args)
-
-    monkeypatch.setattr(driver_module, "verify_plan", slow_verify)
-    answers = []
-    checker = threading.Thread(target=lambda: answers.append(
-        r.driver.load_plan(plan, changed, plan_id=2, continues=1)))
-    checker.start()
-    assert entered.wait(30)
+    release, checker, answers = check_held(r, plan, changed, monkeypatch)
     before = len(r.commands())
     r.tick(30)
     during = r.commands()[before:]
