@@ -43,6 +43,7 @@ from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.driver_state import INSERTED, DriverState
 from needle_planner.model.force_model import CurvatureOutOfRange, ForceModel
 from needle_planner.model.plan import Plan, PlanRequest
+from needle_planner.model.yaml_files import shortened
 from needle_planner.verify import POSITION_TOLERANCE, verify_plan
 
 Answer = tuple[bool, str]  # (done, what happened or why not)
@@ -276,10 +277,12 @@ class Driver:
         """The plan's drive profile, after its own checks: its size, the verifier, the force
         model, the actuator's range and, for a continuation, the `executing` profile it must
         repeat up to its splice. Reads nothing the command loop changes."""
+        # The plan's strings come from the message: a forged one may be megabytes long.
         if not plan.ok:
-            raise PlanRefused(f"status {plan.status}: {plan.reason}")
+            raise PlanRefused(f"status {plan.status}: {shortened(plan.reason, 300)}")
         if plan.calibration_id != self.model.identity:
-            made = f"calibration {plan.calibration_id} ({plan.calibration_source or 'no source'})" \
+            made = f"calibration {shortened(plan.calibration_id, 40)} " \
+                f"({shortened(plan.calibration_source, 120) or 'no source'})" \
                 if plan.calibration_id else "no calibration named"
             raise PlanRefused(
                 f"made with {made}, the driver's is {self.model.identity} "

@@ -551,6 +551,18 @@ def test_refused_plans_never_produce_a_motion_frame(rig, plan, model, reason):
     assert all(c["TendonForce"] == 0.0 for c in r.commands())
 
 
+@pytest.mark.parametrize("forged", [
+    {"calibration_id": "sha256:" + "f" * 1_000_000, "calibration_source": "s" * 1_000_000},
+    {"status": "infeasible", "reason": "r" * 1_000_000},
+])
+def test_a_forged_plans_long_strings_keep_the_refusal_a_line(rig, forged):
+    r = rig()
+    with pytest.raises(PlanRefused):
+        r.driver.load_plan(replace(PLAN, **forged), SCENARIO.request)
+    assert r.driver.status.state == FAULT and len(r.driver.status.fault) < 1000
+    assert "..." in r.driver.status.fault
+
+
 WIDE = ForceModel(a=0.0, b=30.0, c=0.0, force_min=0.0, force_max=10.0, max_force=10.0)
 steps = st.lists(st.tuples(st.floats(0.004, 0.02), st.floats(-2.0, 2.0)), min_size=1, max_size=5)
 

@@ -78,11 +78,12 @@ def shown(value: object) -> str:
 
 def shown_key(key: object) -> str:
     """A mapping's key as a message names it: a string as itself (abbreviated), else shown."""
-    return _short(key) if isinstance(key, str) else shown(key)
+    return shortened(key) if isinstance(key, str) else shown(key)
 
 
-def _short(text: str, limit: int = 40) -> str:
-    """`text` as it goes into a message: at most `limit` characters and an ellipsis."""
+def shortened(text: str, limit: int = 40) -> str:
+    """`text` as it goes into a message: at most `limit` characters and an ellipsis (a value
+    from a file or a message, whatever its length, keeps a message a line)."""
     return text if len(text) <= limit else text[:limit] + "..."
 
 
@@ -96,10 +97,10 @@ class _CheckedComposer(Composer):
     def compose_node(self, parent, index):
         event = self.peek_event()
         if isinstance(event, AliasEvent):
-            raise YamlRefused(f"alias *{_short(event.anchor)}: anchors and aliases are not "
+            raise YamlRefused(f"alias *{shortened(event.anchor)}: anchors and aliases are not "
                               "accepted", event.start_mark)
         if event.anchor is not None:
-            raise YamlRefused(f"anchor &{_short(event.anchor)}: anchors and aliases are not "
+            raise YamlRefused(f"anchor &{shortened(event.anchor)}: anchors and aliases are not "
                               "accepted", event.start_mark)
         self.depth += 1
         try:
@@ -127,7 +128,7 @@ class _CheckedConstructor(SafeConstructor):
                 except TypeError:  # an unhashable key: the base class says so
                     continue
                 if duplicate:
-                    raise YamlRefused(f"key {_short(key_node.value)!r} given twice",
+                    raise YamlRefused(f"key {shortened(key_node.value)!r} given twice",
                                       key_node.start_mark)
         return super().construct_mapping(node, deep=deep)
 
