@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from needle_planner.model.plan import Plan
+from needle_planner.model.yaml_files import shortened
 
 
 def _heading_deg(orientation: tuple[float, float, float, float]) -> float:
@@ -39,8 +40,8 @@ def plan_table(plan: Plan, title: str = "", detour_ratio: float | None = None) -
         f" planned in {m.planning_time_s * 1e3:.2f} ms"
     )
     if plan.calibration_id:
-        source = plan.calibration_source or "no source"
-        lines.append(f"  calibration {plan.calibration_id} ({source})")
+        source = shortened(plan.calibration_source, 120) or "no source"
+        lines.append(f"  calibration {shortened(plan.calibration_id, 40)} ({source})")
     if detour_ratio is not None and m.polyline_ratio > detour_ratio:
         lines.append(f"  WARNING: a detour: {m.polyline_ratio:.2f} times the waypoint polyline "
                      f"(over {detour_ratio:g})")

@@ -32,6 +32,7 @@ from needle_planner.geometry.segments import plan_frame_at, sample_plan  # noqa:
 from needle_planner.io.recording import RecordingError, read_recording  # noqa: E402
 from needle_planner.model.driver_state import DriverState  # noqa: E402
 from needle_planner.model.plan import InputError  # noqa: E402
+from needle_planner.model.yaml_files import shortened  # noqa: E402
 from needle_planner.ros.convert import (  # noqa: E402
     plan_from_msg,
     plan_msg_prefix,
@@ -115,7 +116,7 @@ def _add_plan(session: Session, data: bytes) -> None:
     except Exception as error:  # a prefix that reads, bytes after it that do not
         session.notes.append(f"plan {plan_id}: does not decode ({error}): left out")
         return
-    session.software.add(msg.software_version or "(no version)")
+    session.software.add(shortened(msg.software_version, 40) or "(no version)")
     plan = plan_from_msg(msg)
     if not plan.ok:
         return
@@ -239,7 +240,8 @@ def write_report(session: Session, path: Path, title: str) -> None:
     states.set_xlabel("time (s)")
     states.grid(True, alpha=0.3)
 
-    calibrations = Counter(f"{p.calibration_id or 'none named'} ({p.calibration_source})"
+    calibrations = Counter(f"{shortened(p.calibration_id, 40) or 'none named'} "
+                           f"({shortened(p.calibration_source, 80)})"
                            for _, p, _, _ in session.plans)
     identity = (f"software {', '.join(sorted(session.software)) or 'unknown'}; calibration "
                 + ("; ".join(calibrations) or "no plan recorded"))
