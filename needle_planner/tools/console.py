@@ -22,6 +22,7 @@ from rclpy.node import Node
 from needle_planner.io.scenario import load_scenario
 from needle_planner.io.tables import plan_table
 from needle_planner.model.plan import InputError
+from needle_planner.model.yaml_files import shortened
 from needle_planner.replanning import DETOUR_WARNING_RATIO
 from needle_planner.ros.convert import obstacle_msgs, plan_from_msg, waypoint_list_msg
 from needle_planner.ros.topics import OBSTACLES, PLAN, WAYPOINTS, profile
@@ -108,8 +109,8 @@ def _request_plan(node: ConsoleNode, scenario, args) -> int:
     plan = plan_from_msg(node.answer)
     print(plan_table(plan, f"plan {node.answer.plan_id} from the planner: {plan.status}",
                      DETOUR_WARNING_RATIO), flush=True)
-    print(f"  made by needle_planner {node.answer.software_version or '(no version named)'}",
-          flush=True)
+    version = shortened(node.answer.software_version, 40) or "(no version named)"
+    print(f"  made by needle_planner {version}", flush=True)
     if args.plot:
         from needle_planner.tools.plot import plot_plans
 
