@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Plan.msg"
   "msg/TendonCommand.msg"
   "msg/DriverStatus.msg"
+  "msg/TipDeviation.msg"
   "action/ExecutePlan.action"
   DEPENDENCIES std_msgs geometry_msgs action_msgs
 )

@@ -63,6 +63,7 @@ class DriverSnapshot:
     measured: Status | None = None
     fault_code: Fault = Fault.NONE
     fault: str = ""
+    pause_reason: str = ""  # why it is PAUSED (set with the state: Driver._pause)
     frames_sent: int = 0
     max_abs_force: float = 0.0
     segments_done: int = 0
@@ -157,9 +158,9 @@ class Driver:
         if not plan.ok:
             with self.lock:
                 if self.status.state == DriverState.EXECUTING:
-                    self.status.state = DriverState.PAUSED
-                    return False, (f"paused: plan {plan_id} for the changed request is not "
-                                   f"executable ({plan.reason})")
+                    self._pause(f"plan {plan_id} is not executable: "
+                                f"{shortened(plan.reason, 300)}")
+                    return False, f"paused: {self.status.pause_reason}"
             return False, f"plan {plan_id} not executable: {plan.reason}"
         try:
             self.load_plan(plan, request, plan_id, continues)
@@ -242,7 +243,8 @@ class Driver:
             self.total_length = profile[-1].end_depth
             self.status.plan_id = plan_id
             if self.status.state == DriverState.DONE:
-                self.status.state = DriverState.PAUSED
+                self._pause(f"plan {plan_id} continues plan {continues}, which was done: "
+                            "resume inserts further")
 
     def _executing_stream(self, plan_id: int, continues: int) -> CommandStream:
         """The stream a continuation of plan `continues` would take over; PlanRefused (a FAULT)
@@ -333,12 +335,17 @@ class Driver:
             self.status.state = DriverState.EXECUTING
             return True, "executing"
 
-    def pause(self) -> Answer:
+    def pause(self, reason: str = "the operator's pause") -> Answer:
         with self.lock:
             if self.status.state != DriverState.EXECUTING:
                 return False, f"cannot pause in {self.status.state.name}"
-            self.status.state = DriverState.PAUSED
-            return True, "paused"
+            self._pause(reason)
+            return True, f"paused: {reason}"
+
+    def _pause(self, reason: str) -> None:
+        """PAUSED (holding depth, force and twist), saying why; the lock held."""
+        self.status.state = DriverState.PAUSED
+        self.status.pause_reason = reason
 
     def resume(self) -> Answer:
         with self.lock:
@@ -347,6 +354,7 @@ class Driver:
             if self.status.state != DriverState.PAUSED:
                 return False, f"cannot resume in {self.status.state.name}"
             self.status.state = DriverState.EXECUTING
+            self.status.pause_reason = ""
             return True, "executing"
 
     def stop(self) -> Answer:
@@ -601,8 +609,11 @@ class Driver:
 
     def snapshot(self) -> DriverSnapshot:
         with self.lock:
-            return DriverSnapshot(**{k: getattr(self.status, k) for k in
-                                     DriverSnapshot.__dataclass_fields__})
+            snapshot = DriverSnapshot(**{k: getattr(self.status, k) for k in
+                                         DriverSnapshot.__dataclass_fields__})
+        if snapshot.state != DriverState.PAUSED:
+            snapshot.pause_reason = ""
+        return snapshot
 
 
 def _counters(status: DriverSnapshot) -> str:

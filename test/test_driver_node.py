@@ -293,7 +293,8 @@ def test_canceling_execute_plan_pauses_and_holds(processes, ros_env, tmp_path):
         stop_cleanly(proc)
     (canceled,) = results(report)
     assert canceled["status"] == CANCELED and canceled["state"] == PAUSED, canceled
-    assert canceled["reason"] == "canceled: paused" and canceled["depth"] > 0.0, canceled
+    assert canceled["reason"] == "canceled: paused: the execute_plan goal was canceled", canceled
+    assert canceled["depth"] > 0.0, canceled
     held = report["commands"][marks(report)["held"]["commands"]:marks(report)["end"]["commands"]]
     assert len(held) > 30 and {c[0] for c in held} == {MODE_HOLD}, held[:3]
     assert {c[1] for c in held} == {canceled["depth"]}  # held where the cancel stopped it

@@ -248,7 +248,9 @@ def test_pause_holds_depth_and_resume_continues(rig):
     r.driver.load_plan(PLAN, SCENARIO.request)
     r.driver.start()
     r.tick(60)
-    assert r.driver.pause() == (True, "paused") and r.driver.status.state == PAUSED
+    assert r.driver.pause() == (True, "paused: the operator's pause")
+    assert r.driver.snapshot().state == PAUSED
+    assert r.driver.snapshot().pause_reason == "the operator's pause"
     before = len(r.commands())
     r.tick(20)
     held = r.commands()[before:]
@@ -271,8 +273,9 @@ def test_received_plans_are_armed_refused_or_pause_the_insertion(rig):
     r.tick(40)
     # The request changed and cannot be met: the insertion holds where it is.
     ok, message = r.driver.receive_plan(broken, None, plan_id=5)
-    assert not ok and message.startswith("paused: plan 5 for the changed request")
+    assert not ok and message.startswith("paused: plan 5 is not executable")
     assert r.driver.status.state == PAUSED
+    assert r.driver.snapshot().pause_reason.startswith("plan 5 is not executable: ")
     r.tick(5)
     assert {c["Mode"] for c in r.commands()[-5:]} == {MODE_HOLD}
     # A plan from the entry while the needle is in: refused, a fault.

@@ -484,7 +484,7 @@ def _every_topic_recorded(path):
 
 
 @pytest.mark.parametrize("options, published", [
-    ([], {"/plan_path", "/plan_markers", "/diagnostics"}),
+    ([], {"/plan_path", "/plan_markers", "/diagnostics", "/executed_path", "/tip_deviation"}),
     (["--allow-commands"], {f"/{name}" for name in TOPICS}),
     (["--namespace", "replayed/"], {f"/replayed/{name}" for name in TOPICS}),
 ], ids=["default", "allow-commands", "namespace"])
@@ -510,8 +510,8 @@ def test_a_replay_commands_the_robot_only_when_asked(tmp_path, capsys, options, 
         rclpy.shutdown(context=context)
     left_out = capsys.readouterr().err
     if not options:
-        assert ("left out driver_status, obstacles, plan, tendon_command, waypoints: they may "
-                "command a live planner or driver") in left_out
+        assert ("left out driver_status, obstacles, plan, tendon_command, tip_pose, waypoints: "
+                "they may command a live planner or driver") in left_out
         assert "left out rosout: the recorded log would read as the live nodes'" in left_out
     else:
         assert "left out" not in left_out

@@ -136,12 +136,15 @@
           <topics subscribe="ALLOW">
             <topic>diagnostics</topic>
             <topic>driver_status</topic>
+            <topic>executed_path</topic>
             <topic>obstacles</topic>
             <topic>plan</topic>
             <topic>plan_markers</topic>
             <topic>plan_path</topic>
             <topic>rosout</topic>
             <topic>tendon_command</topic>
+            <topic>tip_deviation</topic>
+            <topic>tip_pose</topic>
             <topic>waypoints</topic>
           </topics>
           <services reply="ALLOW">
@@ -161,10 +164,12 @@
         <profile ns="/" node="needle_replay">
           <topics publish="ALLOW">
             <topic>diagnostics</topic>
+            <topic>executed_path</topic>
             <topic>parameter_events</topic>
             <topic>plan_markers</topic>
             <topic>plan_path</topic>
             <topic>rosout</topic>
+            <topic>tip_deviation</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>

@@ -34,3 +34,5 @@ float64 measured_force      # N
 float64 measured_twist      # rad
 uint8 fault_code            # FAULT_* above
 string fault                # human-readable reason of the fault, empty when none
+string pause_reason         # why the driver is in STATE_PAUSED (the operator, a plan that
+                            # cannot be executed, the closed loop), empty otherwise

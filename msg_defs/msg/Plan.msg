@@ -34,6 +34,11 @@ float64 margin              # m
 # a plan from the entry.
 uint32 continues_plan_id
 float64 splice_depth
+# Where (m of insertion) the plan's first segment starts. 0.0, except for a plan from a measured
+# tip pose (the closed loop's): its entry is the tip as estimated and predicted to splice_depth,
+# its waypoints the ones not yet passed, and its segments start there (start_depth equals
+# splice_depth); the driver takes it over at that depth without repeating anything.
+float64 start_depth
 
 # What made it: the calibration (a hash of the fitted values, "sha256:" and 16 hex digits, and
 # the first line of the calibration's source) and the planner's software version. A driver

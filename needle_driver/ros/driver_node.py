@@ -366,7 +366,8 @@ class DriverNode(LifecycleNode):
                 return _ended(goal.abort, plan_id, s, "stopped: the plan was dropped (stop "
                               f"or deactivate; the driver is {self.lifecycle_state})")
             if goal.is_cancel_requested:
-                answer = driver.pause()[1] if s.state == DriverState.EXECUTING else "held"
+                answer = driver.pause("the execute_plan goal was canceled")[1] \
+                    if s.state == DriverState.EXECUTING else "held"
                 self.get_logger().info(f"execute_plan {plan_id} canceled: {answer}")
                 return _ended(goal.canceled, plan_id, driver.snapshot(),
                               f"canceled: {answer}")
@@ -412,6 +413,7 @@ class DriverNode(LifecycleNode):
                 s.measured.measured_force
             msg.measured_twist = s.measured.measured_twist
         msg.fault_code, msg.fault = s.fault_code, s.fault
+        msg.pause_reason = s.pause_reason
         self.status_pub.publish(msg)
         if s.state != self._last_state:
             self._last_state = s.state
@@ -433,7 +435,8 @@ class DriverNode(LifecycleNode):
                 level = DiagnosticStatus.WARN
             else:
                 level = DiagnosticStatus.OK
-            message = s.state.name + (f": {s.fault}" if s.fault else "")
+            message = s.state.name + (f": {s.fault}" if s.fault else "") + \
+                (f": {s.pause_reason}" if s.pause_reason else "")
             if s.bus_state != BusState.ERROR_ACTIVE:
                 message += f"; CAN {s.bus_state.name}"
             values = [

@@ -78,6 +78,9 @@ class Plan:
     # A plan made during an insertion repeats the executing plan up to this depth (m of
     # insertion) and continues from there; 0 for a plan from the entry.
     splice_depth: float = 0.0
+    # Where (m of insertion) its first segment starts: 0, except for a plan from a measured tip
+    # pose (the closed loop's), which starts at its splice depth and repeats nothing.
+    start_depth: float = 0.0
     # The calibration it was made with (model.force_model.ForceModel.identity and source_line):
     # a driver with another calibration refuses the plan.
     calibration_id: str = ""

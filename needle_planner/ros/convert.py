@@ -151,6 +151,7 @@ def plan_msg(
     msg.plan_id = plan_id
     msg.continues_plan_id = continues
     msg.splice_depth = float(plan.splice_depth)
+    msg.start_depth = float(plan.start_depth)
     msg.status = STATUS_TO_MSG[plan.status]
     msg.reason = plan.reason
     msg.calibration_id = plan.calibration_id
@@ -209,6 +210,7 @@ def plan_from_msg(msg: PlanMsg) -> Plan:
             planning_time_s=m.planning_time,
         ),
         splice_depth=msg.splice_depth,
+        start_depth=msg.start_depth,
         calibration_id=msg.calibration_id,
         calibration_source=msg.calibration_source,
     )

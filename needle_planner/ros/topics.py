@@ -34,15 +34,21 @@ PLAN_MARKERS = Topic("plan_markers", "visualization_msgs/msg/MarkerArray", LATCH
 TENDON_COMMAND = Topic("tendon_command", "needle_msgs/msg/TendonCommand", Qos(100, True, False))
 DRIVER_STATUS = Topic("driver_status", "needle_msgs/msg/DriverStatus", Qos(10, True, False))
 DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, True, False))
+# The closed loop: the tracked tip pose in (as a tracker's driver publishes sensor data: best
+# effort, so a reliable publisher matches too), the tip's executed path and its deviation out.
+TIP_POSE = Topic("tip_pose", "geometry_msgs/msg/PoseStamped", Qos(10, False, False))
+EXECUTED_PATH = Topic("executed_path", "nav_msgs/msg/Path", LATCHED)
+TIP_DEVIATION = Topic("tip_deviation", "needle_msgs/msg/TipDeviation", Qos(10, True, False))
 # Every node's log (rcl publishes it: depth 1000, reliable, transient local).
 ROSOUT = Topic("rosout", "rcl_interfaces/msg/Log", Qos(1000, True, True))
 
 TOPICS = {topic.name: topic for topic in (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH, PLAN_MARKERS,
-                                          TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS, ROSOUT)}
+                                          TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS, TIP_POSE,
+                                          EXECUTED_PATH, TIP_DEVIATION, ROSOUT)}
 # What needle-record records by default: everything, the views and the logs too, so a replay
 # in Foxglove or RViz shows the plan in 3D and what every node said.
 RECORDED = (WAYPOINTS, OBSTACLES, PLAN, PLAN_PATH, PLAN_MARKERS, TENDON_COMMAND, DRIVER_STATUS,
-            DIAGNOSTICS, ROSOUT)
+            DIAGNOSTICS, TIP_POSE, EXECUTED_PATH, TIP_DEVIATION, ROSOUT)
 # The driver's std_srvs/Trigger services, by the Driver method each calls; each under the
 # node's private name (`private`: /driver/start).
 DRIVER_SERVICES = ("start", "pause", "resume", "stop", "emergency_stop")
@@ -69,9 +75,10 @@ def of_driver(name: str) -> str:
 # Topics that only show what happened (views, reports): no node of the suite acts on them, so a
 # replay publishes them by default. Every other topic is, or may be, a command: the requests
 # make a planner plan, a plan makes a driver arm (or fault, mid-insertion), driver_status is
-# where a planner replans from, tendon_command is the actuator's commands; a topic not in this
-# table may be any of those for a node we do not know.
-VIEWS = (PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS)
+# where a planner replans from, tendon_command is the actuator's commands, tip_pose is what the
+# closed loop corrects from; a topic not in this table may be any of those for a node we do not
+# know.
+VIEWS = (PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS, EXECUTED_PATH, TIP_DEVIATION)
 
 
 @dataclass(frozen=True)
