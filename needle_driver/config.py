@@ -4,6 +4,7 @@ their values against the same ranges (needle_planner.model.settings)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from needle_planner.model.settings import SettingError, check_settings, setting
@@ -53,6 +54,13 @@ class DriverConfig:
     send_timeout: float = setting(0.0001, "How long one send waits for room in a full transmit "
                                   "queue before it counts as refused (s)", low=0.0, high=0.01,
                                   read_only=True)
+    take_over_offset: float = setting(0.005, "Farthest (m) a plan from a measured tip pose may "
+                                      "start from where the executing plan is at its start "
+                                      "depth; farther, it is refused", low=0.0, high=0.05,
+                                      read_only=True)
+    take_over_angle: float = setting(0.35, "Largest angle (rad) between such a plan's starting "
+                                     "tangent and the executing plan's there", low=0.0,
+                                     high=math.pi, read_only=True)
 
     def __post_init__(self) -> None:
         check_settings(self)

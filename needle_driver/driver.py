@@ -38,7 +38,10 @@ from needle_driver.stream import (
     check_same_prefix,
     drive_profile,
     plan_size_problem,
+    taken_over_profile,
 )
+from needle_planner.geometry.frames import quaternion_to_matrix, rotate
+from needle_planner.geometry.segments import plan_frame_at
 from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.driver_state import INSERTED, DriverState
 from needle_planner.model.force_model import CurvatureOutOfRange, ForceModel
@@ -115,6 +118,9 @@ class Driver:
         self.status = DriverSnapshot()
         self.stream: CommandStream | None = None
         self.total_length = 0.0
+        # The executing plan's segments and the depth (m) they start at: where a plan from a
+        # measured tip pose must start near.
+        self.geometry: tuple[tuple, float] = ((), 0.0)
         # While a continuation is checked, insertion stops at its splice depth: the check's
         # time must not carry the command past where the new plan takes over.
         self.hold_at = math.inf
@@ -182,12 +188,18 @@ class Driver:
             self._continue(plan, request, plan_id, continues)
             return
         with self.lock:
+            if plan.start_depth != 0.0:
+                reason = (f"plan {plan_id} refused: it starts at {plan.start_depth!r} m of "
+                          "insertion (start_depth) and continues no plan")
+                self._fault(Fault.PLAN, reason)
+                raise PlanRefused(reason)
             self._check_can_arm(plan_id)
         profile = self._checked(plan, request, plan_id)
         with self.lock:
             self._check_can_arm(plan_id)
             self.stream = CommandStream(profile, self.config)
             self.total_length = profile[-1].end_depth
+            self.geometry = (plan.segments, 0.0)
             self.status = self._fresh_status(DriverState.ARMED, plan_id)
 
     def _check_can_arm(self, plan_id: int) -> None:
@@ -219,6 +231,11 @@ class Driver:
         meanwhile the command keeps coming, but insertion stops at the splice depth."""
         with self.lock:
             stream = self._executing_stream(plan_id, continues)
+            problem = self._start_problem(plan)
+            if problem:
+                reason = f"plan {plan_id} refused: {problem}"
+                self._fault(Fault.PLAN, reason)
+                raise PlanRefused(reason)
             self.hold_at = plan.splice_depth
         try:
             profile = self._checked(plan, request, plan_id, stream.profile)
@@ -241,10 +258,52 @@ class Driver:
             self.stream = CommandStream(profile, self.config, stream.depth, stream.force,
                                         stream.twist, stream.index, stream.driven)
             self.total_length = profile[-1].end_depth
+            if plan.start_depth > 0.0:  # a plan from a measured pose: its own geometry
+                self.geometry = (plan.segments, plan.start_depth)
+            else:
+                self.geometry = (plan.segments, 0.0)
             self.status.plan_id = plan_id
             if self.status.state == DriverState.DONE:
                 self._pause(f"plan {plan_id} continues plan {continues}, which was done: "
                             "resume inserts further")
+
+    def _start_problem(self, plan: Plan) -> str:
+        """Why a continuation cannot start where it says (the lock held), '' when it can. One
+        from a measured tip pose (start_depth > 0) takes over at its start (start_depth no
+        deeper than splice_depth, and not before the executing plan's own start), from a pose
+        within take_over_offset and take_over_angle of the executing plan's there."""
+        start, splice = plan.start_depth, plan.splice_depth
+        if not (math.isfinite(start) and math.isfinite(splice)) or start < 0.0 or splice < 0.0:
+            return f"start_depth {start!r} and splice_depth {splice!r} must be finite, >= 0"
+        if start == 0.0:
+            return ""
+        segments, begins = self.geometry
+        if start > splice + POSITION_TOLERANCE or start < begins - POSITION_TOLERANCE:
+            return (f"start_depth {start * 1e3:.3f} mm must lie between the executing plan's "
+                    f"start {begins * 1e3:.3f} mm and splice_depth {splice * 1e3:.3f} mm")
+        if start > self.total_length + POSITION_TOLERANCE or not segments or not plan.segments:
+            return (f"start_depth {start * 1e3:.3f} mm lies beyond the executing plan's end "
+                    f"{self.total_length * 1e3:.3f} mm")
+        position, rotation, _ = plan_frame_at(segments, start - begins)
+        first = plan.segments[0]
+        offset = math.dist(first.position, position)
+        if not offset <= self.config.take_over_offset:
+            return (f"it starts {offset * 1e3:.3f} mm from where the executing plan is at "
+                    f"{start * 1e3:.3f} mm, more than take_over_offset "
+                    f"{self.config.take_over_offset * 1e3:g} mm")
+        tangent = rotate(rotation, (1.0, 0.0, 0.0))
+        norm = math.sqrt(sum(q * q for q in first.orientation))
+        if not norm > 0.0 or not math.isfinite(norm):
+            return "segments[0].start.orientation: not a rotation"
+        unit = tuple(q / norm for q in first.orientation)
+        theirs = rotate(quaternion_to_matrix(unit), (1.0, 0.0, 0.0))
+        cosine = max(-1.0, min(1.0, sum(a * b for a, b in zip(tangent, theirs, strict=True))))
+        angle = math.acos(cosine)
+        if not angle <= self.config.take_over_angle:
+            return (f"its tangent is {math.degrees(angle):.1f} degrees from the executing "
+                    f"plan's at {start * 1e3:.3f} mm, more than take_over_angle "
+                    f"{math.degrees(self.config.take_over_angle):.1f} degrees")
+        return ""
 
     def _executing_stream(self, plan_id: int, continues: int) -> CommandStream:
         """The stream a continuation of plan `continues` would take over; PlanRefused (a FAULT)
@@ -304,6 +363,8 @@ class Driver:
             profile = drive_profile(plan, self.model)
         except CurvatureOutOfRange as error:
             raise PlanRefused(f"force model: {error}") from None
+        if plan.start_depth > 0.0 and executing is not None:
+            profile = taken_over_profile(executing, profile, plan.start_depth)
         for i, drive in enumerate(profile):
             if abs(drive.force) > self.model.max_force:
                 raise PlanRefused(f"segment {i}: needs {abs(drive.force):.3f} N > max force")

@@ -10,7 +10,7 @@ with that segment's force.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from needle_driver.config import DriverConfig
 from needle_planner.model.force_model import ForceModel
@@ -56,6 +56,19 @@ def drive_profile(plan: Plan, model: ForceModel) -> list[SegmentDrive]:
                                    0.0, math.remainder(twist, math.tau)))
         depth += segment.length
     return drives
+
+
+def taken_over_profile(executing: list[SegmentDrive], new: list[SegmentDrive],
+                       start: float) -> list[SegmentDrive]:
+    """The whole profile of a plan whose segments start at `start` (m of insertion): a plan
+    from a measured tip pose. The executing profile up to there (the segment it falls in ends
+    there), then the plan's, its depths from there and its twists turning on from the twist
+    driven there. So segment indices count on from the segments driven before."""
+    head = [replace(drive, end_depth=min(drive.end_depth, start)) for drive in executing
+            if drive.start_depth < start - POSITION_TOLERANCE]
+    twist = head[-1].twist if head else 0.0
+    return head + [SegmentDrive(start + d.start_depth, start + d.end_depth, d.force,
+                                math.remainder(twist + d.twist, math.tau)) for d in new]
 
 
 def check_same_prefix(old: list[SegmentDrive], new: list[SegmentDrive], splice: float) -> None:

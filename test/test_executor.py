@@ -26,7 +26,9 @@ from needle_driver.loop import Inbox
 from needle_driver.protocol import AliveCounter, Protocol
 from needle_driver.simulator import BusFault, SendFaults, bus_fault_frame
 from needle_driver.stream import CommandStream, PlanRefused, drive_profile
-from needle_planner.geometry.segments import segment_end
+from needle_planner.closed_loop import plan_from_pose, pose_request
+from needle_planner.geometry.frames import Frame, matmul, rot_z
+from needle_planner.geometry.segments import plan_frame_at, segment_end
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.config_files import default_calibration_path, default_dbc_path
 from needle_planner.model.driver_state import DriverState
@@ -34,6 +36,7 @@ from needle_planner.model.force_model import ForceModel, load_calibration
 from needle_planner.model.plan import PlanRequest
 from needle_planner.model.settings import SettingError
 from needle_planner.search.planner import plan_continuation, plan_request
+from needle_planner.verify import passage_depths
 
 MODEL = load_calibration(default_calibration_path())
 DBC = cantools.database.load_file(str(default_dbc_path()))
@@ -956,3 +959,91 @@ def test_status_frames_read_long_after_they_arrived_are_not_fresh(rig):
     finally:
         late.shutdown()
     assert "read later than that after they arrived" in r.driver.status.fault
+
+
+# --- plans from a measured tip pose (issue 15) ---------------------------------------------
+
+def measured_plan(request, plan, depth, side=0.0005, turn=0.0175):
+    """A plan from the tip as the closed loop would measure it at `depth` (m): the plan's pose
+    there moved `side` (m) toward its bending side and turned `turn` (rad, 1 degree) about its
+    normal,
+    through the waypoints the plan has not passed by then; with its request."""
+    position, rotation, _ = plan_frame_at(plan.segments, depth)
+    frame = Frame.of(position, rotation)
+    frame = Frame.of(tuple(p + side * a for p, a in zip(position, frame.axis(1), strict=True)),
+                     matmul(rotation, rot_z(turn)))
+    passed = sum(d <= depth for d in passage_depths(plan.segments, request.waypoints))
+    new = plan_from_pose(request, frame, passed, MODEL)
+    assert new.ok, new.reason
+    return replace(new, splice_depth=depth, start_depth=depth), \
+        pose_request(request, frame, passed)
+
+
+@pytest.mark.parametrize("scenario", ["gentle", "twisting_3d"])
+def test_a_plan_from_a_measured_pose_takes_over_at_its_start_without_stopping(rig, scenario):
+    request = load_scenario(default_calibration_path().parent / "scenarios" /
+                            f"{scenario}.yaml").request
+    executing = plan_request(request, MODEL)
+    r = rig()
+    r.driver.load_plan(executing, request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    depth = r.driver.stream.depth
+    old = drive_profile(executing, MODEL)
+    held = next(d for d in old if d.start_depth <= depth + 0.002 < d.end_depth)
+    plan, measured = measured_plan(request, executing, depth + 0.002)
+    before = len(r.commands())
+    r.driver.load_plan(plan, measured, plan_id=2, continues=1)
+    assert r.driver.status.state == EXECUTING and r.driver.status.plan_id == 2
+    r.run_until(DONE)
+    commands = r.commands()[before:]
+    depths = [c["InsertionDepth"] for c in commands]
+    assert depths[0] >= depth - 1e-6 and depths == sorted(depths)
+    # It ends where the new plan ends, counted from where it took over.
+    assert math.isclose(depths[-1], depth + 0.002 + plan.metrics.length, abs_tol=2e-5)
+    # Up to the take-over the executing plan's force; after it, the new plan's, its twists
+    # turning on from the twist driven there.
+    new = drive_profile(plan, MODEL)
+    for command in commands:
+        at = command["InsertionDepth"] - (depth + 0.002)
+        if command["Mode"] != MODE_INSERT:
+            continue
+        if at < -1e-5:
+            assert command["TendonForce"] == pytest.approx(held.force, abs=0.01)
+            continue
+        inside = [d for d in new if d.start_depth + 1e-5 < at < d.end_depth - 1e-5]
+        if inside:
+            assert command["TendonForce"] == pytest.approx(inside[0].force, abs=0.01)
+            twist = math.remainder(held.twist + inside[0].twist, math.tau)
+            assert math.remainder(command["Twist"] - twist, math.tau) == pytest.approx(
+                0.0, abs=0.01)
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("no continuation", "continues no plan"),
+    ("far", "take_over_offset"),
+    ("turned", "take_over_angle"),
+    ("splice before start", "must lie between"),
+    ("late", "already at"),
+    ("not finite", "must be finite"),
+])
+def test_a_plan_from_a_measured_pose_that_does_not_fit_is_a_fault(rig, case, reason):
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    depth = r.driver.stream.depth
+    at = depth - 0.001 if case == "late" else depth + 0.002
+    plan, measured = measured_plan(SCENARIO.request, PLAN, at,
+                                   side=0.008 if case == "far" else 0.0005,
+                                   turn=math.radians(30.0 if case == "turned" else 1.0))
+    if case == "splice before start":
+        plan = replace(plan, splice_depth=at - 0.001)
+    if case == "not finite":
+        plan = replace(plan, start_depth=math.nan)
+    with pytest.raises(PlanRefused, match=reason):
+        r.driver.load_plan(plan, measured, plan_id=2,
+                           continues=0 if case == "no continuation" else 1)
+    assert r.driver.status.state == FAULT
+    r.tick(3)
+    assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
