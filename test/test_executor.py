@@ -966,8 +966,7 @@ def test_status_frames_read_long_after_they_arrived_are_not_fresh(rig):
 def measured_plan(request, plan, depth, side=0.0005, turn=0.0175):
     """A plan from the tip as the closed loop would measure it at `depth` (m): the plan's pose
     there moved `side` (m) toward its bending side and turned `turn` (rad, 1 degree) about its
-    normal,
-    through the waypoints the plan has not passed by then; with its request."""
+    normal, through the waypoints the plan has not passed by then; with its request."""
     position, rotation, _ = plan_frame_at(plan.segments, depth)
     frame = Frame.of(position, rotation)
     frame = Frame.of(tuple(p + side * a for p, a in zip(position, frame.axis(1), strict=True)),
