@@ -35,6 +35,7 @@ setup(
             "needle-record = needle_planner.tools.record:main",
             "needle-replay = needle_planner.tools.replay:main",
             "needle-report = needle_planner.tools.report:main",
+            "needle-tissue-sim = needle_planner.tools.tissue_sim:main",
             "driver = needle_driver.ros.driver_node:main",
             "needle-actuator-sim = needle_driver.simulator_cli:main",
         ],

@@ -342,6 +342,16 @@ class ClosedLoop:
                 self._clearances[key] = plan_clearance((segment,), self.request)
         return executing
 
+    def follow(self, request: PlanRequest, segments, depth: float, twist: float,
+               first_waypoint: int) -> None:
+        """The needle follows another plan from `depth` (m of insertion, the ribbon at the
+        absolute `twist` there): the continuation of a changed `request` (the console moved
+        waypoints), its `segments` from there, aiming at its waypoints from `first_waypoint`
+        on. The waypoints passed stand (the continuation keeps them)."""
+        self.request, self.pending = request, None
+        self.given_up.clear()
+        self.executing = self._executing(segments, depth, twist, first_waypoint)
+
     def take_over(self, replan: Replan, twist: float) -> bool:
         """The driver has reached the replan's depth with the ribbon at the absolute `twist`
         (rad): its plan is executed from here, True; False (the plan in hand kept) when a
@@ -384,10 +394,11 @@ class ClosedLoop:
                 return
             self.passed += 1
 
-    def tick(self, now: float, estimator: TipEstimator,
-             last_measurement: float) -> Replan | Pause | None:
+    def tick(self, now: float, estimator: TipEstimator, last_measurement: float,
+             earliest: float = 0.0) -> Replan | Pause | None:
         """What to do at time `now` (s), from the latest estimate and the stamp (s) of the
-        latest measurement used."""
+        latest measurement used; a replan takes over no shallower than `earliest` (m of
+        insertion: where the driver's command will be when it arrives)."""
         settings = self.settings
         if now - last_measurement > settings.tracking_timeout:
             return Pause(f"tracking lost: no tip pose for {now - last_measurement:.3f} s "
@@ -407,7 +418,7 @@ class ClosedLoop:
             (settings.replan_period > 0.0 and now - self.last_replan >= settings.replan_period)
         if not due:
             return None
-        depth = estimate.depth + settings.take_over_lead
+        depth = max(estimate.depth + settings.take_over_lead, earliest)
         index = self.passed - executing.first_waypoint
         if index >= len(executing.passages) or \
                 executing.passages[index] - depth < settings.settle_distance:

@@ -27,7 +27,12 @@ from needle_planner.model.plan import (
     failed,
 )
 from needle_planner.model.settings import check_settings, setting
-from needle_planner.search.planner import ANYTIME_BUDGET, plan_continuation, plan_request
+from needle_planner.search.planner import (
+    ANYTIME_BUDGET,
+    plan_continuation,
+    plan_request,
+    renumbered,
+)
 
 RECENT_PLANS = 16  # ok plans kept by id, for continuing the one the driver executes
 # A known feasible path is rarely over 1.2 times its waypoints' polyline; at 1.5 a plan loops.
@@ -77,6 +82,11 @@ class PlannerSettings:
     detour_warning_ratio: float = setting(
         DETOUR_WARNING_RATIO, "A plan longer than this times the waypoint polyline is reported "
         "as a detour (a WARN diagnostic) before anyone drives it", low=1.0, high=100.0)
+    tip_tracking: bool = setting(
+        False, "Follow the tracked tip_pose during an insertion and correct deviations from the "
+        "plan by replanning from the estimated pose (the closed loop: its settings are the "
+        "closed_loop.* and tracker.* parameters); while it is on, a lost tracker pauses the "
+        "insertion")
     trusted_driver: str = setting(
         "/driver", "The node whose driver_status counts (namespace and name): a status is "
         "ignored while any other node publishes driver_status; empty: any publisher (no "
@@ -105,13 +115,28 @@ class DriverReport:
 
 
 @dataclass(frozen=True)
+class Answered:
+    """An ok plan published, with the request it answers: for a plan from a measured tip pose
+    (plan.start_depth > 0) the request from that pose through the waypoints left, which are the
+    console's request's from `first_waypoint` on (`waypoints`: all of the console's)."""
+
+    plan: Plan
+    request: PlanRequest
+    first_waypoint: int = 0
+    waypoints: tuple = ()
+
+
+@dataclass(frozen=True)
 class TakeOver:
     """The plan the driver executes and where a new plan takes it over (m of insertion)."""
 
     plan_id: int
-    plan: Plan
-    waypoints: tuple
+    answered: Answered
     depth: float
+
+    @property
+    def plan(self) -> Plan:
+        return self.answered.plan
 
 
 @dataclass(frozen=True)
@@ -123,6 +148,9 @@ class Published:
     plan: Plan
     continues: int = 0
     defect: str = ""
+    # The request it answers when it is not the console's (a plan from a measured tip pose, or
+    # a continuation of one: from that pose through the waypoints left); None: the console's.
+    request: PlanRequest | None = None
 
 
 class ReplanningSession:
@@ -132,7 +160,7 @@ class ReplanningSession:
     def __init__(self, model: ForceModel | None, calibration_error: str = "") -> None:
         self.model, self.calibration_error = model, calibration_error
         self.plan_id = 0
-        self.published: dict[int, tuple[Plan, tuple]] = {}  # ok plans and their waypoints
+        self.published: dict[int, Answered] = {}  # ok plans and what they answer
         self.driver: DriverReport | None = None
         self.obstacles: tuple = ()
         self.requests = 0
@@ -158,12 +186,13 @@ class ReplanningSession:
             return None
         if status.plan_id not in self.published:
             return None  # not one of this planner's plans (or long gone): the driver decides
-        plan, waypoints = self.published[status.plan_id]
+        answered = self.published[status.plan_id]
         depth = status.commanded_depth
         if status.state == DriverState.EXECUTING:
             depth += settings.replan_lead
         # The needle stops at the plan's end: a take-over cannot lie beyond it.
-        return TakeOver(status.plan_id, plan, waypoints, min(depth, plan.metrics.length))
+        end = answered.plan.start_depth + answered.plan.metrics.length
+        return TakeOver(status.plan_id, answered, min(depth, end))
 
     def plan(self, request: PlanRequest | InputError, now: float,
              settings: PlannerSettings, limits: RequestLimits | None = None) -> Published:
@@ -179,13 +208,29 @@ class ReplanningSession:
         except Exception:  # a defect must not take the planner down; say so loudly instead
             defect = traceback.format_exc()
             plan = failed(STATUS_INVALID_INPUT, "internal planner error (see the planner log)")
-        self.plan_id += 1
         continues = take_over.plan_id if take_over is not None and plan.ok else 0
-        if plan.ok:
-            self.published[self.plan_id] = (plan, request.waypoints)
+        if plan.ok and plan.start_depth > 0.0:  # continues a plan from a measured pose
+            first = take_over.answered.first_waypoint
+            answers = replace(take_over.answered.request, waypoints=request.waypoints[first:],
+                              obstacles=request.obstacles, margin=request.margin,
+                              min_radius=request.min_radius, mode=request.mode)
+            return self.adopt(plan, answers, continues, first, request.waypoints)
+        return self.adopt(plan, request if plan.ok else None, continues, 0,
+                          request.waypoints if plan.ok else (), defect)
+
+    def adopt(self, plan: Plan, request: PlanRequest | None, continues: int = 0,
+              first_waypoint: int = 0, waypoints: tuple = (), defect: str = "") -> Published:
+        """Publish `plan` under the next id: a plan of this session, or of the closed loop (a
+        plan from a measured pose, answering `request`, the console's waypoints from
+        `first_waypoint` on); an ok one is kept for the continuations of it to come."""
+        self.plan_id += 1
+        if plan.ok and request is not None:
+            self.published[self.plan_id] = Answered(plan, request, first_waypoint,
+                                                    tuple(waypoints or request.waypoints))
             for old in sorted(self.published)[:-RECENT_PLANS]:
                 del self.published[old]
-        return Published(self.plan_id, plan, continues, defect)
+        answers = request if plan.start_depth > 0.0 else None
+        return Published(self.plan_id, plan, continues, defect, answers)
 
     def refuse(self, reason: str) -> Published:
         """Answer the latest request with invalid_input and `reason` (a parameter that cannot
@@ -204,5 +249,25 @@ class ReplanningSession:
         budget = settings.budget(request.dimensions, take_over is not None)
         if take_over is None:
             return plan_request(request, self.model, settings.weights(), budget, limits)
-        return plan_continuation(take_over.plan.segments, take_over.waypoints, take_over.depth,
-                                 request, self.model, settings.weights(), budget, limits)
+        answered = take_over.answered
+        start = answered.plan.start_depth
+        if start == 0.0:
+            return plan_continuation(answered.plan.segments, answered.waypoints,
+                                     take_over.depth, request, self.model, settings.weights(),
+                                     budget, limits)
+        # The needle follows a plan from a measured pose (the closed loop's): continued from
+        # that pose through the console's waypoints it aims at, which must not have changed
+        # where the needle has passed them.
+        first = answered.first_waypoint
+        if tuple(request.waypoints[:first]) != answered.waypoints[:first]:
+            return failed(STATUS_INVALID_INPUT, f"waypoints[0:{first}]: the needle has passed "
+                          "them; they cannot change during the insertion")
+        from_pose = replace(answered.request, waypoints=request.waypoints[first:],
+                            obstacles=request.obstacles, margin=request.margin,
+                            min_radius=request.min_radius, mode=request.mode)
+        plan = plan_continuation(answered.plan.segments, answered.request.waypoints,
+                                 take_over.depth - start, from_pose, self.model,
+                                 settings.weights(), budget, limits)
+        if not plan.ok:
+            return replace(plan, reason=renumbered(plan.reason, first))
+        return replace(plan, start_depth=start, splice_depth=take_over.depth)

@@ -16,7 +16,8 @@ NODES = {"planner", "driver"}  # started by the process tests (test_planner_node
 def test_setup_names_every_executable():
     assert set(ENTRY_POINTS) == NODES | {"needle-plan", "needle-console", "needle-demo",
                                         "needle-calibrate", "needle-record", "needle-replay",
-                                        "needle-report", "needle-actuator-sim"}
+                                        "needle-report", "needle-actuator-sim",
+                                        "needle-tissue-sim"}
 
 
 @pytest.mark.parametrize("name", sorted(ENTRY_POINTS))

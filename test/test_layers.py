@@ -1,9 +1,10 @@
 """The layers' import arrows point one way (ARCHITECTURE.md): an ast walk over every module.
 
 Core (no ROS): the planner's model, geometry, primitives, collision, search, verify, io, the
-replanning session, the tracked tip (tracking) and the closed loop's rules (closed_loop), and
+replanning session, the tracked tip (tracking), the closed loop's rules (closed_loop) and its
+session (closed_loop_session), and
 the driver but its ros/. The verifier shares nothing with collision/, primitives/ or search/;
-the driver uses only the planner's model and verifier (its node, also the planner's ROS
+the driver uses only the planner's model, verifier and geometry (its node, also the planner's ROS
 helpers); nothing in the planner uses the driver.
 """
 
@@ -29,12 +30,13 @@ PLANNER = {
     "tracking": {"tracking", "geometry", "model"},
     "closed_loop": {"model", "search", "primitives", "geometry", "collision", "tracking",
                     "replanning", "verify"},
-    "ros": {"ros", "replanning", "closed_loop", "tracking", "search", "collision", "primitives",
-            "geometry", "model", "verify", "io"},
+    "closed_loop_session": {"closed_loop", "replanning", "tracking", "geometry", "model"},
+    "ros": {"ros", "replanning", "closed_loop", "closed_loop_session", "tracking", "search",
+            "collision", "primitives", "geometry", "model", "verify", "io"},
     "tools": None,  # anything of the planner
 }
 CORE_PARTS = {"model", "geometry", "primitives", "collision", "verify", "search", "io",
-              "replanning", "tracking", "closed_loop"}
+              "replanning", "tracking", "closed_loop", "closed_loop_session"}
 
 
 def modules(package: str):
@@ -75,9 +77,10 @@ def test_planner_imports_point_down(path, imported):
 @pytest.mark.parametrize("path, imported", list(modules("needle_driver")),
                          ids=lambda value: str(value).rsplit("needle_driver/", 1)[-1]
                          if isinstance(value, Path) else "")
-def test_driver_uses_only_the_planners_model_and_verifier(path, imported):
+def test_driver_uses_only_the_planners_model_verifier_and_geometry(path, imported):
     node = part_of(path, "needle_driver") == "ros"
-    allowed = {"model", "verify"} | ({"ros"} if node else set())
+    # geometry: a plan's pose at a depth, where a plan from a measured pose must start near
+    allowed = {"model", "verify", "geometry"} | ({"ros"} if node else set())
     for name in imported:
         top = name.split(".")[0]
         if not node:

@@ -17,7 +17,7 @@ POLICY = REPO_ROOT / "config" / "sros2" / "policy.xml"
 # needle-actuator-sim start none.
 STARTS = {"planner": "planner", "driver": "driver", "needle-console": "console",
           "needle-demo": "demo_operator", "needle-record": "needle_record",
-          "needle-replay": "needle_replay"}
+          "needle-replay": "needle_replay", "needle-tissue-sim": "tissue_sim"}
 NO_NODE = {"needle-plan", "needle-calibrate", "needle-report", "needle-actuator-sim"}
 
 
@@ -75,11 +75,15 @@ def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch
 
     from needle_driver.ros.driver_node import DriverNode
     from needle_planner.io.recording import RecordingWriter, read_recording
+    from needle_planner.model.config_files import default_calibration_path
+    from needle_planner.model.force_model import load_calibration
     from needle_planner.ros.planner_node import PlannerNode
     from needle_planner.tools import replay
     from needle_planner.tools.console import ConsoleNode
     from needle_planner.tools.demo import Operator
     from needle_planner.tools.record import RecorderNode
+    from needle_planner.tools.tissue_sim import TissueNode
+    from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain_id))
     expected = {i.node: sros2.permissions(i) for i in NODES}
@@ -99,7 +103,9 @@ def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch
         replay._publishers(player, [m for m in read_recording(session)
                                     if replay.replayed_name(m.topic, None, False)], session)
         driver = DriverNode()
-        nodes = [PlannerNode(), driver, ConsoleNode(), recorder, player]
+        tissue = TissueNode(load_calibration(default_calibration_path()), TissueSettings(),
+                            TrackerSettings(), None)
+        nodes = [PlannerNode(), driver, ConsoleNode(), recorder, player, tissue]
         try:
             for node in nodes:
                 assert _used(player, node.get_name()) == expected[node.get_name()]

@@ -8,15 +8,18 @@
         <profile ns="/" node="planner">
           <topics publish="ALLOW">
             <topic>diagnostics</topic>
+            <topic>executed_path</topic>
             <topic>parameter_events</topic>
             <topic>plan</topic>
             <topic>plan_markers</topic>
             <topic>plan_path</topic>
             <topic>rosout</topic>
+            <topic>tip_deviation</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>driver_status</topic>
             <topic>obstacles</topic>
+            <topic>tip_pose</topic>
             <topic>waypoints</topic>
           </topics>
           <services reply="ALLOW">
@@ -123,6 +126,30 @@
           <actions call="ALLOW">
             <action>driver/execute_plan</action>
           </actions>
+        </profile>
+      </profiles>
+    </enclave>
+    <enclave path="/needle/tissue_sim">
+      <profiles>
+        <profile ns="/" node="tissue_sim">
+          <topics publish="ALLOW">
+            <topic>parameter_events</topic>
+            <topic>rosout</topic>
+            <topic>tip_pose</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>driver_status</topic>
+            <topic>plan</topic>
+          </topics>
+          <services reply="ALLOW">
+            <service>~/describe_parameters</service>
+            <service>~/get_parameter_types</service>
+            <service>~/get_parameters</service>
+            <service>~/get_type_description</service>
+            <service>~/list_parameters</service>
+            <service>~/set_parameters</service>
+            <service>~/set_parameters_atomically</service>
+          </services>
         </profile>
       </profiles>
     </enclave>

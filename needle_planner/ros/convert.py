@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
 
 from geometry_msgs.msg import Point, Pose
 from needle_msgs.msg import Obstacle, PlanMetrics, WaypointList
@@ -78,8 +79,25 @@ def request_from_msg(msg: WaypointList, obstacles: list[Obstacle]) -> PlanReques
 
 
 def request_from_plan_msg(msg: PlanMsg) -> PlanRequest:
-    """The request a Plan message says it was made for (for the driver's own verification)."""
-    return _request(msg.entry, msg.waypoints, msg.min_radius, msg.margin, list(msg.obstacles))
+    """The request a Plan message says it was made for (for the driver's own verification).
+    A plan from a measured tip pose (start_depth > 0) starts in the entry's whole orientation,
+    its roll included (in 3D: the ribbon's bending plane there)."""
+    request = _request(msg.entry, msg.waypoints, msg.min_radius, msg.margin,
+                       list(msg.obstacles))
+    if msg.start_depth > 0.0 and request.dimensions == 3:
+        orientation = _quaternion(msg.entry.orientation)
+        norm = math.sqrt(sum(c * c for c in orientation))  # a unit one: entry_direction
+        request = replace(request, entry_orientation=tuple(c / norm for c in orientation))
+    return request
+
+
+def request_echo(request: PlanRequest) -> tuple[WaypointList, list[Obstacle]]:
+    """The WaypointList and obstacles a Plan message echoes for a request that is not the
+    console's (the closed loop's, from a measured pose: its entry in its whole orientation)."""
+    msg = waypoint_list_msg(request)
+    if request.entry_orientation is not None:
+        msg.entry = pose_msg(request.entry_position, request.entry_orientation)
+    return msg, obstacle_msgs(request)
 
 
 def _request(entry: Pose, points, min_radius: float, margin: float, obstacles) -> PlanRequest:

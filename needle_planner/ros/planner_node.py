@@ -1,21 +1,29 @@
-"""The planner node: waypoints and obstacles in; plan, path, markers and diagnostics out.
+"""The planner node: waypoints and obstacles in; plan, path, markers and diagnostics out; with
+tip_tracking on, the tracked tip_pose in and the closed loop's plans, executed_path and
+tip_deviation out.
 
 A wiring diagram only: what to plan and when is needle_planner.replanning.ReplanningSession,
-the planning needle_planner.search.planner, the views needle_planner.ros.views.
+the closed loop needle_planner.closed_loop_session.ClosedLoopSession, the planning
+needle_planner.search.planner, the views needle_planner.ros.views.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from needle_msgs.msg import DriverStatus, ObstacleArray, WaypointList
+from needle_msgs.msg import DriverStatus, ObstacleArray, TipDeviation, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from needle_planner.closed_loop import ClosedLoopSettings, Pause
+from needle_planner.closed_loop_session import ClosedLoopSession
+from needle_planner.geometry.frames import matrix_to_quaternion
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.force_model import CalibrationError, load_calibration
 from needle_planner.model.limits import RequestLimits
@@ -23,25 +31,40 @@ from needle_planner.model.plan import InputError
 from needle_planner.model.settings import SettingError
 from needle_planner.replanning import PlannerSettings, Published, ReplanningSession
 from needle_planner.ros import parameters
-from needle_planner.ros.convert import obstacle_vertices, plan_msg, request_from_msg
+from needle_planner.ros.convert import (
+    obstacle_vertices,
+    plan_msg,
+    pose_msg,
+    request_echo,
+    request_from_msg,
+)
 from needle_planner.ros.spin import Stopping, interruptible, spin_until_stopped
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_STATUS,
+    EXECUTED_PATH,
     OBSTACLES,
     PLAN,
     PLAN_MARKERS,
     PLAN_PATH,
+    TIP_DEVIATION,
+    TIP_POSE,
     UNKNOWN_NODE,
     WAYPOINTS,
     profile,
     publishers_of,
     source_problem,
 )
-from needle_planner.ros.views import markers_cdr, path_cdr
+from needle_planner.ros.views import markers_cdr, path_cdr, poses_cdr
 from needle_planner.search.validate import size_problem
+from needle_planner.tracking.estimator import EstimatorSettings
+from needle_planner.tracking.tissue import TipMeasurement
 
 MARKER_PERIOD = 0.05  # s: plan_markers at most this often, for the latest plan
+CLOSED_LOOP_PERIOD = 0.025  # s: the closed loop's decisions and tip_deviation (a 40 Hz tracker)
+EXECUTED_PATH_PERIOD = 0.2  # s: executed_path at most this often
+CLOSED_LOOP = "closed_loop."  # the parameters' prefixes
+TRACKER = "tracker."
 
 
 class PlannerNode(Node):
@@ -49,6 +72,8 @@ class PlannerNode(Node):
         super().__init__("planner", **node_options)
         parameters.declare(self, PlannerSettings)
         parameters.declare(self, RequestLimits)
+        parameters.declare(self, ClosedLoopSettings, CLOSED_LOOP)
+        parameters.declare(self, EstimatorSettings, TRACKER)
         calibration = self.get_parameter("calibration_file").value or str(
             default_calibration_path()
         )
@@ -63,6 +88,9 @@ class PlannerNode(Node):
                 f"calibration {calibration} holds example values, not a device calibration"
             )
         self.session = ReplanningSession(model, error)
+        self.closed_loop = ClosedLoopSession(self.session)
+        self.tip_poses_rejected, self.tip_reason = 0, ""
+        self.path_published_at = -1.0
         self.trusted_driver = self.get_parameter("trusted_driver").value
         self.statuses_ignored, self.ignored_reason = 0, ""
         self.waypoints: WaypointList | None = None
@@ -82,6 +110,13 @@ class PlannerNode(Node):
                                  profile(OBSTACLES.qos))
         self.create_subscription(DriverStatus, DRIVER_STATUS.name, self.on_driver_status,
                                  profile(DRIVER_STATUS.qos))
+        self.executed_pub = self.create_publisher(Path, EXECUTED_PATH.name,
+                                                  profile(EXECUTED_PATH.qos))
+        self.deviation_pub = self.create_publisher(TipDeviation, TIP_DEVIATION.name,
+                                                   profile(TIP_DEVIATION.qos))
+        self.create_subscription(PoseStamped, TIP_POSE.name, self.on_tip_pose,
+                                 profile(TIP_POSE.qos))
+        self.create_timer(CLOSED_LOOP_PERIOD, self.on_closed_loop_tick)
         self.get_logger().info("planner ready: waiting for waypoints")
 
     def on_waypoints(self, msg: WaypointList) -> None:
@@ -109,6 +144,97 @@ class PlannerNode(Node):
             return
         self.ignored_reason = ""
         self.session.driver_status(msg.state, msg.plan_id, msg.commanded_depth, self.seconds())
+        settings = self._closed_loop_settings()
+        if settings is not None:
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.closed_loop.driver_status(stamp, msg.state, msg.plan_id, msg.measured_depth,
+                                           msg.commanded_depth, *settings)
+
+    def _closed_loop_settings(self):
+        """(closed loop, estimator settings, cost weights) while tip_tracking is on, else
+        None; a parameter that cannot be used is said once per change, and tracking is off."""
+        try:
+            planner = parameters.read(self, PlannerSettings)
+            if not planner.tip_tracking:
+                return None
+            return (parameters.read(self, ClosedLoopSettings, CLOSED_LOOP),
+                    parameters.read(self, EstimatorSettings, TRACKER), planner.weights())
+        except SettingError as error:
+            if str(error) != self.tip_reason:
+                self.tip_reason = str(error)
+                self.get_logger().error(f"closed loop off: parameter {error}")
+            return None
+
+    def on_tip_pose(self, msg: PoseStamped) -> None:
+        """A tracked tip pose, in the plan's frame; one that cannot be used is counted and its
+        reason logged once per cause."""
+        if not self.closed_loop.following:
+            return
+        problem = ""
+        expected = self.waypoints.header.frame_id if self.waypoints is not None else ""
+        if msg.header.frame_id != expected:
+            problem = (f"tip_pose.header.frame_id: {msg.header.frame_id[:80]!r}, the plan's is "
+                       f"{expected!r}")
+        else:
+            p, q = msg.pose.position, msg.pose.orientation
+            problem = self.closed_loop.tip_pose(TipMeasurement(
+                msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, (p.x, p.y, p.z),
+                (q.x, q.y, q.z, q.w)))
+        if problem:
+            self.tip_poses_rejected += 1
+            if problem.split(":")[0] != self.tip_reason.split(":")[0]:
+                self.get_logger().warn(f"tip_pose not used: {problem}")
+            self.tip_reason = problem
+
+    def on_closed_loop_tick(self) -> None:
+        """The closed loop's decision (a plan from the measured pose, or a pause), then the
+        deviation and, now and then, the executed path."""
+        if not self.closed_loop.following or self._closed_loop_settings() is None:
+            return
+        now = self.seconds()
+        lead = parameters.read(self, PlannerSettings).replan_lead
+        acted = self.closed_loop.tick(now, lead)
+        if acted is not None:
+            published, action = acted
+            self.publish_plan(published)
+            if isinstance(action, Pause):
+                self.get_logger().error(f"plan {published.plan_id}: the insertion pauses: "
+                                        f"{action.reason}")
+            else:
+                self.get_logger().info(
+                    f"plan {published.plan_id}: correction from the measured pose, taking over "
+                    f"at {action.depth * 1e3:.3f} mm ({action.how}, "
+                    f"{action.seconds * 1e3:.1f} ms)")
+        self.publish_tip_report(now)
+
+    def publish_tip_report(self, now: float) -> None:
+        report = self.closed_loop.report(now)
+        if report is None:
+            return
+        frame_id = self.waypoints.header.frame_id if self.waypoints is not None else ""
+        msg = TipDeviation()
+        msg.header.frame_id = frame_id
+        stamp = self.closed_loop.last_measurement
+        msg.header.stamp.sec = int(stamp // 1)
+        msg.header.stamp.nanosec = min(int((stamp % 1) * 1e9), 999_999_999)
+        msg.plan_id, msg.waypoints_passed = report.plan_id, report.waypoints_passed
+        msg.depth = float(report.estimate.depth)
+        msg.tracking_age = float(report.tracking_age)
+        frame = report.estimate.frame
+        msg.estimated_tip = pose_msg(frame.position, matrix_to_quaternion(
+            [list(row) for row in frame.rotation]))
+        if report.deviation is not None:
+            msg.position, msg.heading = report.deviation.position, report.deviation.heading
+            planned = report.deviation.planned
+            msg.planned_tip = pose_msg(planned.position, matrix_to_quaternion(
+                [list(row) for row in planned.rotation]))
+        self.deviation_pub.publish(msg)
+        if now - self.path_published_at >= EXECUTED_PATH_PERIOD:
+            self.path_published_at = now
+            poses = np.array([(*position, *matrix_to_quaternion([list(r) for r in rotation]))
+                              for position, rotation in self.closed_loop.path], dtype=float)
+            header = Header(frame_id=frame_id, stamp=self.get_clock().now().to_msg())
+            self.executed_pub.publish(poses_cdr(poses.reshape(-1, 7), header))
 
     def seconds(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -134,14 +260,26 @@ class PlannerNode(Node):
                 return
         if published.defect:
             self.get_logger().error("planning failed:\n" + published.defect)
+        self.publish_plan(published, limits)
+
+    def publish_plan(self, published: Published, limits: RequestLimits | None = None) -> None:
+        """The plan, its path, markers (soon) and diagnostics, echoing the request it answers:
+        the console's latest, or the closed loop's from a measured pose."""
+        msg, obstacles = self.waypoints, list(self.obstacles.obstacles)
         detour = self.get_parameter("detour_warning_ratio").value
-        # A request over the limits is echoed and drawn without its waypoints and obstacles:
-        # its refusal says what was wrong, and a huge echo would be refused unread downstream.
-        within = size_problem(len(msg.points), [len(o.vertices) for o in obstacles],
-                              limits) is None
-        points, obstacles = (msg.points, obstacles) if within else ([], [])
-        echo = msg if within else WaypointList(header=msg.header, entry=msg.entry,
-                                               min_radius=msg.min_radius, margin=msg.margin)
+        if published.request is not None:
+            echo, obstacles = request_echo(published.request)
+            echo.header = msg.header
+            points = echo.points
+        else:
+            # A request over the limits is echoed and drawn without its waypoints and
+            # obstacles: its refusal says what was wrong, and a huge echo would be refused
+            # unread downstream.
+            within = size_problem(len(msg.points), [len(o.vertices) for o in obstacles],
+                                  limits or RequestLimits()) is None
+            points, obstacles = (msg.points, obstacles) if within else ([], [])
+            echo = msg if within else WaypointList(header=msg.header, entry=msg.entry,
+                                                   min_radius=msg.min_radius, margin=msg.margin)
         self.plan_pub.publish(plan_msg(published.plan, published.plan_id, echo, obstacles,
                                        published.continues))
         header = Header(frame_id=msg.header.frame_id, stamp=self.get_clock().now().to_msg())

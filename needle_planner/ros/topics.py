@@ -107,8 +107,9 @@ IMPLICIT_REPLIES = tuple(f"~/{name}" for name in (
 # others need a policy of their own), the replay its default, the views (with --allow-commands
 # or --namespace it needs an enclave that may publish what it plays).
 NODES = (
-    Interfaces("planner", publishes=(PLAN, PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS),
-               subscribes=(WAYPOINTS, OBSTACLES, DRIVER_STATUS)),
+    Interfaces("planner", publishes=(PLAN, PLAN_PATH, PLAN_MARKERS, DIAGNOSTICS, EXECUTED_PATH,
+                                     TIP_DEVIATION),
+               subscribes=(WAYPOINTS, OBSTACLES, DRIVER_STATUS, TIP_POSE)),
     Interfaces(DRIVER_NODE,
                publishes=(TENDON_COMMAND, DRIVER_STATUS, DIAGNOSTICS, TRANSITION_EVENT),
                subscribes=(PLAN,),
@@ -119,6 +120,7 @@ NODES = (
                subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN),
                requests=tuple(of_driver(name) for name in ("change_state", "get_state")),
                calls=(of_driver(EXECUTE_PLAN),)),
+    Interfaces("tissue_sim", publishes=(TIP_POSE,), subscribes=(PLAN, DRIVER_STATUS)),
     Interfaces("needle_record", subscribes=RECORDED),
     Interfaces("needle_replay", publishes=VIEWS),
 )

@@ -49,6 +49,12 @@ def path_cdr(plan: Plan, header: Header, step: float) -> bytes:
         poses = np.concatenate([np.hstack([p, q]) for p, q in samples])
     else:
         poses = np.zeros((0, 7))
+    return poses_cdr(poses, header)
+
+
+def poses_cdr(poses: np.ndarray, header: Header) -> bytes:
+    """A nav_msgs/Path of `poses` (rows: x, y, z, then the quaternion x, y, z, w), serialized
+    (CDR, little endian), each pose stamped with `header`."""
     frame = header.frame_id.encode("utf-8") + b"\0"
     stamp = struct.pack("<iI", header.stamp.sec, header.stamp.nanosec)
     stamped = stamp + struct.pack("<I", len(frame)) + frame  # every pose's own header

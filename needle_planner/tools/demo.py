@@ -9,6 +9,14 @@ insertion depth as it goes and ends with a summary. Partway in (`--move-at`), it
 waypoint as a surgeon would (`--move-last`) and republishes the waypoints: the planner replans
 from where the needle is, and the driver takes the new plan over without stopping. Exit status
 0 only when the plan was executed to the end without a fault.
+
+With --tissue-gain G the insertion is closed loop: a tissue simulator bends the needle G times
+the calibrated curvature and publishes the tracked tip_pose (needle-tissue-sim), the planner
+follows it (tip_tracking) and corrects by plans from the measured pose, which the driver takes
+over without stopping. The summary then gives each waypoint's miss distance, closed loop (the
+simulated tip's true path) against open loop (the same tissue, the plan driven blind), and
+`out/demo_closed_loop.png` shows the planned, re-planned and executed paths. The waypoint is
+not moved unless --move-last says so.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from needle_planner.model.plan import InputError
 from needle_planner.tools.progress import ProgressBar
 
 CONFIG = default_calibration_path().parent
+DEMO_DISTURBANCE = 0.5  # 1/m, the closed-loop demo tissue's inhomogeneity
 SPEED_RANGE = (1e-5, 0.02)  # m/s, the driver's insertion_speed parameter range
 
 
@@ -151,6 +160,7 @@ class Operator:
         self.node = rclpy.create_node("demo_operator")
         self.status = None
         self.plan = None
+        self.plans = []  # every plan received, in order
         self.fault = ""
         self.commands = 0
         self.max_force = 0.0
@@ -158,7 +168,8 @@ class Operator:
                                       profile(DRIVER_STATUS.qos, depth=50))
         self.node.create_subscription(TendonCommand, TENDON_COMMAND.name, self._on_command,
                                       profile(TENDON_COMMAND.qos, depth=1000))
-        self.node.create_subscription(PlanMsg, PLAN.name, self._on_plan, profile(PLAN.qos))
+        self.node.create_subscription(PlanMsg, PLAN.name, self._on_plan,
+                                      profile(PLAN.qos, depth=50))
         self.execute_client = ActionClient(self.node, ExecutePlan, of_driver(EXECUTE_PLAN))
         self.result = None  # the ExecutePlan goal's result future, once accepted
         self.change_state_client = self.node.create_client(ChangeState,
@@ -189,6 +200,8 @@ class Operator:
 
     def _on_plan(self, msg) -> None:
         self.plan = msg
+        self.plans.append(msg)
+        del self.plans[:-1000]
 
     def spin(self, seconds: float) -> None:
         self.rclpy.spin_once(self.node, timeout_sec=seconds)
@@ -261,7 +274,7 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
     print(f"driver armed plan {op.status.plan_id}; execute_plan: "
           f"{op.execute(op.status.plan_id, children)}", flush=True)
 
-    total = op.plan.metrics.length if op.plan is not None else None
+    total = _plan_end(op.plan) if op.plan is not None else None
     segments = len(op.plan.segments) if op.plan is not None else None
     budget = (total or 0.2) / speed * 1.5 + 10.0
     deadline = time.monotonic() + budget
@@ -270,6 +283,10 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
         children.check_running("planner", "driver")
         op.spin(0.02)
         status = op.status
+        if op.plan is not None and op.plan.status == op.plan.STATUS_OK and \
+                op.plan.start_depth > 0.0 and _plan_end(op.plan) != total:  # a correction
+            total, segments = _plan_end(op.plan), None
+            deadline = max(deadline, time.monotonic() + total / speed * 1.5 + 10.0)
         if status is not last:
             last = status
             state = status.state
@@ -280,6 +297,8 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
                      + f"  {_state_name(state)}", state)
             if status.state in (DriverState.DONE, DriverState.FAULT, DriverState.IDLE):
                 break
+            if status.state == DriverState.PAUSED:
+                raise Demo(f"the driver paused: {status.pause_reason}")
             if move is not None and status.progress >= move[0]:
                 bar.close()
                 replaced = op.plan
@@ -301,6 +320,11 @@ def _execute(op: Operator, children: Children, speed: float, console: subprocess
         raise Demo(f"the plan did not finish within {budget:.0f} s")
 
 
+def _plan_end(plan) -> float:
+    """Where (m of insertion) a plan message's plan ends."""
+    return plan.start_depth + plan.metrics.length
+
+
 def _report_replan(plan) -> None:
     if plan.status != plan.STATUS_OK:
         print(f"planner: plan {plan.plan_id} not executable: {plan.reason}", flush=True)
@@ -315,7 +339,7 @@ def _report_replan(plan) -> None:
 def _offset(text: str):
     """'off', or DX,DY[,DZ] in mm -> (m, m, m)."""
     if text == "off":
-        return None
+        return "off"
     try:
         values = [float(v) / 1e3 for v in text.split(",")]
     except ValueError:
@@ -347,23 +371,42 @@ def _parser() -> argparse.ArgumentParser:
                         help="candump log of all CAN traffic; the nodes' logs go beside it")
     parser.add_argument("--insertion-speed", type=_speed, default=0.01, metavar="M_PER_S",
                         help="the driver's insertion speed (default 0.01 m/s)")
-    parser.add_argument("--move-last", type=_offset, default="0,2", metavar="DX,DY[,DZ]",
-                        help="mid-insertion the last waypoint moves by this (mm; default 0,2), "
-                             "or 'off'")
+    parser.add_argument("--move-last", type=_offset, default=None, metavar="DX,DY[,DZ]",
+                        help="mid-insertion the last waypoint moves by this (mm; default 0,2, "
+                             "and off with --tissue-gain), or 'off'")
     parser.add_argument("--move-at", type=_fraction, default=0.4, metavar="FRACTION",
                         help="the fraction of the insertion at which it moves (default 0.4)")
+    parser.add_argument("--tissue-gain", type=_gain, metavar="G",
+                        help="closed loop: simulated tissue bends the needle G times the "
+                             "calibrated curvature (e.g. 1.1); the tip is tracked and deviations "
+                             "corrected")
+    parser.add_argument("--tissue-seed", type=int, default=1, metavar="N",
+                        help="seed of the tissue's disturbance and the tracker's noise")
     return parser
+
+
+def _gain(text: str) -> float:
+    value = float(text)
+    if not 0.5 <= value <= 2.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0.5, 2], got {text}")
+    return value
 
 
 def _moved_request(args):
     """(fraction of the insertion, the request with its last waypoint moved), or None;
     InputError when the scenario does not load."""
-    if args.move_last is None:
-        return None
     request = load_scenario(args.scenario).request
+    if args.move_last is None:  # not given: 0,2 mm, without the closed loop
+        args.move_last = None if args.tissue_gain is not None else (0.0, 0.002, 0.0)
+    if args.move_last is None or args.move_last == "off":
+        return None
     *kept, last = request.waypoints
     moved = tuple(c + d for c, d in zip(last, args.move_last, strict=True))
     return args.move_at, replace(request, waypoints=(*kept, moved))
+
+
+def _truth_path(can_log: Path) -> Path:
+    return can_log.parent / "demo_tip_truth.json"
 
 
 def _loopback_env() -> dict[str, str]:
@@ -384,12 +427,21 @@ def _start_nodes(children: Children, env, args, can_log: Path, recording: Path) 
         _tool("needle-record", "needle_planner.tools.record") + ["--output", str(recording)],
         env, out / "demo_recorder.log",
     )
+    tracking = [] if args.tissue_gain is None else ["-p", "tip_tracking:=true"]
     children.start(
         "planner",
         _tool("planner", "needle_planner.ros.planner_node")
-        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")],
+        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml"), *tracking],
         env, out / "demo_planner.log",
     )
+    if args.tissue_gain is not None:
+        children.start(
+            "tissue",
+            _tool("needle-tissue-sim", "needle_planner.tools.tissue_sim")
+            + ["--gain", str(args.tissue_gain), "--seed", str(args.tissue_seed),
+               "--disturbance", str(DEMO_DISTURBANCE), "--truth", str(_truth_path(can_log))],
+            env, out / "demo_tissue.log",
+        )
     children.start(
         "driver",
         _tool("driver", "needle_driver.ros.driver_node")
@@ -442,7 +494,7 @@ def _run(args, move, env, children: Children, can_log: Path, recording: Path):
     return op, error, code, exits
 
 
-def _summary(op: Operator | None, children: Children, can_log: Path, recording: Path,
+def _summary(args, op: Operator | None, children: Children, can_log: Path, recording: Path,
              began: float) -> list[str]:
     """The summary's lines: the plan executed, the driver's last state, forces, faults, the
     CAN log, the recording, the logs and the time taken."""
@@ -477,8 +529,56 @@ def _summary(op: Operator | None, children: Children, can_log: Path, recording: 
             lines.append(f"  recording:         {why}")
     else:
         lines.append(f"  recording:         {recording} (not written)")
+    if args.tissue_gain is not None and op is not None:
+        lines += _closed_loop_lines(args, op, can_log)
     lines.append(f"  node logs:         {', '.join(str(p) for p in children.logs.values())}")
     lines.append(f"  time:              {time.monotonic() - began:.1f} s")
+    return lines
+
+
+def _closed_loop_lines(args, op: Operator, can_log: Path) -> list[str]:
+    """The closed loop's part of the summary: each waypoint's miss distance, the simulated
+    tip's true path (closed loop) against the same tissue with the plan driven blind (open
+    loop, tracking.tissue in this process), the corrections taken over; and its plot."""
+    import json
+
+    import numpy as np
+
+    from needle_planner.closed_loop import miss_distance, simulate_insertion
+    from needle_planner.model.force_model import load_calibration
+    from needle_planner.ros.convert import plan_from_msg
+    from needle_planner.tools.plot import plot_insertion
+    from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
+
+    truth = _truth_path(can_log)
+    plans = [m for m in op.plans if m.status == m.STATUS_OK]
+    first = next((m for m in plans if not m.continues_plan_id), None)
+    if first is None or not truth.is_file():
+        return ["  closed loop:       no insertion tracked (no plan or no tip path written)"]
+    try:
+        executed = np.array(json.loads(truth.read_text())["path"], dtype=float).reshape(-1, 3)
+    except (OSError, ValueError, KeyError, TypeError) as why:
+        return [f"  closed loop:       {truth}: not a tip path ({why})"]
+    request = load_scenario(args.scenario).request
+    model = load_calibration(default_calibration_path())
+    planned = plan_from_msg(first)
+    tissue = TissueSettings(gain=args.tissue_gain, disturbance_std=DEMO_DISTURBANCE,
+                            seed=args.tissue_seed)
+    blind = simulate_insertion(request, planned, model, tissue,
+                               TrackerSettings(seed=args.tissue_seed), None,
+                               insertion_speed=args.insertion_speed, period=0.05)
+    replans = [plan_from_msg(m) for m in plans if m.start_depth > 0.0]
+    closed = [miss_distance(executed, w) for w in request.waypoints]
+    lines = [f"  closed loop:       tissue gain {args.tissue_gain:g}, seed {args.tissue_seed}: "
+             f"{len(replans)} corrections from the measured pose taken over"]
+    lines.append("  waypoint misses:   " + "  ".join(
+        f"{i}: {c * 1e3:.2f} mm (open loop {o * 1e3:.2f})"
+        for i, (c, o) in enumerate(zip(closed, blind.misses, strict=True))))
+    figure = Path(args.plot).with_name("demo_closed_loop.png")
+    plot_insertion(request, planned, replans, executed, blind.path, figure,
+                   f"closed loop, tissue gain {args.tissue_gain:g}: worst miss "
+                   f"{max(closed) * 1e3:.2f} mm (open loop {max(blind.misses) * 1e3:.2f} mm)")
+    lines.append(f"  closed-loop plot:  {figure}")
     return lines
 
 
@@ -502,7 +602,7 @@ def main(argv: list[str] | None = None) -> int:
     children = Children()
     op, error, code, exits = _run(args, move, env, children, can_log, recording)
     sys.stdout.flush()
-    print("\n".join(_summary(op, children, can_log, recording, began)))
+    print("\n".join(_summary(args, op, children, can_log, recording, began)))
     unclean = [f"{name} exit {c}" for name, c in exits.items()
                if name != "console" and c not in (0, None)]
     done = op is not None and op.status is not None and op.status.state == DriverState.DONE \

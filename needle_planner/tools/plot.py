@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -157,3 +158,51 @@ def _curvature_lines(plan, dimensions: int):
         lines += list(zip(points, points[1:], strict=False))
         colours += [segment.curvature] * (len(points) - 1)
     return lines, colours
+
+
+def plot_insertion(request: PlanRequest, planned: Plan, replans: list[Plan], executed,
+                   open_loop, path: str | Path, title: str) -> None:
+    """One figure of an insertion (axes in mm; x-y, or 3D for a 3D request): the plan from the
+    entry, the plans that took over from a measured pose (each from its start, the take-over
+    points marked), the executed tip path and, for comparison, where the tip went open loop
+    (`executed`, `open_loop`: (n, 3) arrays of m)."""
+    figure = plt.figure(figsize=(7.5, 6.0))
+    spatial = request.dimensions == 3
+    axis = figure.add_subplot(projection="3d") if spatial else figure.add_subplot()
+
+    def draw(points, *style, **options):
+        coordinates = [points[:, i] * 1e3 for i in range(3 if spatial else 2)]
+        axis.plot(*coordinates, *style, **options)
+
+    for plan, label, style in [(planned, "planned", {"color": "0.35", "linewidth": 2.0}),
+                               *[(p, "re-planned" if i == 0 else None,
+                                  {"color": "tab:orange", "linewidth": 1.2})
+                                 for i, p in enumerate(replans)]]:
+        samples = sample_plan(plan.segments, SAMPLE_STEP, MOST_POINTS)
+        if samples:
+            draw(np.concatenate([p for p, _ in samples]), label=label, **style)
+    starts = np.array([p.segments[0].position for p in replans if p.segments])
+    if len(starts):
+        draw(starts, "x", color="tab:orange", markersize=5, label="take-over points")
+    for points, label, style in [(np.asarray(open_loop), "executed, open loop (simulated)",
+                                  {"color": "tab:red", "linestyle": "--", "linewidth": 1.0}),
+                                 (np.asarray(executed), "executed, closed loop",
+                                  {"color": "tab:blue", "linewidth": 1.2})]:
+        if len(points):
+            draw(points, label=label, **style)
+    waypoints = np.array(request.waypoints)
+    draw(waypoints, "o", color="tab:green", markeredgecolor="black", label="waypoints")
+    draw(np.array([request.entry_position]), "ks", label="entry")
+    axis.set_xlabel("x (mm)")
+    axis.set_ylabel("y (mm)")
+    if spatial:
+        axis.set_zlabel("z (mm)")
+        axis.set_box_aspect(None)
+    else:
+        axis.set_aspect("equal", adjustable="datalim")
+        axis.grid(True, alpha=0.3)
+    axis.set_title(title, fontsize=9)
+    axis.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,249 @@
+"""The planner's side of the closed loop (no ROS): the tracker's tip poses and the driver's
+reports in; the tip's estimate, its deviation from the executing plan, the executed path and
+the closed loop's plans out (what to do is closed_loop.ClosedLoop's).
+
+An insertion is followed from the driver's report that it executes a plan of this planner from
+the entry, until it reports IDLE, ARMED or FAULT (or a plan this planner did not make). The
+estimator's commanded motion is the executing plan's curvature and twist, at the depths the
+driver measures, at the times its reports are stamped; a tip pose stamped after the latest
+report waits for the next one (the estimator places a pose within the motion it knows). The
+needle follows what the driver executes: a replan once the driver reports its id, and a
+continuation of the console's changed waypoints (replanning) likewise.
+
+While the driver executes, `tick` asks the closed loop what to do: a replan is published as a
+plan from the measured pose (Plan.start_depth, its request from that pose through the
+waypoints left); a pause as a plan that is not ok, with the reason, which the driver answers
+by pausing (and saying why). One pause is sent until the driver executes again: the operator
+resumes, and if the cause is still there the loop pauses again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from needle_planner.closed_loop import ClosedLoop, ClosedLoopSettings, Pause, Replan, pose_request
+from needle_planner.geometry.frames import Frame, quaternion_to_matrix, start_frame
+from needle_planner.model.driver_state import DriverState
+from needle_planner.model.objective import CostWeights
+from needle_planner.model.plan import STATUS_INFEASIBLE, failed
+from needle_planner.replanning import Answered, Published, ReplanningSession
+from needle_planner.tracking.deviation import Deviation
+from needle_planner.tracking.estimator import (
+    EstimationError,
+    EstimatorSettings,
+    TipEstimate,
+    TipEstimator,
+    command_at,
+)
+from needle_planner.tracking.tissue import TipMeasurement
+
+WAITING_POSES = 64  # tip poses kept for the next driver report, at most (the oldest go first)
+PATH_SPACING = 0.0002  # m of insertion between the executed path's poses
+FOLLOWED = (DriverState.EXECUTING, DriverState.PAUSED, DriverState.DONE)
+
+
+@dataclass(frozen=True)
+class TipReport:
+    """What the console is shown: the followed plan's id, the estimate, its deviation from the
+    plan (None before the first tick), the waypoints passed and the age (s) of the latest tip
+    pose used."""
+
+    plan_id: int
+    estimate: TipEstimate
+    deviation: Deviation | None
+    waypoints_passed: int
+    tracking_age: float
+
+
+class ClosedLoopSession:
+    """The closed loop over the insertions of one planner (see the module docstring)."""
+
+    def __init__(self, replanning: ReplanningSession) -> None:
+        self.replanning = replanning
+        self.loop: ClosedLoop | None = None
+        self.estimator: TipEstimator | None = None
+        self.plan_id = 0  # the plan the driver executes, as followed
+        self.driver_plan_id = 0  # the plan the driver last reported (accepted, maybe not yet
+        # reached: no replan then, it would continue the plan the driver no longer has)
+        self.state = DriverState.IDLE
+        self.commanded_depth = 0.0
+        self.commanded_at = -math.inf  # s, the stamp of the report that said it
+        self.insertion_rate = 0.0  # m/s, the command's, between the last two reports
+        self.last_measurement = -math.inf
+        self.waiting: list[TipMeasurement] = []
+        self.replans: dict[int, Replan] = {}  # published, by plan id, until taken over
+        self.pause_sent = False
+        self.path: list[tuple[tuple, tuple]] = []  # (position, rotation) of the estimate
+        self.path_depth = 0.0  # m of insertion of the path's last pose
+        self.rejected, self.rejected_reason = 0, ""
+        self.ended = ""  # why the latest insertion is no longer followed
+
+    @property
+    def following(self) -> bool:
+        return self.loop is not None
+
+    # --- the driver -----------------------------------------------------------------------
+    def driver_status(self, stamp: float, state: int, plan_id: int, measured_depth: float,
+                      commanded_depth: float, settings: ClosedLoopSettings,
+                      estimator_settings: EstimatorSettings,
+                      weights: CostWeights | None = None) -> None:
+        """A driver report stamped `stamp` (s): follow the insertion it says, move the estimate
+        along the commanded motion to `measured_depth` (m)."""
+        if not all(math.isfinite(v) for v in (stamp, measured_depth, commanded_depth)):
+            return  # not a report to move the estimate by (the driver's own checks see it)
+        previous, self.state = self.state, state
+        self.driver_plan_id = plan_id
+        if stamp > self.commanded_at:
+            rate = (commanded_depth - self.commanded_depth) / (stamp - self.commanded_at)
+            self.insertion_rate = rate if state == DriverState.EXECUTING and rate > 0.0 else 0.0
+        self.commanded_depth, self.commanded_at = commanded_depth, stamp
+        if self.loop is None:
+            if state == DriverState.EXECUTING:
+                self._start(stamp, plan_id, settings, estimator_settings, weights)
+            return
+        if state not in FOLLOWED:
+            self._end(f"the driver is {DriverState(state).name}")
+            return
+        if plan_id != self.plan_id and not self._follow(plan_id, measured_depth):
+            return
+        if state == DriverState.EXECUTING and previous == DriverState.PAUSED:
+            self.pause_sent = False  # resumed: the loop may pause again
+        self._advance(stamp, measured_depth)
+
+    def _start(self, stamp: float, plan_id: int, settings: ClosedLoopSettings,
+               estimator_settings: EstimatorSettings, weights: CostWeights | None) -> None:
+        answered = self.replanning.published.get(plan_id)
+        if answered is None or answered.plan.start_depth != 0.0 or \
+                answered.plan.splice_depth != 0.0 or self.replanning.model is None:
+            return  # not a plan from the entry of this planner: not followed
+        request = answered.request
+        entry = Frame.of(request.entry_position,
+                         start_frame(request.entry_direction, request.entry_orientation))
+        self.loop = ClosedLoop(request, answered.plan, self.replanning.model, settings, stamp,
+                               weights)
+        self.estimator = TipEstimator(entry, stamp, estimator_settings)
+        self.plan_id, self.last_measurement = plan_id, stamp
+        self.waiting, self.replans, self.pause_sent = [], {}, False
+        self.path, self.path_depth, self.ended = [(entry.position, entry.rotation)], 0.0, ""
+
+    def _end(self, why: str) -> None:
+        self.loop, self.estimator, self.replans, self.waiting = None, None, {}, []
+        self.ended = why
+
+    def _follow(self, plan_id: int, depth: float) -> bool:
+        """The driver executes plan `plan_id` now: a replan of the loop, or a continuation of
+        the console's changed waypoints, followed once the needle is at `depth` (m) past its
+        take-over (the driver reports the new id as it accepts it: until the take-over it
+        drives the plan before); anything else ends the following (False)."""
+        loop = self.loop
+        replan = self.replans.get(plan_id)
+        answered: Answered | None = self.replanning.published.get(plan_id)
+        take_over = replan.depth if replan is not None else \
+            answered.plan.splice_depth if answered is not None else 0.0
+        if depth < take_over:
+            return True  # not there yet: the plan in hand is still the one driven
+        self.replans.pop(plan_id, None)
+        if replan is not None:
+            loop.follow(loop.request, replan.plan.segments, replan.depth,
+                        command_at(loop.executing.pieces(), replan.depth - 1e-9).twist,
+                        replan.first_waypoint)
+        else:
+            if answered is None or not (answered.plan.splice_depth > 0.0):
+                self._end(f"the driver executes plan {plan_id}, which continues no plan "
+                          "followed")
+                return False
+            plan, start = answered.plan, answered.plan.start_depth
+            twist = command_at(loop.executing.pieces(), start - 1e-9).twist if start else 0.0
+            request = replace(loop.request, waypoints=answered.waypoints,
+                              obstacles=answered.request.obstacles,
+                              margin=answered.request.margin,
+                              min_radius=answered.request.min_radius)
+            loop.follow(request, plan.segments, start, twist, answered.first_waypoint)
+        self.replans.clear()  # made for the plan in hand before: the driver refuses them
+        self.plan_id = plan_id
+        return True
+
+    def _advance(self, stamp: float, depth: float) -> None:
+        """The estimate moved along the executing plan's pieces to `depth` at `stamp`."""
+        estimator, pieces = self.estimator, self.loop.executing.pieces()
+        state = estimator.state
+        if stamp < state.time:
+            return  # a report older than one used: nothing to add
+        begin, start = state.time, state.depth
+        target = max(depth, start)  # the actuator's depth does not go back
+        at = start
+        try:
+            while True:
+                piece = command_at(pieces, at)
+                end = min(target, piece.end_depth) if piece.end_depth > at else target
+                when = stamp if target == start else \
+                    begin + (stamp - begin) * (end - start) / (target - start)
+                estimator.predict(when, end, piece.curvature, piece.twist)
+                at = end
+                if at >= target:
+                    break
+        except EstimationError:
+            return
+        waiting, self.waiting = self.waiting, []
+        for measurement in waiting:
+            self.tip_pose(measurement)
+
+    # --- the tracker ----------------------------------------------------------------------
+    def tip_pose(self, measurement: TipMeasurement) -> str:
+        """A tracker pose: used, kept for the next driver report, or refused ('' unless
+        refused: why)."""
+        if self.estimator is None:
+            return ""  # no insertion followed
+        if math.isfinite(measurement.stamp) and measurement.stamp > self.estimator.state.time:
+            self.waiting.append(measurement)
+            del self.waiting[:-WAITING_POSES]
+            return ""
+        try:
+            self.estimator.measure(measurement)
+        except EstimationError as error:
+            self.rejected += 1
+            self.rejected_reason = str(error)
+            return self.rejected_reason
+        self.last_measurement = max(self.last_measurement, measurement.stamp)
+        estimate = self.estimator.estimate()
+        if estimate.depth - self.path_depth >= PATH_SPACING:
+            self.path.append((estimate.frame.position, estimate.frame.rotation))
+            self.path_depth = estimate.depth
+        return ""
+
+    # --- the loop -------------------------------------------------------------------------
+    def tick(self, now: float, lead: float) -> tuple[Published, Replan | Pause] | None:
+        """What the closed loop does at `now` (s) while the driver executes: a plan to publish
+        (a replan, or a pause as a plan that is not ok) and why, or None. A replan takes over
+        no shallower than `lead` (m) past where the driver's command is now (its latest
+        report's depth, carried on at the rate it went between the last two)."""
+        loop = self.loop
+        if loop is None or self.state != DriverState.EXECUTING or self.pause_sent or \
+                self.driver_plan_id != self.plan_id:
+            return None
+        commanded = self.commanded_depth + self.insertion_rate * max(
+            0.0, now - self.commanded_at)
+        action = loop.tick(now, self.estimator, self.last_measurement,
+                           max(commanded + lead, loop.executing.start_depth))
+        if isinstance(action, Pause):
+            self.pause_sent = True
+            return self.replanning.adopt(
+                failed(STATUS_INFEASIBLE, f"closed loop: {action.reason}"), None), action
+        if isinstance(action, Replan):
+            first = action.plan.segments[0]
+            frame = Frame.of(first.position, quaternion_to_matrix(first.orientation))
+            answers = pose_request(loop.request, frame, action.first_waypoint)
+            plan = replace(action.plan, start_depth=action.depth, splice_depth=action.depth)
+            published = self.replanning.adopt(plan, answers, self.plan_id,
+                                              action.first_waypoint, loop.request.waypoints)
+            self.replans[published.plan_id] = action
+            return published, action
+        return None
+
+    def report(self, now: float) -> TipReport | None:
+        """The estimate against the followed plan, None while no insertion is followed."""
+        if self.loop is None:
+            return None
+        return TipReport(self.plan_id, self.estimator.estimate(), self.loop.latest,
+                         self.loop.passed, now - self.last_measurement)
