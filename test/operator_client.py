@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from needle_msgs.action import ExecutePlan
-from needle_msgs.msg import DriverStatus, Segment, TendonCommand, WaypointList
+from needle_msgs.msg import DriverStatus, Segment, TendonCommand, TipDeviation, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
@@ -35,6 +35,7 @@ from needle_planner.ros.topics import (
     EXECUTE_PLAN,
     PLAN,
     TENDON_COMMAND,
+    TIP_DEVIATION,
     WAYPOINTS,
     of_driver,
     profile,
@@ -48,7 +49,10 @@ node.create_subscription(TendonCommand, TENDON_COMMAND.name, commands.append,
                          profile(TENDON_COMMAND.qos, depth=2000))
 node.create_subscription(DriverStatus, DRIVER_STATUS.name, statuses.append,
                          profile(DRIVER_STATUS.qos, depth=200))
-node.create_subscription(PlanMsg, PLAN.name, plans.append, profile(PLAN.qos))
+node.create_subscription(PlanMsg, PLAN.name, plans.append, profile(PLAN.qos, depth=100))
+deviations = []
+node.create_subscription(TipDeviation, TIP_DEVIATION.name, deviations.append,
+                         profile(TIP_DEVIATION.qos, depth=200))
 
 
 def driver_diagnostics(array):
@@ -96,13 +100,15 @@ def report(code, error=""):
         "commands": [[c.mode, c.insertion_depth, c.tendon_force, c.segment_index, c.plan_id,
                       c.counter] for c in commands],
         "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
-                      s.measured_depth] for s in statuses],
+                      s.measured_depth, s.pause_reason] for s in statuses],
+        "deviations": [[d.plan_id, d.depth, d.position, d.heading, d.waypoints_passed,
+                        d.tracking_age] for d in deviations],
         "diagnostics": diagnostics,
         "feedback": feedback,
         "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
                  if plans else None),
         "plans": [[p.plan_id, p.status, p.continues_plan_id, p.splice_depth,
-                   sum(s.length for s in p.segments)] for p in plans],
+                   sum(s.length for s in p.segments), p.start_depth, p.reason] for p in plans],
     }), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

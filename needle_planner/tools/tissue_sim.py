@@ -19,6 +19,7 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import rclpy
@@ -93,7 +94,9 @@ class TissueNode(Node):
             if entry is not None:  # a new insertion, from this plan's entry
                 frame, self.frame_id, dimensions = entry
                 self.sim = TissueSimulator(frame, self.tissue)
-                self.tracker = TrackerModel(self.tracker_settings, dimensions)
+                now = self.get_clock().now().nanoseconds * 1e-9
+                self.tracker = TrackerModel(replace(self.tracker_settings, outages=tuple(
+                    (now + a, now + b) for a, b in self.tracker_settings.outages)), dimensions)
                 self.get_logger().info(f"insertion of plan {msg.plan_id}: tissue gain "
                                        f"{self.tissue.gain:g}, seed {self.tissue.seed}")
         if self.sim is None or msg.state not in (DriverState.EXECUTING, DriverState.PAUSED,
@@ -128,6 +131,16 @@ class TissueNode(Node):
                                           "path": [list(p) for p in self.sim.path]}))
 
 
+def _interval(text: str) -> tuple[float, float]:
+    try:
+        start, end = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FROM,TO in s, got {text!r}") from None
+    if not (math.isfinite(start) and math.isfinite(end) and 0.0 <= start < end):
+        raise argparse.ArgumentTypeError(f"expected 0 <= FROM < TO, finite, got {text!r}")
+    return start, end
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="needle-tissue-sim", description=__doc__.split(
         "\n\n")[0])
@@ -143,6 +156,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="tracker orientation noise (degrees, standard deviation)")
     parser.add_argument("--latency", type=float, default=0.02, help="tracker latency (s)")
     parser.add_argument("--dropout", type=float, default=0.0, help="chance a pose is lost")
+    parser.add_argument("--outage", type=_interval, action="append", default=[],
+                        metavar="FROM,TO", help="no tip pose from FROM to TO s after the "
+                        "insertion starts (tracking lost; repeatable)")
     parser.add_argument("--calibration", type=Path, default=default_calibration_path(),
                         help="calibration YAML of the curvature-force model")
     parser.add_argument("--truth", type=Path, help="write the true tip path here (JSON)")
@@ -158,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         tracker = TrackerSettings(rate_hz=args.rate, position_noise=args.noise_mm * 1e-3,
                                   heading_noise=math.radians(args.noise_deg),
                                   latency=args.latency, dropout_probability=args.dropout,
-                                  seed=args.seed)
+                                  outages=tuple(args.outage), seed=args.seed)
         model = load_calibration(args.calibration)
     except (SettingError, SimulationError, CalibrationError) as error:
         print(f"needle-tissue-sim: {error}", file=sys.stderr)

@@ -1,0 +1,106 @@
+"""The closed loop across processes over real DDS: the installed planner (tip_tracking on),
+driver (simulated actuator) and needle-tissue-sim, which bends the needle more than the
+calibration says and publishes the tracked tip_pose; operator_client.py plays the operator.
+What the tip really did comes from the simulator's --truth file."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import BIN_DIR
+from test_driver_node import (
+    GENTLE,
+    TRACKING,
+    run_client,
+    start_nodes,
+)
+
+from needle_planner.closed_loop import miss_distance, simulate_insertion
+from needle_planner.io.scenario import load_scenario
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.driver_state import DriverState
+from needle_planner.model.force_model import load_calibration
+from needle_planner.search.planner import plan_request
+from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
+
+pytestmark = pytest.mark.integration  # processes over DDS
+
+GAIN, SEED, DISTURBANCE = 1.1, 3, 0.5
+TOLERANCE = 0.0005  # m: the issue's closed-loop target at p95, held here at every waypoint
+PAUSED, FAULT = DriverState.PAUSED, DriverState.FAULT
+
+
+def start_closed_loop(processes, env, truth, *tissue_extra):
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}",
+                        planner_extra=("-p", "tip_tracking:=true"))
+    nodes.append(processes.start(
+        [BIN_DIR / "needle-tissue-sim", "--gain", str(GAIN), "--seed", str(SEED),
+         "--disturbance", str(DISTURBANCE), "--truth", str(truth), *tissue_extra],
+        env=env, name="tissue"))
+    return nodes
+
+
+def true_misses(truth) -> list[float]:
+    path = np.array(json.loads(truth.read_text())["path"], dtype=float)
+    return [miss_distance(path, w) for w in load_scenario(GENTLE).request.waypoints]
+
+
+def test_the_closed_loop_corrects_the_tissue_over_dds(processes, ros_env, tmp_path):
+    truth = tmp_path / "truth.json"
+    nodes = start_closed_loop(processes, ros_env, truth)
+    report = run_client(processes, ros_env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_state": "DONE", "timeout": 40},
+    ], nodes)
+    assert not any(s[0] in (PAUSED, FAULT) for s in report["statuses"]), report["statuses"][-3:]
+    corrections = [p for p in report["plans"] if p[1] == 0 and p[5] > 0.0]
+    assert corrections, report["plans"]  # plans from the measured pose, each taken over
+    assert all(c[2] for c in corrections) and all(c[3] == c[5] for c in corrections)
+    assert report["statuses"][-1][5] == report["plans"][-1][0]  # the driver ended on the last
+    deviations = report["deviations"]
+    assert deviations and max(d[4] for d in deviations) == 3  # every waypoint passed
+    processes.stop_all()  # the simulator writes the true path as it stops, too
+    closed = true_misses(truth)
+    assert max(closed) <= TOLERANCE, closed
+    # The same tissue with the plan driven blind misses by more.
+    request = load_scenario(GENTLE).request
+    model = load_calibration(default_calibration_path())
+    blind = simulate_insertion(request, plan_request(request, model), model,
+                               TissueSettings(gain=GAIN, disturbance_std=DISTURBANCE, seed=SEED),
+                               TrackerSettings(seed=SEED), None, insertion_speed=TRACKING,
+                               period=0.05)
+    assert max(blind.misses) > 2 * max(closed), (blind.misses, closed)
+
+
+def test_tracking_lost_pauses_until_it_returns_and_the_operator_resumes(processes, ros_env,
+                                                                         tmp_path):
+    truth = tmp_path / "truth.json"
+    nodes = start_closed_loop(processes, ros_env, truth, "--outage", "1.5,4.5")
+    report = run_client(processes, ros_env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"call": "start"},
+        {"wait_state": "PAUSED", "timeout": 20},
+        {"call": "resume"},  # tracking still lost: it pauses again
+        {"wait_state": "PAUSED", "timeout": 5},
+        {"spin": 3.0},  # the tracker is back (the outage ends 4.5 s in, this is past 4.75 s)
+        {"call": "resume"},
+        {"wait_state": "DONE", "timeout": 40},
+    ], nodes)
+    paused = [s for s in report["statuses"] if s[0] == PAUSED]
+    assert paused and all("tracking lost" in s[7] for s in paused), paused[:2]
+    assert not any(s[0] == FAULT for s in report["statuses"])
+    resumes = [e for e in report["events"] if e["step"] == "call"]
+    assert [e["success"] for e in resumes if e["name"] == "resume"] == [True, True], resumes
+    # Paused again while the tracker was still lost (the resume's blip of EXECUTING may fall
+    # between two statuses: the statuses of the spin's last 2.5 s), the needle held its depth.
+    spin = next(e for e in report["events"] if e["step"] == "spin")
+    held = report["statuses"][spin["statuses"] - 40:spin["statuses"]]
+    assert {s[0] for s in held} == {PAUSED}, held[:3]
+    assert max(s[4] for s in held) - min(s[4] for s in held) < 1e-6
+    processes.stop_all()
+    assert max(true_misses(truth)) <= TOLERANCE
