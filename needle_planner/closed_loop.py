@@ -279,13 +279,15 @@ def rejoin_plan(request: PlanRequest, executing: Executing, frame: Frame, passed
 @dataclass(frozen=True)
 class Replan:
     """Take `plan` over at `depth` (m of insertion); it took `seconds` to make, for the
-    request's waypoints from `first_waypoint` on, by the search `how` says."""
+    request's waypoints from `first_waypoint` on, by the search `how` says, from the tip
+    `frame` predicted there (the plan's entry: its first segment may twist from it)."""
 
     plan: Plan
     depth: float
     seconds: float
     first_waypoint: int
     how: str = "lookahead"  # the search that made it, and whether it needed the headroom
+    frame: Frame | None = None
 
 
 @dataclass(frozen=True)
@@ -480,7 +482,7 @@ class ClosedLoop:
         if not plan.ok:
             return Pause(f"no feasible plan from the measured pose at {depth * 1e3:.1f} mm of "
                          f"insertion: {plan.status}: {plan.reason}")
-        self.pending = Replan(plan, depth, seconds, self.passed, how)
+        self.pending = Replan(plan, depth, seconds, self.passed, how, frame)
         return self.pending
 
 

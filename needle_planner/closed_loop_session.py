@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, replace
 
 from needle_planner.closed_loop import ClosedLoop, ClosedLoopSettings, Pause, Replan, pose_request
-from needle_planner.geometry.frames import Frame, quaternion_to_matrix, start_frame
+from needle_planner.geometry.frames import Frame, start_frame
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.objective import CostWeights
 from needle_planner.model.plan import STATUS_INFEASIBLE, failed
@@ -231,9 +231,7 @@ class ClosedLoopSession:
             return self.replanning.adopt(
                 failed(STATUS_INFEASIBLE, f"closed loop: {action.reason}"), None), action
         if isinstance(action, Replan):
-            first = action.plan.segments[0]
-            frame = Frame.of(first.position, quaternion_to_matrix(first.orientation))
-            answers = pose_request(loop.request, frame, action.first_waypoint)
+            answers = pose_request(loop.request, action.frame, action.first_waypoint)
             plan = replace(action.plan, start_depth=action.depth, splice_depth=action.depth)
             published = self.replanning.adopt(plan, answers, self.plan_id,
                                               action.first_waypoint, loop.request.waypoints)

@@ -11,28 +11,44 @@ from hypothesis import strategies as st
 from needle_planner.closed_loop import (
     ClosedLoop,
     ClosedLoopSettings,
+    Replan,
     closed_loop_request,
     plan_from_pose,
     pose_request,
     rejoin_plan,
     simulate_insertion,
 )
-from needle_planner.geometry.frames import Frame, matmul, rot_x, rot_z
+from needle_planner.closed_loop_session import ClosedLoopSession
+from needle_planner.geometry.frames import Frame, matmul, rot_x, rot_z, start_frame
 from needle_planner.geometry.segments import plan_after, plan_frame_at
 from needle_planner.io.scenario import load_scenario
+from needle_planner.model.bounds import curvature_bounds
 from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.plan import STATUS_INFEASIBLE
+from needle_planner.replanning import PlannerSettings, ReplanningSession
 from needle_planner.search.planner import plan_request
-from needle_planner.tracking.estimator import TipEstimator
-from needle_planner.tracking.tissue import TissueSettings, TrackerSettings
-from needle_planner.verify import passage_depths, plan_clearance
+from needle_planner.tracking.estimator import (
+    EstimatorSettings,
+    TipEstimator,
+    command_at,
+    commanded_motion,
+)
+from needle_planner.tracking.tissue import (
+    TissueSettings,
+    TissueSimulator,
+    TrackerModel,
+    TrackerSettings,
+)
+from needle_planner.verify import passage_depths, plan_clearance, verify_plan
 
 MODEL = load_calibration(default_calibration_path())
 SCENARIOS = default_calibration_path().parent / "scenarios"
 # Replans by the look-ahead alone and never out of time: the anytime search and the time
 # limit make a run depend on the machine's speed, which a test must not.
 LOOP = ClosedLoopSettings(replan_budget=0.0, replan_time_limit=10.0)
+EXECUTING = DriverState.EXECUTING
 PAUSES = ("tracking lost", "deviation", "no feasible plan from the measured pose")
 
 
@@ -184,3 +200,54 @@ def test_every_closed_loop_run_passes_every_waypoint_or_pauses_saying_why(gain, 
         assert run.pause.startswith(PAUSES), run.pause
     else:
         assert max(run.misses) <= 0.0003, run.misses
+
+
+@pytest.mark.parametrize("name", ["gentle.yaml", "twisting_3d.yaml"])
+def test_the_session_publishes_corrections_and_follows_them_from_their_take_over(name):
+    """ClosedLoopSession as the planner node runs it, tick by tick: driver reports every 50 ms
+    from a needle bending 1.15 times the calibration, tracker poses in between. A correction
+    is published as a plan from the measured pose (its request from that pose, verified
+    against it), continuing the plan followed, taking over past the command; the driver
+    reports its id at once, and the session follows it only from its take-over on."""
+    request = load_scenario(SCENARIOS / name).request
+    replanning = ReplanningSession(MODEL)
+    first = replanning.plan(request, 0.0, PlannerSettings(mode="lookahead"))
+    session = ClosedLoopSession(replanning)
+    loop, estimator = replace(LOOP, position_tolerance=0.0002), EstimatorSettings()
+    entry = Frame.of(request.entry_position, start_frame(request.entry_direction, None))
+    tissue = TissueSimulator(entry, TissueSettings(gain=1.15))
+    tracker = TrackerModel(TrackerSettings(seed=2), request.dimensions)
+    driven, pieces = first.plan_id, commanded_motion(first.plan.segments)
+    reported, corrections, now, depth = driven, [], 0.0, 0.0
+    session.driver_status(now, EXECUTING, driven, 0.0, 0.0, loop, estimator)
+    while depth < pieces[-1].end_depth and len(corrections) < 3:
+        now, depth = now + 0.05, min(depth + 0.0001, pieces[-1].end_depth)
+        taking = corrections[-1] if corrections else None
+        if taking is not None and reported != driven and depth >= taking.plan.start_depth:
+            at = taking.plan.start_depth  # the fake driver takes the correction over
+            pieces = [replace(p, end_depth=min(p.end_depth, at)) for p in pieces
+                      if p.start_depth < at] + commanded_motion(
+                taking.plan.segments, at, command_at(pieces, at - 1e-9).twist)
+            driven = reported
+        piece = command_at(pieces, depth)
+        tissue.advance(depth, piece.curvature, piece.twist)
+        tracker.observe(now, tissue.frame)
+        session.driver_status(now, EXECUTING, reported, depth, depth, loop, estimator)
+        assert session.plan_id == driven  # not the reported one before its take-over
+        for measurement in tracker.delivered(now):
+            assert session.tip_pose(measurement) == ""
+        acted = session.tick(now, 0.001)
+        if acted is None:
+            continue
+        published, action = acted
+        assert isinstance(action, Replan), action
+        plan = published.plan
+        assert published.continues == driven and plan.start_depth == plan.splice_depth
+        assert plan.start_depth >= depth + 0.001 - 1e-12
+        assert published.request.entry_position == plan.segments[0].position
+        assert not verify_plan(plan.segments, published.request,
+                               curvature_bounds(published.request, MODEL))
+        corrections.append(published)
+        reported = published.plan_id  # the driver accepts it at once
+    assert len(corrections) == 3 and session.plan_id in (corrections[-2].plan_id,
+                                                         corrections[-1].plan_id)

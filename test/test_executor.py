@@ -35,6 +35,7 @@ from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import ForceModel, load_calibration
 from needle_planner.model.plan import PlanRequest
 from needle_planner.model.settings import SettingError
+from needle_planner.replanning import PlannerSettings, ReplanningSession
 from needle_planner.search.planner import plan_continuation, plan_request
 from needle_planner.verify import passage_depths
 
@@ -1046,3 +1047,38 @@ def test_a_plan_from_a_measured_pose_that_does_not_fit_is_a_fault(rig, case, rea
     assert r.driver.status.state == FAULT
     r.tick(3)
     assert r.commands()[-1]["Mode"] == MODE_SAFE_STOP
+
+
+def test_moved_waypoints_continue_a_plan_from_a_measured_pose(rig):
+    """The console moves the last waypoint while the driver executes a correction (a plan from
+    a measured pose): the continuation repeats the correction from its own start up to the
+    take-over and the driver takes it over, driving the new plan to its end."""
+    session = ReplanningSession(MODEL)
+    first = session.plan(SCENARIO.request, 0.0, PlannerSettings(mode="lookahead"))
+    r = rig()
+    r.driver.load_plan(first.plan, SCENARIO.request, plan_id=first.plan_id)
+    r.driver.start()
+    r.tick(60)
+    start = r.driver.stream.depth + 0.002
+    plan, measured = measured_plan(SCENARIO.request, first.plan, start)
+    passed = len(SCENARIO.request.waypoints) - len(measured.waypoints)
+    correction = session.adopt(plan, measured, first.plan_id, passed, SCENARIO.request.waypoints)
+    r.driver.load_plan(correction.plan, correction.request, plan_id=correction.plan_id,
+                       continues=first.plan_id)
+    r.tick(200)
+    depth = r.driver.stream.depth
+    assert depth > start and r.driver.status.plan_id == correction.plan_id
+    session.driver_status(EXECUTING, correction.plan_id, depth, now=1.0)
+    *kept, last = SCENARIO.request.waypoints
+    moved = replace(SCENARIO.request, waypoints=(*kept, (last[0], last[1] + 0.002, last[2])))
+    continued = session.plan(moved, 1.0, PlannerSettings(mode="lookahead"))
+    assert continued.plan.ok, continued.plan.reason
+    assert continued.continues == correction.plan_id
+    assert continued.plan.start_depth == start and continued.plan.splice_depth > depth
+    assert continued.request.waypoints == moved.waypoints[passed:]
+    r.driver.load_plan(continued.plan, continued.request, plan_id=continued.plan_id,
+                       continues=correction.plan_id)
+    assert r.driver.status.plan_id == continued.plan_id
+    r.run_until(DONE)
+    assert math.isclose(r.commands()[-1]["InsertionDepth"],
+                        start + continued.plan.metrics.length, abs_tol=2e-5)
