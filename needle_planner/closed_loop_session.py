@@ -85,12 +85,15 @@ class ClosedLoopSession:
 
     # --- the driver -----------------------------------------------------------------------
     def driver_status(self, stamp: float, state: int, plan_id: int, measured_depth: float,
-                      commanded_depth: float, settings: ClosedLoopSettings,
-                      estimator_settings: EstimatorSettings,
+                      commanded_depth: float, measured_twist: float,
+                      settings: ClosedLoopSettings, estimator_settings: EstimatorSettings,
                       weights: CostWeights | None = None) -> None:
         """A driver report stamped `stamp` (s): follow the insertion it says, move the estimate
-        along the commanded motion to `measured_depth` (m)."""
-        if not all(math.isfinite(v) for v in (stamp, measured_depth, commanded_depth)):
+        along the commanded curvature to `measured_depth` (m), the ribbon turned to
+        `measured_twist` (rad: while the actuator turns it, holding the depth, the plan's
+        twist is not there yet)."""
+        if not all(math.isfinite(v) for v in (stamp, measured_depth, commanded_depth,
+                                              measured_twist)):
             return  # not a report to move the estimate by (the driver's own checks see it)
         previous, self.state = self.state, state
         self.driver_plan_id = plan_id
@@ -109,7 +112,7 @@ class ClosedLoopSession:
             return
         if state == DriverState.EXECUTING and previous == DriverState.PAUSED:
             self.pause_sent = False  # resumed: the loop may pause again
-        self._advance(stamp, measured_depth)
+        self._advance(stamp, measured_depth, measured_twist)
 
     def _start(self, stamp: float, plan_id: int, settings: ClosedLoopSettings,
                estimator_settings: EstimatorSettings, weights: CostWeights | None) -> None:
@@ -164,8 +167,9 @@ class ClosedLoopSession:
         self.plan_id = plan_id
         return True
 
-    def _advance(self, stamp: float, depth: float) -> None:
-        """The estimate moved along the executing plan's pieces to `depth` at `stamp`."""
+    def _advance(self, stamp: float, depth: float, twist: float) -> None:
+        """The estimate moved along the executing plan's curvatures to `depth` at `stamp`, the
+        ribbon at the measured `twist` (the actuator turns it while the depth holds)."""
         estimator, pieces = self.estimator, self.loop.executing.pieces()
         state = estimator.state
         if stamp < state.time:
@@ -179,7 +183,7 @@ class ClosedLoopSession:
                 end = min(target, piece.end_depth) if piece.end_depth > at else target
                 when = stamp if target == start else \
                     begin + (stamp - begin) * (end - start) / (target - start)
-                estimator.predict(when, end, piece.curvature, piece.twist)
+                estimator.predict(when, end, piece.curvature, twist)
                 at = end
                 if at >= target:
                     break

@@ -219,7 +219,7 @@ def test_the_session_publishes_corrections_and_follows_them_from_their_take_over
     tracker = TrackerModel(TrackerSettings(seed=2), request.dimensions)
     driven, pieces = first.plan_id, commanded_motion(first.plan.segments)
     reported, corrections, now, depth = driven, [], 0.0, 0.0
-    session.driver_status(now, EXECUTING, driven, 0.0, 0.0, loop, estimator)
+    session.driver_status(now, EXECUTING, driven, 0.0, 0.0, pieces[0].twist, loop, estimator)
     while depth < pieces[-1].end_depth and len(corrections) < 3:
         now, depth = now + 0.05, min(depth + 0.0001, pieces[-1].end_depth)
         taking = corrections[-1] if corrections else None
@@ -232,7 +232,8 @@ def test_the_session_publishes_corrections_and_follows_them_from_their_take_over
         piece = command_at(pieces, depth)
         tissue.advance(depth, piece.curvature, piece.twist)
         tracker.observe(now, tissue.frame)
-        session.driver_status(now, EXECUTING, reported, depth, depth, loop, estimator)
+        session.driver_status(now, EXECUTING, reported, depth, depth, piece.twist, loop,
+                              estimator)
         assert session.plan_id == driven  # not the reported one before its take-over
         for measurement in tracker.delivered(now):
             assert session.tip_pose(measurement) == ""

@@ -148,7 +148,7 @@ class PlannerNode(Node):
         if settings is not None:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             self.closed_loop.driver_status(stamp, msg.state, msg.plan_id, msg.measured_depth,
-                                           msg.commanded_depth, *settings)
+                                           msg.commanded_depth, msg.measured_twist, *settings)
 
     def _closed_loop_settings(self):
         """(closed loop, estimator settings, cost weights) while tip_tracking is on, else

@@ -29,7 +29,7 @@ from needle_msgs.msg import Plan as PlanMsg
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from needle_planner.geometry.frames import Frame, quaternion_to_matrix
+from needle_planner.geometry.frames import Frame, matmul, quaternion_to_matrix, rot_x
 from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import CalibrationError, ForceModel, load_calibration
@@ -79,7 +79,9 @@ class TissueNode(Node):
             return
         start = msg.segments[0].start
         p, q = start.position, start.orientation
-        rotation = quaternion_to_matrix((q.x, q.y, q.z, q.w))
+        # The entry frame: the first segment's start turned back by its twist.
+        rotation = matmul(quaternion_to_matrix((q.x, q.y, q.z, q.w)),
+                          rot_x(-msg.segments[0].twist))
         planar = p.z == 0.0 and all(w.z == 0.0 for w in msg.waypoints)
         self.entries[msg.plan_id] = (Frame.of((p.x, p.y, p.z), rotation),
                                      msg.header.frame_id, 2 if planar else 3)

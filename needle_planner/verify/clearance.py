@@ -66,14 +66,14 @@ def clearance_problems(segments, request: PlanRequest) -> list[str]:
     if problems:
         return problems
     for i, j, distance in _near_pairs(segments, request, lambda: 2.0 * request.margin + 1e-9):
-        # Bounded up to the margin only: below it is what matters.
-        lower, upper = distance(0.0, limit)
+        # Bounded up to the margin only, and decided at the first point found inside it.
+        lower, upper = distance(0.0, limit, True)
         if lower > 0.0 and lower >= limit:
             continue
         problems.append(
             f"segment {i}: collides with obstacles[{j}]" if upper <= 0.0 else
-            f"segment {i}: {upper * 1e3:.4f} mm from obstacles[{j}], inside the margin of "
-            f"{request.margin * 1e3:.4f} mm" if upper < limit else
+            f"segment {i}: comes within {upper * 1e3:.4f} mm of obstacles[{j}], inside the "
+            f"margin of {request.margin * 1e3:.4f} mm" if upper < limit else
             f"segment {i}: clearance from obstacles[{j}] not proven to keep the margin of "
             f"{request.margin * 1e3:.4f} mm (at least {lower * 1e3:.6f} mm)"
         )
@@ -102,10 +102,10 @@ def _near_pairs(segments, request: PlanRequest, cutoff):
                 continue  # the segment's nearest point to the mean is further than the cutoff
             if request.dimensions == 2:
                 d = _segment_polygon_distance(seg, solid.vertices)
-                yield i, j, lambda tol, ceiling, d=d: (d, d)
+                yield i, j, lambda tol, ceiling, decide=False, d=d: (d, d)
             else:
-                yield i, j, lambda tol, ceiling, seg=seg, solid=solid: _certified_min(
-                    _distance_along(seg, solid), seg.length, tol, ceiling)
+                yield i, j, lambda tol, ceiling, decide=False, seg=seg, solid=solid: \
+                    _certified_min(_distance_along(seg, solid), seg.length, tol, ceiling, decide)
 
 
 def _distance_along(seg, solid):
@@ -327,12 +327,15 @@ def _to(p, o, s: float = 0.0, v=(0.0, 0.0, 0.0), r: float = 0.0, w=(0.0, 0.0, 0.
     return math.dist(p, q), q
 
 
-def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float, float]:
+def _certified_min(f, length: float, tol: float, ceiling: float,
+                   decide: bool = False) -> tuple[float, float]:
     """(lower, upper) bounds of min(least value of the distance on [0, length], ceiling),
     upper - lower <= tol (m), by branch and bound. f(s) gives (d, a, b) at arc length s: the
     distance there, and the coefficients of its fall within h of arc length, at most
     min(h, a h + b h^2) (_distance_along). Intervals that cannot go below `ceiling` are
-    dropped, so a ceiling proves a bound fast."""
+    dropped, so a ceiling proves a bound fast; with `decide`, the search ends at the first
+    distance found below the ceiling (upper is then that distance, not the least): whether
+    the segment keeps the ceiling is decided."""
 
     def bounded(lo: float, hi: float) -> tuple[float, float]:
         """(the value at the interval's middle, a lower bound on the interval)."""
@@ -347,7 +350,7 @@ def _certified_min(f, length: float, tol: float, ceiling: float) -> tuple[float,
     best = min(best, value)
     heap = [(bound, 0.0, length)]
     lower, evaluations = math.inf, 0
-    while heap:
+    while heap and not (decide and best < ceiling):
         bound, a, b = heapq.heappop(heap)
         if bound >= min(best, ceiling) - tol:
             lower = min(lower, bound)
