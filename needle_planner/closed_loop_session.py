@@ -14,7 +14,10 @@ While the driver executes, `tick` asks the closed loop what to do: a replan is p
 plan from the measured pose (Plan.start_depth, its request from that pose through the
 waypoints left); a pause as a plan that is not ok, with the reason, which the driver answers
 by pausing (and saying why). One pause is sent until the driver executes again: the operator
-resumes, and if the cause is still there the loop pauses again.
+resumes, and if the cause is still there the loop pauses again. Tracking counts as lost when
+two decisions in a row (CLOSED_LOOP_PERIOD apart in the node) hear no tip pose for the
+tracking timeout: a decision that follows a long one of its own comes before the poses that
+arrived meanwhile are taken in.
 """
 
 from __future__ import annotations
@@ -70,7 +73,9 @@ class ClosedLoopSession:
         self.commanded_depth = 0.0
         self.commanded_at = -math.inf  # s, the stamp of the report that said it
         self.insertion_rate = 0.0  # m/s, the command's, between the last two reports
-        self.last_measurement = -math.inf
+        self.last_measurement = -math.inf  # s, the stamp of the latest tip pose used
+        self.heard = -math.inf  # s, the stamp of the latest tip pose used or waiting for use
+        self.silent = False  # the decision before saw no tip pose for tracking_timeout
         self.waiting: list[TipMeasurement] = []
         self.replans: dict[int, Replan] = {}  # published, by plan id, until taken over
         self.pause_sent = False
@@ -126,7 +131,8 @@ class ClosedLoopSession:
         self.loop = ClosedLoop(request, answered.plan, self.replanning.model, settings, stamp,
                                weights)
         self.estimator = TipEstimator(entry, stamp, estimator_settings)
-        self.plan_id, self.last_measurement = plan_id, stamp
+        self.plan_id, self.last_measurement, self.heard, self.silent = plan_id, stamp, stamp, \
+            False
         self.waiting, self.replans, self.pause_sent = [], {}, False
         self.path, self.path_depth, self.ended = [(entry.position, entry.rotation)], 0.0, ""
 
@@ -200,8 +206,9 @@ class ClosedLoopSession:
         if self.estimator is None:
             return ""  # no insertion followed
         if math.isfinite(measurement.stamp) and measurement.stamp > self.estimator.state.time:
-            self.waiting.append(measurement)
+            self.waiting.append(measurement)  # heard: the tracker is there
             del self.waiting[:-WAITING_POSES]
+            self.heard = max(self.heard, measurement.stamp)
             return ""
         try:
             self.estimator.measure(measurement)
@@ -210,6 +217,7 @@ class ClosedLoopSession:
             self.rejected_reason = str(error)
             return self.rejected_reason
         self.last_measurement = max(self.last_measurement, measurement.stamp)
+        self.heard = max(self.heard, measurement.stamp)
         estimate = self.estimator.estimate()
         if estimate.depth - self.path_depth >= PATH_SPACING:
             self.path.append((estimate.frame.position, estimate.frame.rotation))
@@ -228,7 +236,13 @@ class ClosedLoopSession:
             return None
         commanded = self.commanded_depth + self.insertion_rate * max(
             0.0, now - self.commanded_at)
-        action = loop.tick(now, self.estimator, self.last_measurement,
+        # Tracking is lost when two decisions in a row hear no pose for tracking_timeout: the
+        # first may come right after a long one of its own, before the poses that arrived
+        # meanwhile were taken in.
+        silent = now - self.heard > loop.settings.tracking_timeout
+        heard = now if silent and not self.silent else self.heard
+        self.silent = silent
+        action = loop.tick(now, self.estimator, heard,
                            max(commanded + lead, loop.executing.start_depth))
         if isinstance(action, Pause):
             self.pause_sent = True
@@ -248,4 +262,4 @@ class ClosedLoopSession:
         if self.loop is None:
             return None
         return TipReport(self.plan_id, self.estimator.estimate(), self.loop.latest,
-                         self.loop.passed, now - self.last_measurement)
+                         self.loop.passed, now - self.heard)
