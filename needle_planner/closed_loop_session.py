@@ -76,12 +76,14 @@ class ClosedLoopSession:
         self.last_measurement = -math.inf  # s, the stamp of the latest tip pose used
         self.heard = -math.inf  # s, the stamp of the latest tip pose used or waiting for use
         self.silent = False  # the decision before saw no tip pose for tracking_timeout
+        self.started_at = math.inf  # s, when the insertion followed started
         self.waiting: list[TipMeasurement] = []
         self.replans: dict[int, Replan] = {}  # published, by plan id, until taken over
         self.pause_sent = False
         self.path: list[tuple[tuple, tuple]] = []  # (position, rotation) of the estimate
         self.path_depth = 0.0  # m of insertion of the path's last pose
         self.rejected, self.rejected_reason = 0, ""
+        self.corrections = 0  # plans from the measured pose published
         self.ended = ""  # why the latest insertion is no longer followed
 
     @property
@@ -133,6 +135,7 @@ class ClosedLoopSession:
         self.estimator = TipEstimator(entry, stamp, estimator_settings)
         self.plan_id, self.last_measurement, self.heard, self.silent = plan_id, stamp, stamp, \
             False
+        self.started_at = stamp
         self.waiting, self.replans, self.pause_sent = [], {}, False
         self.path, self.path_depth, self.ended = [(entry.position, entry.rotation)], 0.0, ""
 
@@ -203,8 +206,8 @@ class ClosedLoopSession:
     def tip_pose(self, measurement: TipMeasurement) -> str:
         """A tracker pose: used, kept for the next driver report, or refused ('' unless
         refused: why)."""
-        if self.estimator is None:
-            return ""  # no insertion followed
+        if self.estimator is None or measurement.stamp < self.started_at:
+            return ""  # no insertion followed (yet, when the pose was taken)
         if math.isfinite(measurement.stamp) and measurement.stamp > self.estimator.state.time:
             self.waiting.append(measurement)  # heard: the tracker is there
             del self.waiting[:-WAITING_POSES]
@@ -254,6 +257,7 @@ class ClosedLoopSession:
             published = self.replanning.adopt(plan, answers, self.plan_id,
                                               action.first_waypoint, loop.request.waypoints)
             self.replans[published.plan_id] = action
+            self.corrections += 1
             return published, action
         return None
 

@@ -55,10 +55,16 @@ node.create_subscription(TipDeviation, TIP_DEVIATION.name, deviations.append,
                          profile(TIP_DEVIATION.qos, depth=200))
 
 
+loop_diagnostics = []
+
+
 def driver_diagnostics(array):
     diagnostics.extend({"level": ord(s.level), "message": s.message,
                         "values": {v.key: v.value for v in s.values}}
                        for s in array.status if s.name.startswith("needle_driver"))
+    loop_diagnostics.extend({"level": ord(s.level), "message": s.message,
+                             "values": {v.key: v.value for v in s.values}}
+                            for s in array.status if s.name == "needle_planner: closed loop")
 
 
 node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, driver_diagnostics,
@@ -104,6 +110,7 @@ def report(code, error=""):
         "deviations": [[d.plan_id, d.depth, d.position, d.heading, d.waypoints_passed,
                         d.tracking_age] for d in deviations],
         "diagnostics": diagnostics,
+        "loop_diagnostics": loop_diagnostics,
         "feedback": feedback,
         "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
                  if plans else None),

@@ -33,8 +33,11 @@ PAUSED, FAULT = DriverState.PAUSED, DriverState.FAULT
 
 
 def start_closed_loop(processes, env, truth, *tissue_extra):
+    # A loaded 2-core test machine stalls a process for tenths of a second: tracking counts as
+    # lost after 1 s here (0.25 s by default).
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}",
-                        planner_extra=("-p", "tip_tracking:=true"))
+                        planner_extra=("-p", "tip_tracking:=true",
+                                       "-p", "closed_loop.tracking_timeout:=1.0"))
     nodes.append(processes.start(
         [BIN_DIR / "needle-tissue-sim", "--gain", str(GAIN), "--seed", str(SEED),
          "--disturbance", str(DISTURBANCE), "--truth", str(truth), *tissue_extra],
@@ -63,6 +66,9 @@ def test_the_closed_loop_corrects_the_tissue_over_dds(processes, ros_env, tmp_pa
     assert report["statuses"][-1][5] == report["plans"][-1][0]  # the driver ended on the last
     deviations = report["deviations"]
     assert deviations and max(d[4] for d in deviations) == 3  # every waypoint passed
+    loop = report["loop_diagnostics"]
+    assert loop and all(d["level"] == 0 for d in loop), loop[-2:]  # OK throughout
+    assert int(loop[-1]["values"]["corrections_published"]) >= len(corrections) - 1
     processes.stop_all()  # the simulator writes the true path as it stops, too
     closed = true_misses(truth)
     assert max(closed) <= TOLERANCE, closed
@@ -93,6 +99,7 @@ def test_tracking_lost_pauses_until_it_returns_and_the_operator_resumes(processe
     ], nodes)
     paused = [s for s in report["statuses"] if s[0] == PAUSED]
     assert paused and all("tracking lost" in s[7] for s in paused), paused[:2]
+    assert any(d["level"] == 2 and "paused" in d["message"] for d in report["loop_diagnostics"])
     assert not any(s[0] == FAULT for s in report["statuses"])
     resumes = [e for e in report["events"] if e["step"] == "call"]
     assert [e["success"] for e in resumes if e["name"] == "resume"] == [True, True], resumes

@@ -63,6 +63,7 @@ from needle_planner.tracking.tissue import TipMeasurement
 MARKER_PERIOD = 0.05  # s: plan_markers at most this often, for the latest plan
 CLOSED_LOOP_PERIOD = 0.025  # s: the closed loop's decisions and tip_deviation (a 40 Hz tracker)
 EXECUTED_PATH_PERIOD = 0.2  # s: executed_path at most this often
+CLOSED_LOOP_DIAGNOSTICS_PERIOD = 1.0  # s: the closed loop's diagnostics while it follows
 CLOSED_LOOP = "closed_loop."  # the parameters' prefixes
 TRACKER = "tracker."
 
@@ -89,8 +90,8 @@ class PlannerNode(Node):
             )
         self.session = ReplanningSession(model, error)
         self.closed_loop = ClosedLoopSession(self.session)
-        self.tip_poses_rejected, self.tip_reason = 0, ""
-        self.path_published_at = -1.0
+        self.tip_poses_rejected, self.tip_reason, self.setting_error = 0, "", ""
+        self.path_published_at = self.loop_diagnosed_at = -1.0
         self.trusted_driver = self.get_parameter("trusted_driver").value
         self.statuses_ignored, self.ignored_reason = 0, ""
         self.waypoints: WaypointList | None = None
@@ -160,8 +161,8 @@ class PlannerNode(Node):
             return (parameters.read(self, ClosedLoopSettings, CLOSED_LOOP),
                     parameters.read(self, EstimatorSettings, TRACKER), planner.weights())
         except SettingError as error:
-            if str(error) != self.tip_reason:
-                self.tip_reason = str(error)
+            if str(error) != self.setting_error:
+                self.setting_error = str(error)
                 self.get_logger().error(f"closed loop off: parameter {error}")
             return None
 
@@ -197,6 +198,7 @@ class PlannerNode(Node):
         if acted is not None:
             published, action = acted
             self.publish_plan(published)
+            self.loop_diagnosed_at = -1.0  # said at once
             if isinstance(action, Pause):
                 self.get_logger().error(f"plan {published.plan_id}: the insertion pauses: "
                                         f"{action.reason}")
@@ -229,6 +231,9 @@ class PlannerNode(Node):
             msg.planned_tip = pose_msg(planned.position, matrix_to_quaternion(
                 [list(row) for row in planned.rotation]))
         self.deviation_pub.publish(msg)
+        if now - self.loop_diagnosed_at >= CLOSED_LOOP_DIAGNOSTICS_PERIOD:
+            self.loop_diagnosed_at = now
+            self.publish_closed_loop_diagnostics(msg)
         if now - self.path_published_at >= EXECUTED_PATH_PERIOD:
             self.path_published_at = now
             poses = np.array([(*position, *matrix_to_quaternion([list(r) for r in rotation]))
@@ -289,6 +294,38 @@ class PlannerNode(Node):
         # timer, for the latest plan only, so a request arriving now is not queued behind them.
         self.pending_markers = (published.plan, header, points, obstacles, step)
         self.publish_diagnostics(published, detour)
+
+    def publish_closed_loop_diagnostics(self, report: TipDeviation) -> None:
+        """The closed loop's state: WARN while tracking is older than its timeout or poses are
+        refused, ERROR once it paused the insertion."""
+        session = self.closed_loop
+        timeout = parameters.read(self, ClosedLoopSettings, CLOSED_LOOP).tracking_timeout
+        level, message = DiagnosticStatus.OK, (
+            f"following plan {report.plan_id}: deviation {report.position * 1e3:.3f} mm, "
+            f"{report.waypoints_passed} waypoints passed")
+        if session.pause_sent:
+            level, message = DiagnosticStatus.ERROR, "paused the insertion (see plan_id's reason)"
+        elif report.tracking_age > timeout:
+            level, message = DiagnosticStatus.WARN, (
+                f"no tip pose for {report.tracking_age:.3f} s")
+        elif self.tip_reason:
+            level, message = DiagnosticStatus.WARN, f"tip_pose refused: {self.tip_reason}"
+        status = DiagnosticStatus(
+            level=level, name="needle_planner: closed loop", message=message,
+            hardware_id="planner", values=[
+                KeyValue(key="plan_id", value=str(report.plan_id)),
+                KeyValue(key="depth_m", value=f"{report.depth:.6f}"),
+                KeyValue(key="deviation_m", value=f"{report.position:.6f}"),
+                KeyValue(key="heading_error_rad", value=f"{report.heading:.6f}"),
+                KeyValue(key="waypoints_passed", value=str(report.waypoints_passed)),
+                KeyValue(key="tracking_age_s", value=f"{report.tracking_age:.3f}"),
+                KeyValue(key="tip_poses_refused", value=str(self.tip_poses_rejected)),
+                KeyValue(key="corrections_published", value=str(session.corrections)),
+            ])
+        self.tip_reason = ""
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
 
     def publish_markers(self) -> None:
         """The latest plan's markers, if they are not out yet (plans in between are skipped)."""

@@ -1,8 +1,9 @@
 """needle-tissue-sim: where the tip really goes in simulated tissue, and a tracker publishing it
 as `tip_pose`, for the closed loop without a robot (the demo starts it with --tissue-gain).
 
-It follows the actuator through driver_status (the measured depth, tendon force and twist): a
-new insertion starts at the entry of the plan the driver executes, and each report moves the
+It follows the actuator through driver_status (the measured depth, tendon force and twist): the
+tip waits at the entry of the latest plan from the entry (tracked already, as a tracker does
+before the insertion starts), and each report of the insertion moves the
 tip along the curvature the calibrated model gives for the measured force, times the tissue's
 gain, plus its disturbance (tracking.tissue.TissueSimulator). A tracker model samples the true
 tip at --rate with noise, latency and dropouts (tracking.tissue.TrackerModel) and publishes
@@ -64,6 +65,7 @@ class TissueNode(Node):
             truth
         self.entries: dict[int, tuple[Frame, str, int]] = {}  # plan id -> (entry, frame, dims)
         self.sim: TissueSimulator | None = None
+        self.plan_id = 0  # the plan whose entry the simulated tip started at
         self.tracker: TrackerModel | None = None
         self.frame_id = ""
         self.state = DriverState.IDLE
@@ -87,18 +89,22 @@ class TissueNode(Node):
                                      msg.header.frame_id, 2 if planar else 3)
         for old in sorted(self.entries)[:-16]:
             del self.entries[old]
+        if self.state not in (DriverState.EXECUTING, DriverState.PAUSED):
+            self.start(msg.plan_id)  # tracked at the entry from now on, as a tracker would
 
     def on_status(self, msg: DriverStatus) -> None:
         previous, self.state = self.state, msg.state
+        if msg.state == DriverState.ARMED and msg.plan_id != self.plan_id:
+            self.start(msg.plan_id)  # a tracker tracks the tip before the insertion starts
         if msg.state == DriverState.EXECUTING and previous in (DriverState.IDLE,
                                                                 DriverState.ARMED):
-            entry = self.entries.get(msg.plan_id)
-            if entry is not None:  # a new insertion, from this plan's entry
-                frame, self.frame_id, dimensions = entry
-                self.sim = TissueSimulator(frame, self.tissue)
+            if msg.plan_id != self.plan_id or self.sim is None or self.sim.depth > 0.0:
+                self.start(msg.plan_id)
+            if self.sim is not None:  # its outages count from the insertion's start
                 now = self.get_clock().now().nanoseconds * 1e-9
                 self.tracker = TrackerModel(replace(self.tracker_settings, outages=tuple(
-                    (now + a, now + b) for a, b in self.tracker_settings.outages)), dimensions)
+                    (now + a, now + b) for a, b in self.tracker_settings.outages)),
+                    self.tracker.dimensions)
                 self.get_logger().info(f"insertion of plan {msg.plan_id}: tissue gain "
                                        f"{self.tissue.gain:g}, seed {self.tissue.seed}")
         if self.sim is None or msg.state not in (DriverState.EXECUTING, DriverState.PAUSED,
@@ -112,6 +118,15 @@ class TissueNode(Node):
             self.get_logger().error(f"driver_status not simulated: {error}")
         if msg.state in ENDED and previous not in ENDED:
             self.write_truth()
+
+    def start(self, plan_id: int) -> None:
+        """The tip at the entry of plan `plan_id` (when its plan came in), tracked."""
+        entry = self.entries.get(plan_id)
+        if entry is None:
+            return
+        frame, self.frame_id, dimensions = entry
+        self.sim, self.plan_id = TissueSimulator(frame, self.tissue), plan_id
+        self.tracker = TrackerModel(self.tracker_settings, dimensions)
 
     def on_timer(self) -> None:
         if self.sim is None:
