@@ -31,3 +31,4 @@
     send_timeout: 0.0001          # s one send waits for room in a full transmit queue
     status_rate_hz: 20.0          # driver_status messages per second
     trusted_planner: /planner     # plans are armed only while this node is the plan topic's one publisher
+    planner_lease: 0.5            # s without a live plan publisher (link lost): an insertion pauses

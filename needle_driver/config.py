@@ -96,6 +96,16 @@ class DriverSetup:
                                    "name): a plan is ignored while any other node publishes "
                                    "plans; empty: any publisher (no protection)",
                                    read_only=True)
+    # At least the lease the planner's plan publisher offers (ros.topics.PLAN_LIVELINESS_LEASE,
+    # 0.2 s), or the two do not match. 0.5 s: at the default insertion_speed (2 mm/s) the needle
+    # goes on for 1 mm at most once nothing can reach the driver, and the planner's participant
+    # (asserting every 0.13 s, whatever the planner is busy computing) misses three assertions
+    # before a pause.
+    planner_lease: float = setting(0.5, "Time (s) without a sign of life from a plan publisher "
+                                   "(DDS liveliness) after which the planner counts as lost: "
+                                   "an insertion pauses, and start and resume are refused "
+                                   "until it is heard again", low=0.2, high=10.0,
+                                   read_only=True)
 
     def __post_init__(self) -> None:
         check_settings(self)

@@ -4,12 +4,16 @@ Runs a list of steps (publish a scenario's waypoints, wait for a driver state, a
 call a driver's Trigger service or a lifecycle transition (its answer and the state after it), wait
 for a diagnostics value, set the driver's parameters, send an ExecutePlan goal, cancel it or wait
 for its result (the feedback recorded), forge a plan, a huge plan or a driver_status from this
-node, spin, mark), records every tendon_command, driver_status and driver diagnostics entry it
+node, send a signal to a process (SIGSTOP a planner), run a command (`ip link set ... down`),
+spin, mark), records every tendon_command, driver_status and driver diagnostics entry it
 receives, and prints one JSON line at the end: the events of the steps (with how many commands and
 statuses had arrived by then), the commands, the statuses, the diagnostics and the last plan it
 saw.
 """
 import json
+import os
+import signal
+import subprocess
 import sys
 import time
 
@@ -37,6 +41,7 @@ from needle_planner.ros.topics import (
     TENDON_COMMAND,
     WAYPOINTS,
     of_driver,
+    offered,
     profile,
 )
 
@@ -96,7 +101,7 @@ def report(code, error=""):
         "commands": [[c.mode, c.insertion_depth, c.tendon_force, c.segment_index, c.plan_id,
                       c.counter] for c in commands],
         "statuses": [[s.state, s.progress, s.fault_code, s.fault, s.commanded_depth, s.plan_id,
-                      s.measured_depth] for s in statuses],
+                      s.measured_depth, s.pause_reason] for s in statuses],
         "diagnostics": diagnostics,
         "feedback": feedback,
         "plan": ({"plan_id": plans[-1].plan_id, **plan_to_dict(plan_from_msg(plans[-1]))}
@@ -140,6 +145,8 @@ for step in steps:
         state = call(GetState, "get_state", GetState.Request(), timeout).current_state.label
         event("lifecycle", name=label, success=answer.success, state=state)
     elif "execute" in step:  # an ExecutePlan goal: the id given, or the last plan seen's
+        if step["execute"] is True:  # the driver may have armed it before it came here
+            spin_until(lambda: plans, timeout)
         plan_id = int(step["execute"]) if step["execute"] is not True else \
             (plans[-1].plan_id if plans else 0)
         if not spin_until(executor_client.server_is_ready, timeout):
@@ -189,7 +196,7 @@ for step in steps:
             report(3, "no plan to forge")
         forged = plans[-1]
         forged.plan_id = int(step["forge_plan"])
-        forger = node.create_publisher(PlanMsg, PLAN.name, profile(PLAN.qos))
+        forger = node.create_publisher(PlanMsg, PLAN.name, offered(PLAN))
         # The driver sees this node as a publisher of plans before the forged plan arrives.
         if not spin_until(lambda forger=forger: forger.get_subscription_count() > 0, timeout):
             report(3, "nobody subscribes to plans")
@@ -197,7 +204,7 @@ for step in steps:
         event("forge_plan")
     elif "huge_plan" in step:  # a plan of that many straight 1 mm segments, from this node
         huge = PlanMsg(plan_id=4242, segments=[Segment(length=0.001)] * int(step["huge_plan"]))
-        publisher = node.create_publisher(PlanMsg, PLAN.name, profile(PLAN.qos))
+        publisher = node.create_publisher(PlanMsg, PLAN.name, offered(PLAN))
         if not spin_until(lambda p=publisher: p.get_subscription_count() > 0, timeout):
             report(3, "nobody subscribes to plans")
         publisher.publish(huge)
@@ -218,6 +225,16 @@ for step in steps:
             status_pub.publish(forged_status)
             spin_until(lambda: False, 0.05)
         event("forge_status")
+    elif "signal" in step:  # [pid, "SIGSTOP"]
+        pid, name = step["signal"]
+        os.kill(int(pid), signal.Signals[name])
+        event("signal", name=name)
+    elif "run" in step:  # a command, e.g. ["ip", "link", "set", "veth0", "down"]
+        done = subprocess.run(step["run"], capture_output=True, text=True, timeout=timeout,
+                              check=False)
+        if done.returncode != 0:
+            report(3, f"{' '.join(step['run'])}: exit {done.returncode}: {done.stderr.strip()}")
+        event("run", name=" ".join(step["run"]))
     elif "spin" in step:
         spin_until(lambda: False, float(step["spin"]))
         event("spin")

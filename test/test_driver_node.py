@@ -786,3 +786,68 @@ def test_the_demo_stops_its_children_on_sigint(processes, ros_env, tmp_path):
     assert not [pid for pid in children if _alive(pid)], demo.describe()
     assert "demo failed: interrupted" in demo.stderr()
     assert "Traceback" not in demo.stderr(), demo.describe()
+
+
+def test_the_planner_lost_pauses_an_insertion_and_the_operator_resumes_once_it_is_back(
+        processes, ros_env, tmp_path):
+    # The planner frozen (SIGSTOP: nothing of it is sent, not even its leaving, as when the link
+    # to its host is lost): its plan publisher's DDS liveliness lapses within planner_lease.
+    # While ARMED that is only reported; while EXECUTING the driver pauses and holds, saying
+    # why; start and resume are refused until the planner is heard again.
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={TRACKING}")
+    planner = nodes[0].pid
+    report = run_client(processes, env, tmp_path, [
+        {"publish": str(GENTLE)},
+        {"wait_state": "ARMED", "timeout": 20},
+        {"wait_diagnostic": ["planner_heard", "True"], "timeout": 5},
+        {"signal": [planner, "SIGSTOP"]},
+        {"wait_diagnostic": ["planner_heard", "False"], "timeout": 5},
+        {"mark": "lost while armed"},
+        {"call": "start"},
+        {"signal": [planner, "SIGCONT"]},
+        {"wait_diagnostic": ["planner_heard", "True"], "timeout": 5},
+        {"call": "start"},
+        {"wait_progress": 0.2, "timeout": 15},
+        {"mark": "lost"},
+        {"signal": [planner, "SIGSTOP"]},
+        {"wait_state": "PAUSED", "timeout": 5},
+        {"spin": 0.5},
+        {"call": "resume"},
+        {"mark": "back"},
+        {"signal": [planner, "SIGCONT"]},
+        {"wait_diagnostic": ["planner_heard", "True"], "timeout": 5},
+        {"call": "resume"},
+        {"wait_state": "DONE", "timeout": 25},
+    ], nodes)
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    answers = [(e["name"], e["success"], e["message"]) for e in report["events"]
+               if e["step"] == "call"]
+    assert [a[:2] for a in answers] == [("start", False), ("start", True), ("resume", False),
+                                        ("resume", True)], answers
+    for _, _, message in (answers[0], answers[2]):
+        assert "the planner is not heard" in message and "planner_lease 0.5 s" in message
+    statuses = report["statuses"]
+    # Lost while ARMED: reported, the plan still armed (the refused start left it so).
+    armed = statuses[marks(report)["lost while armed"]["statuses"]:
+                     marks(report)["lost"]["statuses"]]
+    assert {s[0] for s in armed} <= {ARMED, EXECUTING} and armed[0][0] == ARMED
+    # Lost while EXECUTING: paused, saying why, holding one depth until the operator resumed.
+    lost, back = marks(report)["lost"], marks(report)["back"]
+    paused = [s for s in statuses[lost["statuses"]:back["statuses"]] if s[0] == PAUSED]
+    assert paused and all("the planner is not heard" in s[7] for s in paused), paused[:1]
+    assert all(s[0] in (EXECUTING, PAUSED) for s in statuses[lost["statuses"]:back["statuses"]])
+    held_commands = report["commands"][lost["commands"]:back["commands"]]
+    holding = [c for c in held_commands if c[0] == MODE_HOLD]
+    assert holding and len({c[1] for c in holding}) == 1, holding[:3]
+    assert all(c[0] in (MODE_INSERT, MODE_HOLD) for c in held_commands)
+    assert held_commands[-1][0] == MODE_HOLD
+    # Resumed from there to the plan's end.
+    final = statuses[-1]
+    assert final[0] == DONE and final[1] == 1.0 and final[7] == "", final
+    assert [s for s in statuses if s[0] == FAULT or s[2] != 0] == []
+    depths = [c[1] for c in report["commands"] if c[0] in (MODE_INSERT, MODE_HOLD)]
+    assert all(b >= a for a, b in zip(depths, depths[1:], strict=False)), "insertion went back"
+    assert depths[-1] == pytest.approx(report["plans"][-1][4], abs=1e-9)

@@ -9,6 +9,13 @@ the driver's safe stop that holds (`Driver.deactivate`); cleanup stops the comma
 closes the bus; shutdown, from any state, is a safe stop first. Once a bus is open the command
 loop never stops commanding until the bus is closed.
 
+The planner's liveliness: the plan subscription asks for DDS liveliness with `planner_lease`;
+when no plan publisher is alive any more (the link to the planner's host lost, the planner
+stopped), an insertion pauses and holds, saying why (`Driver.pause`), and in any other state
+the loss is only reported. While the planner is not heard, start and resume are refused: across
+a lost link neither a correction, a continuation nor the console's stop reaches the driver, and
+the operator resumes once it is back, having seen the state.
+
 Execution: the `~/execute_plan` action (needle_msgs/action/ExecutePlan) starts the armed plan
 and follows it with feedback at `status_rate_hz` to DONE, FAULT or a stop; a cancel pauses and
 holds. The std_srvs/Trigger services (`~/start` ...) stay for the console. The action's
@@ -34,6 +41,7 @@ from needle_msgs.msg import Plan as PlanMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
@@ -98,8 +106,14 @@ class DriverNode(LifecycleNode):
         # Plans are checked on the inbox's thread: neither the command loop nor the services
         # (stop, emergency_stop) wait for a check.
         self.inbox = Inbox(self._handle_plan, self._plan_superseded).start()
+        # The planner counts as heard while a plan publisher is alive and none has lapsed;
+        # `planner_lost` says why not once one was heard (start and resume wait for it).
+        self.planner_heard, self.planner_lost, self.planner_lost_at = False, "", 0.0
         # Raw: the plan's bytes go to the inbox, which reads its size before building it.
-        self.create_subscription(PlanMsg, PLAN.name, self._on_plan, profile(PLAN.qos), raw=True)
+        self.create_subscription(
+            PlanMsg, PLAN.name, self._on_plan,
+            profile(PLAN.qos, liveliness_lease=setup.planner_lease), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_plan_liveliness))
         self.held_plan: bytes | None = None  # the latest plan that came while not active
         for name in DRIVER_SERVICES:
             self.create_service(Trigger, private(name), self._service(name))
@@ -257,6 +271,43 @@ class DriverNode(LifecycleNode):
         self.get_logger().info(f"plan {_plan_id(raw)} held: the driver is "
                                f"{self.lifecycle_state}; it is checked once activated")
 
+    def _on_plan_liveliness(self, info: QoSLivelinessChangedInfo) -> None:
+        """DDS liveliness of the plan's publishers: a lapse pauses an insertion (reported in
+        any other state); the planner heard again is reported, and the operator may resume."""
+        heard = info.alive_count > 0 and info.not_alive_count == 0
+        if heard == self.planner_heard:
+            return
+        self.planner_heard = heard
+        now = time.monotonic()
+        if heard:
+            if self.planner_lost:
+                self.get_logger().info(
+                    f"the planner is heard again after {now - self.planner_lost_at:.1f} s: "
+                    "start and resume are accepted again")
+            self.planner_lost = ""
+        else:
+            lease = self.driver_setup.planner_lease
+            self.planner_lost, self.planner_lost_at = (
+                f"the planner is not heard: no plan publisher alive within planner_lease "
+                f"{lease:g} s ({info.not_alive_count} lapsed)"), now
+            driver = self.driver
+            if driver is None:
+                self.get_logger().warn(f"{self.planner_lost} (the driver is "
+                                       f"{self.lifecycle_state})")
+            else:
+                paused, answer = driver.pause(self.planner_lost)
+                self.get_logger().warn(answer if paused else
+                                       f"{self.planner_lost} ({driver.snapshot().state.name})")
+        self.publish_status()
+        self.publish_diagnostics()
+
+    def _planner_refusal(self, call: str) -> str:
+        """Why `call` (start, resume) is refused while the planner is lost ("" when it is not)."""
+        if not self.planner_lost:
+            return ""
+        return (f"cannot {call}: {self.planner_lost} (for "
+                f"{time.monotonic() - self.planner_lost_at:.1f} s)")
+
     def _plan_superseded(self, dropped: bytes, newer: bytes) -> None:
         self.get_logger().warn(f"plan {_plan_id(dropped)} dropped before it was checked: plan "
                                f"{_plan_id(newer)} arrived after it")
@@ -328,7 +379,11 @@ class DriverNode(LifecycleNode):
                 response.success = False
                 response.message = f"driver {self._not_configured()}"
                 return response
-            response.success, response.message = getattr(driver, name)()
+            refusal = self._planner_refusal(name) if name in ("start", "resume") else ""
+            if refusal:
+                response.success, response.message = False, refusal
+            else:
+                response.success, response.message = getattr(driver, name)()
             self.get_logger().info(f"{name}: {response.message}")
             self.publish_status()
             return response
@@ -343,7 +398,8 @@ class DriverNode(LifecycleNode):
         driver = self.driver
         if driver is None:
             return _ended(goal.abort, plan_id, None, f"driver {self._not_configured()}")
-        ok, message = driver.start(plan_id)
+        refusal = self._planner_refusal("start")
+        ok, message = (False, refusal) if refusal else driver.start(plan_id)
         self.get_logger().info(f"execute_plan {plan_id}: {message}")
         if not ok:
             return _ended(goal.abort, plan_id, driver.snapshot(), message)
@@ -458,6 +514,9 @@ class DriverNode(LifecycleNode):
                          else str(s.rx_errors)),
             ]
             values.append(KeyValue(key="plans_ignored", value=str(self.plans_ignored)))
+            values.append(KeyValue(key="planner_heard", value=str(self.planner_heard)))
+            if self.planner_lost:
+                values.append(KeyValue(key="planner_lost", value=self.planner_lost))
             if self.ignored_reason:
                 values.append(KeyValue(key="last_ignored_plan", value=self.ignored_reason))
             loop = self.loop

@@ -34,6 +34,7 @@ from needle_planner.ros.topics import (
     PLAN_PATH,
     UNKNOWN_NODE,
     WAYPOINTS,
+    offered,
     profile,
     publishers_of,
     source_problem,
@@ -68,7 +69,8 @@ class PlannerNode(Node):
         self.waypoints: WaypointList | None = None
         self.obstacles: ObstacleArray = ObstacleArray()
 
-        self.plan_pub = self.create_publisher(PlanMsg, PLAN.name, profile(PLAN.qos))
+        # With the plan topic's liveliness lease: the driver hears when this node is lost.
+        self.plan_pub = self.create_publisher(PlanMsg, PLAN.name, offered(PLAN))
         self.path_pub = self.create_publisher(Path, PLAN_PATH.name, profile(PLAN_PATH.qos))
         self.marker_pub = self.create_publisher(MarkerArray, PLAN_MARKERS.name,
                                                 profile(PLAN_MARKERS.qos))

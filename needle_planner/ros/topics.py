@@ -3,14 +3,18 @@ the nodes, the tools and the recorder all read. Names are relative, so namespace
 
 The QoS is what a topic's publishers offer; a subscriber may keep a longer history (`profile`'s
 depth). Latched topics (reliable, transient local, depth 1) reach late subscribers: a driver
-started after the planner still gets the plan.
+started after the planner still gets the plan. The plan's publishers also offer DDS liveliness
+(AUTOMATIC, `PLAN_LIVELINESS_LEASE`): the driver asks for a lease of its own (`planner_lease`,
+at least that long) and hears when no plan publisher is alive any more (a link lost, a planner
+stopped); subscribers asking for none (the recorder, the console) match as before.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from needle_planner.io.recording import Qos
 
@@ -24,11 +28,17 @@ class Topic:
     name: str
     type_name: str
     qos: Qos
+    # s within which its publishers assert their liveliness (DDS AUTOMATIC: their participant
+    # does, whatever the node is busy with); None: they offer none (an infinite lease).
+    liveliness_lease: float | None = None
 
 
 WAYPOINTS = Topic("waypoints", "needle_msgs/msg/WaypointList", LATCHED)
 OBSTACLES = Topic("obstacles", "needle_msgs/msg/ObstacleArray", LATCHED)
-PLAN = Topic("plan", "needle_msgs/msg/Plan", LATCHED)
+# The planner's participant asserts its liveliness every 2/3 of this (rmw_fastrtps), so a
+# driver asking for `planner_lease` (at least this) misses a few assertions before it pauses.
+PLAN_LIVELINESS_LEASE = 0.2  # s
+PLAN = Topic("plan", "needle_msgs/msg/Plan", LATCHED, PLAN_LIVELINESS_LEASE)
 PLAN_PATH = Topic("plan_path", "nav_msgs/msg/Path", LATCHED)
 PLAN_MARKERS = Topic("plan_markers", "visualization_msgs/msg/MarkerArray", LATCHED)
 TENDON_COMMAND = Topic("tendon_command", "needle_msgs/msg/TendonCommand", Qos(100, True, False))
@@ -124,14 +134,26 @@ NODES = (
 )
 
 
-def profile(qos: Qos, depth: int | None = None) -> QoSProfile:
-    """The rclpy QoS profile of `qos` (keep last, `depth` or its own)."""
+def profile(qos: Qos, depth: int | None = None,
+            liveliness_lease: float | None = None) -> QoSProfile:
+    """The rclpy QoS profile of `qos` (keep last, `depth` or its own); with `liveliness_lease`
+    (s), AUTOMATIC liveliness with that lease (offered by a publisher, asked for by a
+    subscription: a subscription's must be at least its publishers' or they do not match)."""
+    lease = {} if liveliness_lease is None else {
+        "liveliness": LivelinessPolicy.AUTOMATIC,
+        "liveliness_lease_duration": Duration(nanoseconds=round(liveliness_lease * 1e9))}
     return QoSProfile(
         depth=qos.depth if depth is None else depth,
         reliability=ReliabilityPolicy.RELIABLE if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
         else DurabilityPolicy.VOLATILE,
+        **lease,
     )
+
+
+def offered(topic: Topic) -> QoSProfile:
+    """What a publisher of one of the suite's topics offers: its QoS and liveliness lease."""
+    return profile(topic.qos, liveliness_lease=topic.liveliness_lease)
 
 
 def recorded_qos(topic: str, recorded: Qos | None) -> Qos:
