@@ -80,6 +80,7 @@
             <topic>waypoints</topic>
           </topics>
           <topics subscribe="ALLOW">
+            <topic>driver_status</topic>
             <topic>plan</topic>
           </topics>
           <services reply="ALLOW">

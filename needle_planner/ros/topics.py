@@ -124,7 +124,7 @@ NODES = (
                subscribes=(PLAN,),
                replies=tuple(private(name) for name in DRIVER_SERVICES + LIFECYCLE_SERVICES),
                executes=(private(EXECUTE_PLAN),)),
-    Interfaces("console", publishes=(WAYPOINTS, OBSTACLES), subscribes=(PLAN,)),
+    Interfaces("console", publishes=(WAYPOINTS, OBSTACLES), subscribes=(PLAN, DRIVER_STATUS)),
     Interfaces("demo_operator", publishes=(WAYPOINTS,),
                subscribes=(DRIVER_STATUS, TENDON_COMMAND, PLAN),
                requests=tuple(of_driver(name) for name in ("change_state", "get_state")),

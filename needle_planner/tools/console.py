@@ -2,7 +2,9 @@
 wait for the planner's answer and print it.
 
 With --watch it republishes whenever the file changes (a file that does not load is reported,
-and the last request stays published) until Ctrl-C. Exit status: 0 plan ok, 1 plan invalid or
+and the last request stays published) until Ctrl-C, and prints the driver's state as it changes
+and when driver_status stops arriving (`STATUS_SILENCE`: the driver, or the link to its host,
+lost) and comes back. Exit status: 0 plan ok, 1 plan invalid or
 infeasible, 2 usage or scenario file error, 3 no plan within the timeout; with --watch that of
 the first plan (0 on Ctrl-C).
 """
@@ -15,19 +17,23 @@ import time
 from pathlib import Path
 
 import rclpy
-from needle_msgs.msg import ObstacleArray, WaypointList
+from needle_msgs.msg import DriverStatus, ObstacleArray, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
 from rclpy.node import Node
 
 from needle_planner.io.scenario import load_scenario
 from needle_planner.io.tables import plan_table
+from needle_planner.model.driver_state import DriverState
 from needle_planner.model.plan import InputError
 from needle_planner.model.yaml_files import shortened
 from needle_planner.replanning import DETOUR_WARNING_RATIO
 from needle_planner.ros.convert import obstacle_msgs, plan_from_msg, waypoint_list_msg
-from needle_planner.ros.topics import OBSTACLES, PLAN, WAYPOINTS, profile
+from needle_planner.ros.topics import DRIVER_STATUS, OBSTACLES, PLAN, WAYPOINTS, profile
 
 WATCH_PERIOD = 0.25  # s between looks at the scenario file's modification time
+# s without a driver_status (the driver publishes 20 a second by default, at least 1) before
+# the console says it no longer hears the driver.
+STATUS_SILENCE = 1.5
 
 
 class ConsoleNode(Node):
@@ -40,8 +46,14 @@ class ConsoleNode(Node):
         self.obstacles_pub = self.create_publisher(ObstacleArray, OBSTACLES.name,
                                                    profile(OBSTACLES.qos))
         self.create_subscription(PlanMsg, PLAN.name, self.on_plan, profile(PLAN.qos))
+        self.create_subscription(DriverStatus, DRIVER_STATUS.name, self.on_driver_status,
+                                 profile(DRIVER_STATUS.qos))
         self.request: WaypointList | None = None
         self.answer: PlanMsg | None = None
+        self.report_driver = False  # print the driver's state changes and silences (--watch)
+        self.status: DriverStatus | None = None  # the latest driver_status
+        self.status_at = 0.0  # when it came (time.monotonic)
+        self.silent = False  # said that driver_status stopped arriving
 
     def send(self, waypoints: WaypointList, obstacles: ObstacleArray) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -50,6 +62,26 @@ class ConsoleNode(Node):
         self.request, self.answer = waypoints, None
         self.obstacles_pub.publish(obstacles)
         self.waypoints_pub.publish(waypoints)
+
+    def on_driver_status(self, msg: DriverStatus) -> None:
+        now, last = time.monotonic(), self.status
+        if self.report_driver:
+            if self.silent:
+                print(f"driver_status again after {now - self.status_at:.1f} s: "
+                      f"{_driver_state(msg)}", flush=True)
+            elif last is None or (msg.state, msg.plan_id, msg.pause_reason, msg.fault) != (
+                    last.state, last.plan_id, last.pause_reason, last.fault):
+                print(f"driver: {_driver_state(msg)}", flush=True)
+        self.status, self.status_at, self.silent = msg, now, False
+
+    def check_driver_silence(self) -> None:
+        """Say once that driver_status stopped arriving (the driver or its link lost)."""
+        if self.report_driver and self.status is not None and not self.silent and \
+                time.monotonic() - self.status_at > STATUS_SILENCE:
+            self.silent = True
+            print(f"driver_status: none for {STATUS_SILENCE:g} s (last: "
+                  f"{_driver_state(self.status)}): the driver is out of reach; it pauses an "
+                  "insertion by itself once it no longer hears the planner", flush=True)
 
     def on_plan(self, msg: PlanMsg) -> None:
         # The planner echoes the request's header: that pairs the answer with this request.
@@ -86,6 +118,17 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _driver_state(msg: DriverStatus) -> str:
+    """A driver_status in a line: state, plan, commanded depth, why paused or faulted."""
+    try:
+        state = DriverState(msg.state).name
+    except ValueError:
+        state = f"state {msg.state}"
+    why = shortened(msg.pause_reason or msg.fault, 160)
+    return (f"{state} plan {msg.plan_id} at {msg.commanded_depth * 1e3:.1f} mm"
+            + (f": {why}" if why else ""))
 
 
 def _spin_for(node: Node, seconds: float) -> None:
@@ -125,8 +168,10 @@ def _watch(node: ConsoleNode, args) -> None:
     path = Path(args.scenario)
     seen = path.stat().st_mtime_ns
     print(f"watching {path} for changes (Ctrl-C to stop)", flush=True)
+    node.report_driver = True
     while True:
         rclpy.spin_once(node, timeout_sec=WATCH_PERIOD)
+        node.check_driver_silence()
         try:
             changed = path.stat().st_mtime_ns
         except OSError:
