@@ -24,6 +24,8 @@ def test_each_host_uses_its_own_address_alone_and_finds_the_others_by_unicast(ho
     (transport,) = root.findall(".//f:transport_descriptor", NS)
     assert transport.find("f:type", NS).text == "UDPv4"
     assert [a.text for a in transport.findall("f:interfaceWhiteList/f:address", NS)] == [own]
+    # A peer out of reach never blocks a publisher (the driver's command loop publishes).
+    assert transport.find("f:non_blocking_send", NS).text == "true"
     (participant,) = root.findall(".//f:participant", NS)
     assert participant.get("is_default_profile") == "true"
     rtps = participant.find("f:rtps", NS)

@@ -16,8 +16,13 @@ shared memory, no other interface, no builtin transport), user and discovery tra
 there, and discovery by unicast to the named hosts (every host's address an initial peer, its
 own too, for the other processes on it). Defining the metatraffic unicast locator keeps Fast DDS
 from creating its default multicast locators, so nothing is multicast (Fast DDS 2.14 docs,
-"Disabling multicast"). Ports follow ROS_DOMAIN_ID as usual. `scripts/run --hosts FILE --host
-NAME TOOL` starts a tool with its host's profile.
+"Disabling multicast"). Sends never block (`non_blocking_send`): while a peer host is out
+of reach behind a switch, the kernel holds the datagrams for it as it asks for the peer's
+hardware address, charged to the sending socket, and a blocking send would then wait, in
+whatever thread published (the driver's command loop publishes each command); a datagram that
+does not fit is dropped instead, and reliable topics send it again. Ports follow
+ROS_DOMAIN_ID as usual. `scripts/run --hosts FILE --host NAME TOOL` starts a tool with its
+host's profile.
 """
 
 from __future__ import annotations
@@ -147,6 +152,7 @@ def profile_xml(hosts: tuple[Host, ...], name: str) -> str:
         <transport_id>lab_udpv4</transport_id>
         <type>UDPv4</type>
         <maxInitialPeersRange>{MOST_HOSTS}</maxInitialPeersRange>
+        <non_blocking_send>true</non_blocking_send>
         <interfaceWhiteList>
           <address>{own}</address>
         </interfaceWhiteList>
