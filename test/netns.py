@@ -1,7 +1,9 @@
 """Two network namespaces joined by a veth pair, with addresses from the documentation range
 (192.0.2.0/24) and no route anywhere else: two "hosts" on one machine, for the tests and
 benchmarks across hosts. Needs root and `ip netns`; `two_hosts()` removes what it made in every
-outcome."""
+outcome. IPv6 is off in both (the kernel would otherwise send router solicitations and
+multicast listener reports on the pair by itself), so everything on the pair is what the
+processes there send; `CAPTURE` records it."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import contextlib
 import json
 import os
 import subprocess
+import sys
 import time
 import uuid
 
@@ -41,6 +44,13 @@ def two_hosts():
             if result.returncode != 0:
                 raise NoNamespaces(f"cannot make a network namespace: {result.stderr.strip()}")
             made.append(name)
+            # Before the pair exists: its ends get no IPv6 address, and send nothing of it.
+            result = subprocess.run(["ip", "netns", "exec", name, "sysctl", "-qw",
+                                     "net.ipv6.conf.all.disable_ipv6=1",
+                                     "net.ipv6.conf.default.disable_ipv6=1"],
+                                    capture_output=True, text=True, timeout=10, check=False)
+            if result.returncode != 0:
+                raise RuntimeError(f"cannot turn IPv6 off in {name}: {result.stderr.strip()}")
         a, b = (names[h] for h in ADDRESSES)
         ea, eb = (ends[h] for h in ADDRESSES)
         commands = [("link", "add", ea, "netns", a, "type", "veth", "peer", "name", eb,
@@ -78,3 +88,51 @@ def _wait_until_up(names, ends, timeout: float = 10.0) -> None:
 def inside(namespace: str, args) -> list[str]:
     """`args` run in the network namespace."""
     return ["ip", "netns", "exec", namespace, *map(str, args)]
+
+
+def links(namespace: str) -> list[str]:
+    """The names of a namespace's network interfaces."""
+    return [link["ifname"] for link in json.loads(ip("-n", namespace, "-j", "link", "show").stdout
+                                                   or "[]")]
+
+
+# Every frame on one end of the pair (both directions: a veth pair has two ends, so that is
+# everything on it), from a packet socket: prints "capturing" once bound, and on SIGINT a JSON
+# line counting the frames by (kind, source, destination): kind "udp", "icmp", "ip PROTO",
+# "arp", or "ethertype 0xNNNN" for anything else.
+CAPTURE = r"""
+import collections, errno, json, signal, socket, sys
+end = sys.argv[1]
+sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(0x0003))  # ETH_P_ALL
+sock.bind((end, 0))
+counts = collections.Counter()
+stop = []
+signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+sock.settimeout(0.1)
+print("capturing", flush=True)
+while not stop:
+    try:
+        frame = sock.recv(65535)
+    except (socket.timeout, InterruptedError):
+        continue
+    except OSError as error:  # the pair's link set down (the tests drop it): said once
+        if error.errno == errno.ENETDOWN:
+            continue
+        raise
+    kind = int.from_bytes(frame[12:14], "big")
+    if kind == 0x0800:
+        proto = frame[23]
+        name = {17: "udp", 1: "icmp"}.get(proto, f"ip {proto}")
+        key = (name, socket.inet_ntoa(frame[26:30]), socket.inet_ntoa(frame[30:34]))
+    elif kind == 0x0806:
+        key = ("arp", socket.inet_ntoa(frame[28:32]), socket.inet_ntoa(frame[38:42]))
+    else:
+        key = (f"ethertype 0x{kind:04x}", frame[6:12].hex(), frame[0:6].hex())
+    counts[key] += 1
+print(json.dumps([[*key, n] for key, n in sorted(counts.items())]), flush=True)
+"""
+
+
+def capture_args(namespace: str, end: str) -> list[str]:
+    """The command that captures every frame on the pair at `end`, in its namespace."""
+    return inside(namespace, [sys.executable, "-c", CAPTURE, end])
