@@ -222,8 +222,10 @@ class Lab:
             bad = bound_elsewhere(sockets, host)
             assert not bad, f"{name}: sockets bound elsewhere than {ADDRESSES[host]}: {bad}"
         assert set(self.sockets) >= {"planner", "driver", "recorder", "operator"}
-        for host, name in self.names.items():
+        for host, name in self.names.items():  # loopback, the pair, no route beyond it
             assert sorted(netns.links(name)) == sorted(["lo", self.ends[host]]), host
+            routes = json.loads(netns.ip("-n", name, "-j", "route", "show").stdout or "[]")
+            assert [route["dst"] for route in routes] == [str(SUBNET)], routes
         self.capture.stop()
         lines = [line for line in self.capture.stdout().splitlines() if line.startswith("[")]
         assert lines, self.capture.describe()
