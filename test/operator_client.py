@@ -192,11 +192,12 @@ for step in steps:
             report(3, f"{len(plans)} plans within {timeout} s, not {count}")
         event("wait_plans")
     elif "forge_plan" in step:  # the last plan seen, again, under another id, from this node
-        if not plans:
+        if not plans:  # (with "no_lease": offering no liveliness, as a replay's publisher)
             report(3, "no plan to forge")
         forged = plans[-1]
         forged.plan_id = int(step["forge_plan"])
-        forger = node.create_publisher(PlanMsg, PLAN.name, offered(PLAN))
+        forger = node.create_publisher(PlanMsg, PLAN.name, profile(PLAN.qos) if step.get(
+            "no_lease") else offered(PLAN))
         # The driver sees this node as a publisher of plans before the forged plan arrives.
         if not spin_until(lambda forger=forger: forger.get_subscription_count() > 0, timeout):
             report(3, "nobody subscribes to plans")

@@ -469,6 +469,28 @@ def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes,
                      r"trusted /planner", driver.stderr()), driver.describe()
 
 
+def test_a_plan_publisher_offering_no_liveliness_never_reaches_the_driver(processes, ros_env,
+                                                                        tmp_path):
+    """A publisher of plans offering no liveliness lease (a replay's, one that cannot be heard
+    lost) does not match the driver's subscription: its plan never arrives, rmw says why."""
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
+    report = run_client(processes, env, tmp_path, [
+        *started_to(0.1),
+        {"forge_plan": 999, "no_lease": True},
+        {"spin": 1.5},
+        {"mark": "after"},
+    ], nodes)
+    driver = nodes[-1]
+    for proc in nodes:
+        stop_cleanly(proc)
+    after = report["statuses"][marks(report)["after"]["statuses"] - 1]
+    assert after[0] == EXECUTING and after[2] == 0 and after[5] != 999, after
+    assert "offering incompatible QoS. No messages will be received from it. Last " \
+        "incompatible policy: LIVELINESS" in driver.stderr(), driver.describe()
+    assert "plan 999" not in driver.stderr(), driver.describe()
+
+
 def test_a_plan_over_the_size_limit_is_refused_before_it_is_read(processes, ros_env, tmp_path):
     """20,000 segments from the trusted node: refused by its size (a FAULT naming the limit),
     and the node goes on answering."""
