@@ -29,6 +29,8 @@
     max_frames_per_tick: 64       # CAN frames read per command period; the rest wait (counted)
     send_retries: 2               # a refused send tried again within the period, then a fault
     send_timeout: 0.0001          # s one send waits for room in a full transmit queue
+    take_over_offset: 0.005       # m: a plan from a measured tip pose starts this near the plan
+    take_over_angle: 0.35         # rad: ... and its tangent this near the plan's
     status_rate_hz: 20.0          # driver_status messages per second
     trusted_planner: /planner     # plans are armed only while this node is the plan topic's one publisher
     planner_lease: 0.5            # s without a live plan publisher (link lost): an insertion pauses

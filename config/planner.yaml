@@ -22,3 +22,31 @@
     max_obstacles: 100            # obstacles in one request
     max_obstacle_vertices: 100    # vertices of one obstacle
     planning_time_limit: 5.0      # s: a search still running then is stopped, the plan infeasible
+    # The closed loop (README "Closing the loop"; needle_planner/closed_loop.py, tracking/):
+    tip_tracking: false           # follow tip_pose during an insertion and correct by replanning
+    closed_loop:
+      position_tolerance: 0.00005 # m of deviation from the plan that replans
+      heading_tolerance: 0.008726646  # rad (0.5 degree) of tangent error that replans
+      replan_period: 0.0          # s between replans whatever the deviation; 0: on deviation only
+      take_over_lead: 0.0005      # m from the tip's depth to where a correction takes over
+      settle_distance: 0.003      # m before the next waypoint within which nothing replans
+      hard_limit: 0.003           # m of deviation past which the insertion pauses
+      tracking_timeout: 0.25      # s without a tip pose after which the insertion pauses
+      passage_window: 0.003       # m of insertion around the plan's passage a waypoint counts in
+      detour_ratio: 1.5           # a correction longer than this times the chords left: refused
+      give_up_distance: 0.008     # m before a waypoint within which a failed biarc keeps the plan
+      replan_time_limit: 0.2      # s a correction may take in all (else the insertion pauses)
+      replan_budget: 0.02         # s of anytime search where the look-ahead's correction loops
+      clearance_allowance: 0.0002 # m kept beyond the margin by the closed loop's plans
+      curvature_headroom: 0.2     # share of the largest curvature its plans leave unused
+    tracker:                      # what the estimator expects of tip_pose and of the tissue
+      position_noise: 0.0002      # m, standard deviation of a measured coordinate
+      heading_noise: 0.008726646  # rad, of the measured orientation about each axis
+      gain_std: 0.2               # prior standard deviation of the curvature gain
+      gain_walk: 0.05             # random walk of the gain per sqrt(m) of insertion
+      disturbance_std: 1.0        # 1/m, stationary spread of the tissue's curvature offset
+      disturbance_length: 0.01    # m of insertion, its correlation length
+      position_walk: 0.0005       # m per sqrt(m): unmodelled motion of the tip
+      heading_walk: 0.005         # rad per sqrt(m): unmodelled turning of the tip
+      history: 0.5                # s of states kept for late tip poses (> the tracker's latency)
+      gate: 50.0                  # chi-square bound (6 dof) past which a tip pose is refused

@@ -199,6 +199,11 @@ for step in steps:
             Parameter(name, value=value).to_parameter_msg() for name, value in step["set"].items()])
         answer = call(SetParameters, "set_parameters", request, timeout)
         event("set", results=[[r.successful, r.reason] for r in answer.results])
+    elif "wait_tracker" in step:  # the planner hears the tip tracker (its closed loop's state)
+        if not spin_until(lambda: any(d["message"].startswith("tracker live")
+                                      for d in loop_diagnostics[-3:]), timeout):
+            report(3, f"the planner did not hear the tracker within {timeout} s")
+        event("wait_tracker")
     elif "wait_plans" in step:  # until this many plans have arrived
         count = int(step["wait_plans"])
         if not spin_until(lambda count=count: len(plans) >= count, timeout):

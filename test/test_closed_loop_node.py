@@ -56,6 +56,7 @@ def test_the_closed_loop_corrects_the_tissue_over_dds(processes, ros_env, tmp_pa
     report = run_client(processes, ros_env, tmp_path, [
         {"publish": str(GENTLE)},
         {"wait_state": "ARMED", "timeout": 20},
+        {"wait_tracker": True, "timeout": 20},  # as the surgeon checks before starting
         {"call": "start"},
         {"wait_state": "DONE", "timeout": 40},
     ], nodes)
@@ -66,7 +67,7 @@ def test_the_closed_loop_corrects_the_tissue_over_dds(processes, ros_env, tmp_pa
     assert report["statuses"][-1][5] == report["plans"][-1][0]  # the driver ended on the last
     deviations = report["deviations"]
     assert deviations and max(d[4] for d in deviations) == 3  # every waypoint passed
-    loop = report["loop_diagnostics"]
+    loop = [d for d in report["loop_diagnostics"] if d["message"].startswith("following")]
     assert loop and all(d["level"] == 0 for d in loop), loop[-2:]  # OK throughout
     assert int(loop[-1]["values"]["corrections_published"]) >= len(corrections) - 1
     processes.stop_all()  # the simulator writes the true path as it stops, too
@@ -89,6 +90,7 @@ def test_tracking_lost_pauses_until_it_returns_and_the_operator_resumes(processe
     report = run_client(processes, ros_env, tmp_path, [
         {"publish": str(GENTLE)},
         {"wait_state": "ARMED", "timeout": 20},
+        {"wait_tracker": True, "timeout": 20},  # as the surgeon checks before starting
         {"call": "start"},
         {"wait_state": "PAUSED", "timeout": 20},
         {"call": "resume"},  # tracking still lost: it pauses again

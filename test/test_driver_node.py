@@ -314,7 +314,7 @@ def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes
         stop_cleanly(proc)
 
     (first, ok, continues, _, _), (second, status, continued, splice_depth, length) = \
-        report["plans"][-2:]
+        [plan[:5] for plan in report["plans"][-2:]]
     assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
     final = report["statuses"][-1]
     assert final[0] == DONE and final[5] == second, final

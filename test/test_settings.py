@@ -6,18 +6,36 @@ import yaml
 from conftest import REPO_ROOT
 
 from needle_driver.config import DriverConfig, DriverSetup
+from needle_planner.closed_loop import ClosedLoopSettings
 from needle_planner.model.limits import RequestLimits
 from needle_planner.model.settings import SettingError, check_value, specs
 from needle_planner.replanning import PlannerSettings
+from needle_planner.ros.planner_node import CLOSED_LOOP, TRACKER
+from needle_planner.tracking.estimator import EstimatorSettings
+
+
+def flattened(values: dict, prefix: str = "") -> dict:
+    """A parameter file's nested keys as ROS names them (closed_loop: {hard_limit: ...} ->
+    closed_loop.hard_limit)."""
+    flat = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            flat.update(flattened(value, f"{prefix}{key}."))
+        else:
+            flat[prefix + key] = value
+    return flat
 
 
 @pytest.mark.parametrize("file, node, classes", [
-    ("driver.yaml", "/**/driver", (DriverSetup, DriverConfig)),
-    ("planner.yaml", "/**/planner", (PlannerSettings, RequestLimits)),
+    ("driver.yaml", "/**/driver", ((DriverSetup, ""), (DriverConfig, ""))),
+    ("planner.yaml", "/**/planner", ((PlannerSettings, ""), (RequestLimits, ""),
+                                     (ClosedLoopSettings, CLOSED_LOOP),
+                                     (EstimatorSettings, TRACKER))),
 ])
 def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, classes):
-    values = yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node]["ros__parameters"]
-    declared = {spec.name: spec for cls in classes for spec in specs(cls)}
+    values = flattened(yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node][
+        "ros__parameters"])
+    declared = {prefix + spec.name: spec for cls, prefix in classes for spec in specs(cls)}
     assert set(values) == set(declared)
     for name, value in values.items():
         check_value(declared[name], value)

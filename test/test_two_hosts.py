@@ -257,7 +257,7 @@ def test_an_insertion_across_two_hosts_is_taken_over_by_a_continuation_to_done(l
                                                             "timeout": 25}))
     lab.finish()
     (first, ok, continues, _, _), (second, status, continued, splice_depth, length) = \
-        report["plans"][-2:]
+        [plan[:5] for plan in report["plans"][-2:]]
     assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
     final = report["statuses"][-1]
     assert final[0] == DONE and final[5] == second, final

@@ -93,6 +93,7 @@ class PlannerNode(Node):
         self.closed_loop = ClosedLoopSession(self.session)
         self.tip_poses_rejected, self.tip_reason, self.setting_error = 0, "", ""
         self.path_published_at = self.loop_diagnosed_at = -1.0
+        self.tip_pose_heard = -1e9  # s (this node's clock), when a tip_pose last came in
         self.trusted_driver = self.get_parameter("trusted_driver").value
         self.statuses_ignored, self.ignored_reason = 0, ""
         self.waypoints: WaypointList | None = None
@@ -171,6 +172,7 @@ class PlannerNode(Node):
     def on_tip_pose(self, msg: PoseStamped) -> None:
         """A tracked tip pose, in the plan's frame; one that cannot be used is counted and its
         reason logged once per cause."""
+        self.tip_pose_heard = self.seconds()
         if not self.closed_loop.following:
             return
         problem = ""
@@ -192,9 +194,15 @@ class PlannerNode(Node):
     def on_closed_loop_tick(self) -> None:
         """The closed loop's decision (a plan from the measured pose, or a pause), then the
         deviation and, now and then, the executed path."""
-        if not self.closed_loop.following or self._closed_loop_settings() is None:
+        settings = self._closed_loop_settings()
+        if settings is None:
             return
         now = self.seconds()
+        if not self.closed_loop.following:
+            if now - self.loop_diagnosed_at >= CLOSED_LOOP_DIAGNOSTICS_PERIOD:
+                self.loop_diagnosed_at = now
+                self.publish_tracker_diagnostics(now, settings[0].tracking_timeout)
+            return
         lead = parameters.read(self, PlannerSettings).replan_lead
         acted = self.closed_loop.tick(now, lead)
         if acted is not None:
@@ -296,6 +304,22 @@ class PlannerNode(Node):
         # timer, for the latest plan only, so a request arriving now is not queued behind them.
         self.pending_markers = (published.plan, header, points, obstacles, step)
         self.publish_diagnostics(published, detour)
+
+    def publish_tracker_diagnostics(self, now: float, timeout: float) -> None:
+        """Before an insertion: whether the tracker is heard (an insertion started without it
+        pauses at once)."""
+        age = now - self.tip_pose_heard
+        live = age <= timeout
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if live else DiagnosticStatus.WARN,
+            name="needle_planner: closed loop", hardware_id="planner",
+            message=f"tracker live (a tip pose {age:.3f} s ago); no insertion followed" if live
+            else "no tip pose heard within the tracking timeout: an insertion started now "
+                 "would pause",
+            values=[KeyValue(key="tracking_age_s", value=f"{age:.3f}")])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
 
     def publish_closed_loop_diagnostics(self, report: TipDeviation) -> None:
         """The closed loop's state: WARN while tracking is older than its timeout or poses are
