@@ -47,12 +47,13 @@ from needle_msgs.msg import Obstacle  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
 from needle_planner.geometry.frames import Frame, entry_frame, matrix_to_quaternion  # noqa: E402
+from needle_planner.live.drawing import _hull_triangles  # noqa: E402
 from needle_planner.model.bounds import curvature_bounds  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
 from needle_planner.model.plan import STATUS_OK, Plan, Segment  # noqa: E402
 from needle_planner.model.yaml_files import LOADERS, PythonLoader, load_yaml  # noqa: E402
-from needle_planner.ros.views import _hull_triangles, markers_cdr, path_cdr  # noqa: E402
+from needle_planner.ros.views import markers_cdr, path_cdr  # noqa: E402
 from needle_planner.search.planner import plan_request  # noqa: E402
 from needle_planner.verify import plan_clearance, verify_plan  # noqa: E402
 

@@ -9,7 +9,6 @@ sampled the same way.
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 
@@ -19,24 +18,17 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from needle_planner.collision.polygon import Polygon
-from needle_planner.collision.polyhedron import polyhedron_hull
 from needle_planner.geometry.segments import sample_plan
+from needle_planner.live.drawing import MOST_POSES, curvature_rgba, obstacle_points
 from needle_planner.model.plan import Plan
 
 CDR_LE = b"\x00\x01\x00\x00"  # the encapsulation header of little-endian CDR
 
 
 def curvature_colour(curvature: float, limit: float) -> ColorRGBA:
-    """Blue for the most negative curvature, grey for straight, red for the most positive."""
-    t = max(-1.0, min(1.0, curvature / limit)) if limit > 0.0 else 0.0
-    if t >= 0.0:
-        return ColorRGBA(r=0.7 + 0.3 * t, g=0.7 * (1.0 - t), b=0.7 * (1.0 - t), a=1.0)
-    return ColorRGBA(r=0.7 * (1.0 + t), g=0.7 * (1.0 + t), b=0.7 - 0.3 * t, a=1.0)
-
-
-# Most poses of a plan's path (and points of its segment markers), each segment's ends aside.
-MOST_POSES = 4000
+    """live.drawing.curvature_rgba's colour as a message."""
+    r, g, b, a = curvature_rgba(curvature, limit)
+    return ColorRGBA(r=r, g=g, b=b, a=a)
 
 
 def path_cdr(plan: Plan, header: Header, step: float) -> bytes:
@@ -117,7 +109,8 @@ def markers_skeleton(plan: Plan, header: Header, points, obstacles, step: float)
     markers.append(waypoints)
     arrays.append(np.array([(p.x, p.y, p.z) for p in points
                             if all(map(math.isfinite, (p.x, p.y, p.z)))]).reshape(-1, 3))
-    solids, outlines = obstacle_points(obstacles)
+    solids, outlines = obstacle_points(tuple((v.x, v.y, v.z) for v in obstacle.vertices)
+                                       for obstacle in obstacles)
     if len(solids):
         marker = Marker(header=header, ns="obstacles", id=0, type=Marker.TRIANGLE_LIST)
         marker.scale.x = marker.scale.y = marker.scale.z = 1.0
@@ -142,36 +135,3 @@ def markers_skeleton(plan: Plan, header: Header, points, obstacles, step: float)
         markers.append(line)
         arrays.append(positions)
     return markers, arrays
-
-
-def obstacle_points(obstacles) -> tuple[np.ndarray, np.ndarray]:
-    """(the corners of every polyhedron's hull triangles, 3 rows per triangle; the ends of every
-    other obstacle's hull outline edges in its plane, 2 rows per edge): two markers for all
-    obstacles, since rclpy takes some 50 us to build and serialize each Marker."""
-    solids, outlines = [np.zeros((0, 3))], [np.zeros((0, 3))]
-    for obstacle in obstacles:
-        vertices = tuple((v.x, v.y, v.z) for v in obstacle.vertices)
-        triangles = _hull_triangles(vertices) if any(z != 0.0 for _, _, z in vertices) else None
-        if triangles is not None:
-            solids.append(triangles)
-            continue
-        polygon, _ = Polygon.from_vertices(vertices)
-        ring = [(x, y, 0.0) for x, y in polygon.vertices]
-        outlines.append(np.array([end for edge in zip(ring, ring[1:] + ring[:1], strict=True)
-                                  for end in edge], dtype=float).reshape(-1, 3))
-    return np.concatenate(solids), np.concatenate(outlines)
-
-
-@functools.lru_cache(maxsize=256)
-def _hull_triangles(vertices) -> np.ndarray | None:
-    """A polyhedron's hull triangles' corners (3 rows per triangle), None when flat; kept for
-    the obstacles of the latest requests (they rarely change between plans, and 100 hulls
-    took most of the markers' time)."""
-    try:
-        solid = polyhedron_hull(vertices)
-    except ValueError:
-        return None
-    corners = np.array(solid.vertices, dtype=float)
-    triangles = corners[np.array(solid.triangles, dtype=int).reshape(-1)]
-    triangles.flags.writeable = False  # shared by every call that hits the cache
-    return triangles
