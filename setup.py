@@ -18,6 +18,8 @@ setup(
         ),
         ("share/" + PACKAGE + "/config/scenarios", glob("config/scenarios/*.yaml")),
         ("share/" + PACKAGE + "/config/sros2", glob("config/sros2/*.xml")),
+        ("share/" + PACKAGE + "/config/foxglove",
+         glob("config/foxglove/*.json") + glob("config/foxglove/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -28,6 +30,7 @@ setup(
     entry_points={
         "console_scripts": [
             "planner = needle_planner.ros.planner_node:main",
+            "foxglove_bridge = needle_planner.ros.foxglove_bridge:main",
             "needle-plan = needle_planner.tools.plan:main",
             "needle-console = needle_planner.tools.console:main",
             "needle-demo = needle_planner.tools.demo:main",

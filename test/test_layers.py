@@ -1,10 +1,11 @@
 """The layers' import arrows point one way (ARCHITECTURE.md): an ast walk over every module.
 
 Core (no ROS): the planner's model, geometry, primitives, collision, search, verify, io, the
-replanning session, the tracked tip (tracking) and the closed loop's rules (closed_loop), and
-the driver but its ros/. The verifier shares nothing with collision/, primitives/ or search/;
-the driver uses only the planner's model and verifier (its node, also the planner's ROS
-helpers); nothing in the planner uses the driver.
+replanning session, the tracked tip (tracking), the closed loop's rules (closed_loop), what the
+live views draw (live: no ROS, Foxglove's own types), and the driver but its ros/. The
+verifier shares nothing with collision/, primitives/ or search/; the driver uses only the
+planner's model and verifier (its node, also the planner's ROS helpers); nothing in the
+planner uses the driver.
 """
 
 import ast
@@ -29,12 +30,13 @@ PLANNER = {
     "tracking": {"tracking", "geometry", "model"},
     "closed_loop": {"model", "search", "primitives", "geometry", "collision", "tracking",
                     "replanning", "verify"},
+    "live": {"live", "geometry", "collision", "model", "search", "io"},
     "ros": {"ros", "replanning", "closed_loop", "tracking", "search", "collision", "primitives",
-            "geometry", "model", "verify", "io"},
+            "geometry", "model", "verify", "io", "live"},
     "tools": None,  # anything of the planner
 }
 CORE_PARTS = {"model", "geometry", "primitives", "collision", "verify", "search", "io",
-              "replanning", "tracking", "closed_loop"}
+              "replanning", "tracking", "closed_loop", "live"}
 
 
 def modules(package: str):

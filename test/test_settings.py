@@ -6,6 +6,7 @@ import yaml
 from conftest import REPO_ROOT
 
 from needle_driver.config import DriverConfig, DriverSetup
+from needle_planner.live.settings import BridgeSettings
 from needle_planner.model.limits import RequestLimits
 from needle_planner.model.settings import SettingError, check_value, specs
 from needle_planner.replanning import PlannerSettings
@@ -14,6 +15,7 @@ from needle_planner.replanning import PlannerSettings
 @pytest.mark.parametrize("file, node, classes", [
     ("driver.yaml", "/**/driver", (DriverSetup, DriverConfig)),
     ("planner.yaml", "/**/planner", (PlannerSettings, RequestLimits)),
+    ("foxglove/bridge.yaml", "/**/foxglove_bridge", (BridgeSettings, RequestLimits)),
 ])
 def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, classes):
     values = yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node]["ros__parameters"]

@@ -15,7 +15,8 @@ from needle_planner.ros.topics import NODES, PLAN, RECORDED, TOPICS, message_cla
 POLICY = REPO_ROOT / "config" / "sros2" / "policy.xml"
 # setup.py's entry points by the node each starts; needle-plan, needle-calibrate and
 # needle-actuator-sim start none.
-STARTS = {"planner": "planner", "driver": "driver", "needle-console": "console",
+STARTS = {"planner": "planner", "driver": "driver", "foxglove_bridge": "foxglove_bridge",
+          "needle-console": "console",
           "needle-demo": "demo_operator", "needle-record": "needle_record",
           "needle-replay": "needle_replay"}
 NO_NODE = {"needle-plan", "needle-calibrate", "needle-report", "needle-actuator-sim"}
@@ -71,10 +72,12 @@ def _used(probe, node: str) -> dict[tuple[str, str], set[str]]:
 def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch,
                                                            ros_domain_id):
     import rclpy
+    from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
 
     from needle_driver.ros.driver_node import DriverNode
     from needle_planner.io.recording import RecordingWriter, read_recording
+    from needle_planner.ros.foxglove_bridge import FoxgloveBridge
     from needle_planner.ros.planner_node import PlannerNode
     from needle_planner.tools import replay
     from needle_planner.tools.console import ConsoleNode
@@ -99,12 +102,14 @@ def test_each_node_creates_exactly_what_its_profile_grants(tmp_path, monkeypatch
         replay._publishers(player, [m for m in read_recording(session)
                                     if replay.replayed_name(m.topic, None, False)], session)
         driver = DriverNode()
-        nodes = [PlannerNode(), driver, ConsoleNode(), recorder, player]
+        bridge = FoxgloveBridge(parameter_overrides=[Parameter("port", value=0)])
+        nodes = [PlannerNode(), driver, ConsoleNode(), recorder, player, bridge]
         try:
             for node in nodes:
                 assert _used(player, node.get_name()) == expected[node.get_name()]
         finally:
             driver.close()
+            bridge.close()
             recorder.writer.close()
             for node in nodes:
                 node.destroy_node()

@@ -183,5 +183,42 @@
         </profile>
       </profiles>
     </enclave>
+    <enclave path="/needle/foxglove_bridge">
+      <profiles>
+        <profile ns="/" node="foxglove_bridge">
+          <topics publish="ALLOW">
+            <topic>obstacles</topic>
+            <topic>parameter_events</topic>
+            <topic>rosout</topic>
+            <topic>waypoints</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>diagnostics</topic>
+            <topic>driver_status</topic>
+            <topic>executed_path</topic>
+            <topic>plan</topic>
+            <topic>tendon_command</topic>
+            <topic>tip_deviation</topic>
+            <topic>tip_pose</topic>
+          </topics>
+          <services reply="ALLOW">
+            <service>~/describe_parameters</service>
+            <service>~/get_parameter_types</service>
+            <service>~/get_parameters</service>
+            <service>~/get_type_description</service>
+            <service>~/list_parameters</service>
+            <service>~/set_parameters</service>
+            <service>~/set_parameters_atomically</service>
+          </services>
+          <services request="ALLOW">
+            <service>driver/emergency_stop</service>
+            <service>driver/pause</service>
+            <service>driver/resume</service>
+            <service>driver/start</service>
+            <service>driver/stop</service>
+          </services>
+        </profile>
+      </profiles>
+    </enclave>
   </enclaves>
 </policy>

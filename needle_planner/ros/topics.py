@@ -121,6 +121,11 @@ NODES = (
                calls=(of_driver(EXECUTE_PLAN),)),
     Interfaces("needle_record", subscribes=RECORDED),
     Interfaces("needle_replay", publishes=VIEWS),
+    # Foxglove: what it shows, the console's requests it passes on, the driver's services.
+    Interfaces("foxglove_bridge", publishes=(WAYPOINTS, OBSTACLES),
+               subscribes=(PLAN, DRIVER_STATUS, TENDON_COMMAND, DIAGNOSTICS, TIP_POSE,
+                           EXECUTED_PATH, TIP_DEVIATION),
+               requests=tuple(of_driver(name) for name in DRIVER_SERVICES)),
 )
 
 

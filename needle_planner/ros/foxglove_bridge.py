@@ -1,0 +1,496 @@
+"""The Foxglove bridge node: the suite served to Foxglove (browser or desktop) over a WebSocket
+with foxglove-sdk (protocol foxglove.sdk.v1), on 127.0.0.1:8765 by default.
+
+Channels it serves (protobuf `foxglove.*` schemas, or JSON with a JSON schema):
+  /needle/scene      foxglove.SceneUpdate: live.scene's entities (plan, obstacles, tip...)
+  /needle/command    every tendon_command: depth, force, twist, segment, mode (plots)
+  /needle/status     every driver_status: state, measured force, twist and depth, fault,
+                     pause reason (plots and the state panel)
+  /needle/deviation  every tip_deviation: the tip's distance and angle from the plan
+  /needle/plan       one message per plan: id, status, reason, planning time, length
+  /needle/log        foxglove.Log: the driver's state changes and faults, the planner's
+                     reasons, diagnostics whose level or message changed, the console's
+                     requests and what became of them
+The server's status line (Foxglove's problems list) carries the driver's state and fault,
+and the reason a console request was refused.
+
+The console side: a client may publish a request (live.console: the scenario file's form,
+JSON) on /needle/request; it is checked like any request and, only when it passes, published on
+waypoints and obstacles. Services /driver/start, /driver/pause, /driver/resume, /driver/stop
+and /driver/emergency_stop call the driver's std_srvs/Trigger services and answer with the
+driver's {"success", "message"}. Parameters (read-only): the calibration the bridge loaded and
+the software's version, and the latest plan's calibration identity.
+
+With `scene_mcap`, everything served is written to that MCAP file too (foxglove schemas, no ROS
+converters needed): a replay in Foxglove shows what the live view showed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import foxglove
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from foxglove import (
+    Capability,
+    Channel,
+    Context,
+    MessageSchema,
+    Parameter,
+    Schema,
+    Service,
+    ServiceSchema,
+    StatusLevel,
+)
+from foxglove.channels import LogChannel, SceneUpdateChannel
+from foxglove.messages import Log, LogLevel, Timestamp
+from foxglove.websocket import ServerListener
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from needle_msgs.msg import DriverStatus, ObstacleArray, TendonCommand, TipDeviation, WaypointList
+from needle_msgs.msg import Plan as PlanMsg
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+import needle_planner
+from needle_planner.live import console
+from needle_planner.live.scene import Scene
+from needle_planner.live.settings import BridgeSettings, BridgeSetupError, tls_files
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.driver_state import DriverState
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.limits import RequestLimits
+from needle_planner.model.plan import InputError
+from needle_planner.model.yaml_files import shortened
+from needle_planner.ros import parameters
+from needle_planner.ros.convert import (
+    obstacle_msgs,
+    plan_from_msg,
+    request_from_plan_msg,
+    waypoint_list_msg,
+)
+from needle_planner.ros.spin import spin_until_stopped
+from needle_planner.ros.topics import (
+    DIAGNOSTICS,
+    DRIVER_SERVICES,
+    DRIVER_STATUS,
+    EXECUTED_PATH,
+    OBSTACLES,
+    PLAN,
+    TENDON_COMMAND,
+    TIP_DEVIATION,
+    TIP_POSE,
+    WAYPOINTS,
+    of_driver,
+    profile,
+)
+
+NODE_NAME = "foxglove_bridge"
+SCENE = "/needle/scene"
+COMMAND = "/needle/command"
+STATUS = "/needle/status"
+DEVIATION = "/needle/deviation"
+PLAN_INFO = "/needle/plan"
+LOG = "/needle/log"
+# Diagnostics statuses remembered for "changed?": bounded whatever a node publishes.
+MOST_DIAGNOSTICS = 256
+
+
+def _object_schema(title: str, properties: dict[str, str]) -> dict:
+    return {"title": title, "type": "object",
+            "properties": {name: {"type": kind} for name, kind in properties.items()}}
+
+
+COMMAND_SCHEMA = _object_schema("needle.Command", {
+    "stamp": "number", "plan_id": "integer", "segment": "integer", "mode": "integer",
+    "depth": "number", "force": "number", "twist": "number"})
+STATUS_SCHEMA = _object_schema("needle.Status", {
+    "stamp": "number", "state": "integer", "state_name": "string", "plan_id": "integer",
+    "segment": "integer", "progress": "number", "commanded_depth": "number",
+    "commanded_force": "number", "measured_depth": "number", "measured_force": "number",
+    "measured_twist": "number", "fault_code": "integer", "fault": "string",
+    "pause_reason": "string"})
+DEVIATION_SCHEMA = _object_schema("needle.Deviation", {
+    "stamp": "number", "plan_id": "integer", "depth": "number", "position": "number",
+    "heading": "number", "waypoints_passed": "integer", "tracking_age": "number"})
+PLAN_SCHEMA = _object_schema("needle.PlanInfo", {
+    "plan_id": "integer", "continues_plan_id": "integer", "status": "string",
+    "reason": "string", "planning_time_s": "number", "length": "number",
+    "segments": "integer", "splice_depth": "number", "max_curvature": "number",
+    "polyline_ratio": "number"})
+TRIGGER_REQUEST = {"title": "std_srvs/Trigger_Request", "type": "object", "properties": {}}
+TRIGGER_RESPONSE = _object_schema("std_srvs/Trigger_Response",
+                                  {"success": "boolean", "message": "string"})
+STATUS_NAMES = {int(state): state.name for state in DriverState}
+
+
+def _stamp_s(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def _ns(header) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
+def _finite(value: float) -> float | None:
+    """JSON has no NaN or infinity: those go out as null."""
+    return value if math.isfinite(value) else None
+
+
+class FoxgloveBridge(Node):
+    """The bridge: ROS subscriptions in, Foxglove channels out; the console side back."""
+
+    def __init__(self, **node_options) -> None:
+        super().__init__(NODE_NAME, **node_options)
+        parameters.declare(self, BridgeSettings)
+        parameters.declare(self, RequestLimits)
+        self.settings = parameters.read(self, BridgeSettings)
+        self.limits = parameters.read(self, RequestLimits)
+        tls = tls_files(self.settings)  # BridgeSetupError naming the setting
+        self.calibration = self._calibration_parameters()
+        self.lock = threading.Lock()  # the scene and the latest values, between the threads
+        self.scene = Scene()
+        self.plan_calibration = ""
+        self.state: int | None = None
+        self.fault = ""
+        self.diagnostics: dict[str, tuple[int, str]] = {}
+        self.tip_dirty = False
+        self.plan_info: dict | None = None
+
+        self.sinks = Context()  # the Foxglove channels' context: the server and the MCAP file
+        self.scene_channel = SceneUpdateChannel(SCENE, context=self.sinks)
+        self.command_channel = Channel(COMMAND, schema=COMMAND_SCHEMA, context=self.sinks)
+        self.status_channel = Channel(STATUS, schema=STATUS_SCHEMA, context=self.sinks)
+        self.deviation_channel = Channel(DEVIATION, schema=DEVIATION_SCHEMA, context=self.sinks)
+        self.plan_channel = Channel(PLAN_INFO, schema=PLAN_SCHEMA, context=self.sinks)
+        self.log_channel = LogChannel(LOG, context=self.sinks)
+        self.mcap = None
+        if self.settings.scene_mcap:
+            try:
+                self.mcap = foxglove.open_mcap(self.settings.scene_mcap, context=self.sinks)
+            except Exception as error:  # the SDK's own error type: an existing file, a bad path
+                raise BridgeSetupError(f"scene_mcap: cannot write {self.settings.scene_mcap}: "
+                                       f"{error}") from None
+
+        self.waypoints_pub = self.create_publisher(WaypointList, WAYPOINTS.name,
+                                                   profile(WAYPOINTS.qos))
+        self.obstacles_pub = self.create_publisher(ObstacleArray, OBSTACLES.name,
+                                                   profile(OBSTACLES.qos))
+        self.create_subscription(PlanMsg, PLAN.name, self.on_plan, profile(PLAN.qos))
+        self.create_subscription(DriverStatus, DRIVER_STATUS.name, self.on_status,
+                                 profile(DRIVER_STATUS.qos))
+        self.create_subscription(TendonCommand, TENDON_COMMAND.name, self.on_command,
+                                 profile(TENDON_COMMAND.qos))
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self.on_diagnostics,
+                                 profile(DIAGNOSTICS.qos))
+        self.create_subscription(PoseStamped, TIP_POSE.name, self.on_tip_pose,
+                                 profile(TIP_POSE.qos))
+        self.create_subscription(Path, EXECUTED_PATH.name, self.on_executed_path,
+                                 profile(EXECUTED_PATH.qos))
+        self.create_subscription(TipDeviation, TIP_DEVIATION.name, self.on_deviation,
+                                 profile(TIP_DEVIATION.qos))
+        self.driver_clients = {name: self.create_client(Trigger, of_driver(name))
+                               for name in DRIVER_SERVICES}
+        self.create_timer(1.0 / self.settings.tip_rate, self.send_tip)
+
+        self.client_channels: dict[tuple[int, int], str] = {}
+        self.server = foxglove.start_server(
+            name="needle", host=self.settings.host, port=self.settings.port,
+            capabilities=[Capability.ClientPublish, Capability.Services, Capability.Parameters],
+            supported_encodings=["json"], server_listener=_Listener(self), context=self.sinks,
+            services=[self._service(name) for name in DRIVER_SERVICES],
+            tls_cert=tls[0] if tls else None, tls_key=tls[1] if tls else None)
+        scheme = "wss" if tls else "ws"
+        self.address = f"{scheme}://{self.settings.host}:{self.server.port}"
+        self.get_logger().info(f"Foxglove bridge listening on {self.address}")
+
+    # --- ROS in -------------------------------------------------------------------------------
+
+    def on_plan(self, msg: PlanMsg) -> None:
+        plan = plan_from_msg(msg)
+        info = {"plan_id": msg.plan_id, "continues_plan_id": msg.continues_plan_id,
+                "status": plan.status, "reason": plan.reason,
+                "planning_time_s": _finite(plan.metrics.planning_time_s),
+                "length": _finite(plan.metrics.length), "segments": len(plan.segments),
+                "splice_depth": _finite(plan.splice_depth),
+                "max_curvature": _finite(plan.metrics.max_curvature),
+                "polyline_ratio": _finite(plan.metrics.polyline_ratio)}
+        self.plan_channel.log(info, log_time=time.time_ns())
+        if plan.ok:
+            self.log(LogLevel.Info, f"plan {msg.plan_id}: {len(plan.segments)} segments, "
+                     f"{plan.metrics.length * 1e3:.1f} mm, planned in "
+                     f"{plan.metrics.planning_time_s * 1e3:.1f} ms"
+                     + (f", continues plan {msg.continues_plan_id} from "
+                        f"{plan.splice_depth * 1e3:.1f} mm" if msg.continues_plan_id else "")
+                     + (f"; {plan.reason}" if plan.reason else ""))
+        else:
+            self.log(LogLevel.Warning, f"plan {msg.plan_id} {plan.status}: {plan.reason}")
+            return
+        try:
+            request = request_from_plan_msg(msg)
+        except InputError as error:  # a plan message whose request the scene cannot draw
+            self.log(LogLevel.Warning, f"plan {msg.plan_id}: not drawn: {error}")
+            return
+        with self.lock:
+            self.plan_calibration = msg.calibration_id
+            self.plan_info = info
+            self.scene.set_plan(msg.plan_id, msg.continues_plan_id, plan, request,
+                                msg.header.frame_id or "world")
+            self.tip_dirty = True
+            update = self.scene.plan_update(time.time_ns())
+        self.scene_channel.log(update)
+
+    def on_status(self, msg: DriverStatus) -> None:
+        state = STATUS_NAMES.get(msg.state, f"state {msg.state}")
+        self.status_channel.log({
+            "stamp": _stamp_s(msg.header), "state": msg.state, "state_name": state,
+            "plan_id": msg.plan_id, "segment": msg.segment_index,
+            "progress": _finite(msg.progress), "commanded_depth": _finite(msg.commanded_depth),
+            "commanded_force": _finite(msg.commanded_force),
+            "measured_depth": _finite(msg.measured_depth),
+            "measured_force": _finite(msg.measured_force),
+            "measured_twist": _finite(msg.measured_twist), "fault_code": msg.fault_code,
+            "fault": msg.fault, "pause_reason": msg.pause_reason}, log_time=_ns(msg.header))
+        with self.lock:
+            self.scene.set_depth(msg.measured_depth)
+            self.tip_dirty = True
+            changed = (msg.state, msg.fault) != (self.state, self.fault)
+            self.state, self.fault = msg.state, msg.fault
+        if not changed:
+            return
+        if msg.state == DriverState.FAULT:
+            text = f"driver FAULT (code {msg.fault_code}): {msg.fault}"
+            self.log(LogLevel.Error, text)
+            self.server.publish_status(text, StatusLevel.Error, id="driver")
+        else:
+            text = f"driver {state}, plan {msg.plan_id}" + (
+                f": {msg.pause_reason}" if msg.pause_reason else "")
+            self.log(LogLevel.Info, text)
+            self.server.publish_status(text, StatusLevel.Info, id="driver")
+
+    def on_command(self, msg: TendonCommand) -> None:
+        self.command_channel.log({
+            "stamp": _stamp_s(msg.header), "plan_id": msg.plan_id, "segment": msg.segment_index,
+            "mode": msg.mode, "depth": _finite(msg.insertion_depth),
+            "force": _finite(msg.tendon_force), "twist": _finite(msg.twist)},
+            log_time=_ns(msg.header))
+
+    def on_deviation(self, msg: TipDeviation) -> None:
+        self.deviation_channel.log({
+            "stamp": _stamp_s(msg.header), "plan_id": msg.plan_id, "depth": _finite(msg.depth),
+            "position": _finite(msg.position), "heading": _finite(msg.heading),
+            "waypoints_passed": msg.waypoints_passed,
+            "tracking_age": _finite(msg.tracking_age)}, log_time=_ns(msg.header))
+
+    def on_tip_pose(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        with self.lock:
+            self.scene.set_tip((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+            self.tip_dirty = True
+
+    def on_executed_path(self, msg: Path) -> None:
+        positions = [(s.pose.position.x, s.pose.position.y, s.pose.position.z)
+                     for s in msg.poses]
+        with self.lock:
+            self.scene.set_executed(positions)
+            update = self.scene.plan_update(time.time_ns())
+        self.scene_channel.log(update)
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            level = ord(status.level) if isinstance(status.level, bytes) else int(status.level)
+            key = status.name
+            if self.diagnostics.get(key) == (level, status.message):
+                continue
+            if key not in self.diagnostics and len(self.diagnostics) >= MOST_DIAGNOSTICS:
+                continue
+            self.diagnostics[key] = (level, status.message)
+            kind = {0: LogLevel.Info, 1: LogLevel.Warning}.get(level, LogLevel.Error)
+            self.log(kind, f"{shortened(key, 80)}: {shortened(status.message, 400)}")
+
+    def send_tip(self) -> None:
+        with self.lock:
+            if not self.tip_dirty:
+                return
+            self.tip_dirty = False
+            update = self.scene.tip_update(time.time_ns())
+        self.scene_channel.log(update)
+
+    def log(self, level: LogLevel, message: str) -> None:
+        now = time.time_ns()
+        self.log_channel.log(Log(timestamp=Timestamp(now // 1_000_000_000, now % 1_000_000_000),
+                                 level=level, message=message, name=NODE_NAME), log_time=now)
+
+    # --- the SDK's threads: subscriptions, the console side ------------------------------------
+
+    def on_subscribe(self, client, channel) -> None:
+        """A client subscribing to the scene or the plan gets what is drawn now (the channels
+        keep no history): entities replace their namesakes, so the others see no change."""
+        if channel.topic == SCENE:
+            with self.lock:
+                updates = (self.scene.plan_update(time.time_ns()),
+                           self.scene.tip_update(time.time_ns()))
+            for update in updates:
+                self.scene_channel.log(update)
+        elif channel.topic == PLAN_INFO:
+            with self.lock:
+                info = self.plan_info
+            if info is not None:
+                self.plan_channel.log(info, log_time=time.time_ns())
+
+    def on_client_advertise(self, client, channel) -> None:
+        if channel.topic != console.TOPIC or channel.encoding != "json":
+            self.server.publish_status(
+                f"{shortened(channel.topic)} ({shortened(channel.encoding)}): not accepted; a "
+                f"console publishes JSON requests on {console.TOPIC}", StatusLevel.Warning,
+                id="request")
+            return
+        with self.lock:
+            self.client_channels[(client.id, channel.id)] = channel.topic
+
+    def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+        with self.lock:
+            self.client_channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+        with self.lock:
+            known = (client.id, client_channel_id) in self.client_channels
+        if not known:
+            return
+        try:
+            request = console.parse_console_request(bytes(data), self.limits)
+        except InputError as error:
+            text = f"request refused: {error}"
+            self.log(LogLevel.Error, text)
+            self.server.publish_status(text, StatusLevel.Error, id="request")
+            return
+        waypoints = waypoint_list_msg(request)
+        obstacles = ObstacleArray(obstacles=obstacle_msgs(request))
+        waypoints.header.stamp = obstacles.header.stamp = self.get_clock().now().to_msg()
+        waypoints.header.frame_id = obstacles.header.frame_id = "world"
+        self.obstacles_pub.publish(obstacles)
+        self.waypoints_pub.publish(waypoints)
+        text = (f"request sent: {len(request.waypoints)} waypoints, "
+                f"{len(request.obstacles)} obstacles")
+        self.log(LogLevel.Info, text)
+        self.server.publish_status(text, StatusLevel.Info, id="request")
+
+    def _service(self, name: str) -> Service:
+        schema = ServiceSchema(
+            "std_srvs/srv/Trigger",
+            request=MessageSchema(encoding="json", schema=Schema(
+                name="std_srvs/Trigger_Request", encoding="jsonschema",
+                data=json.dumps(TRIGGER_REQUEST).encode())),
+            response=MessageSchema(encoding="json", schema=Schema(
+                name="std_srvs/Trigger_Response", encoding="jsonschema",
+                data=json.dumps(TRIGGER_RESPONSE).encode())))
+        return Service(f"/{of_driver(name)}", schema=schema,
+                       handler=lambda request: self.call_driver(name))
+
+    def call_driver(self, name: str) -> bytes:
+        """The driver's answer to its Trigger service `name`, as JSON: called on the SDK's
+        thread while the executor answers on the main one; bounded by service_timeout."""
+        client = self.driver_clients[name]
+        timeout = self.settings.service_timeout
+        if not client.service_is_ready():
+            answer = {"success": False, "message": f"{of_driver(name)}: the driver's service "
+                      "is not available"}
+        else:
+            done = threading.Event()
+            future = client.call_async(Trigger.Request())
+            future.add_done_callback(lambda _: done.set())
+            if done.wait(timeout) and future.result() is not None:
+                result = future.result()
+                answer = {"success": bool(result.success), "message": result.message}
+            else:
+                future.cancel()
+                client.remove_pending_request(future)
+                answer = {"success": False, "message": f"{of_driver(name)}: no answer within "
+                          f"{timeout:g} s"}
+        self.log(LogLevel.Info if answer["success"] else LogLevel.Warning,
+                 f"{name} from the browser: {answer['message'] or 'done'}"
+                 + ("" if answer["success"] else " (refused)"))
+        return json.dumps(answer).encode()
+
+    def on_get_parameters(self, client, param_names, request_id=None) -> list[Parameter]:
+        with self.lock:
+            values = dict(self.calibration, **{"plan.calibration_id": self.plan_calibration})
+        return [Parameter(name, value=value) for name, value in values.items()
+                if not param_names or name in param_names]
+
+    def on_set_parameters(self, client, parameters, request_id=None) -> list[Parameter]:
+        self.server.publish_status("the bridge's parameters are read-only (the calibration "
+                                   "and software identity)", StatusLevel.Warning, id="parameters")
+        return self.on_get_parameters(client, [p.name for p in parameters], request_id)
+
+    def _calibration_parameters(self) -> dict:
+        path = self.settings.calibration_file or str(default_calibration_path())
+        try:
+            model = load_calibration(path)
+        except (OSError, ValueError) as error:
+            raise BridgeSetupError(f"calibration_file: {error}") from None
+        return {"software.version": needle_planner.__version__,
+                "calibration.file": path, "calibration.identity": model.identity,
+                "calibration.source": model.source_line, "calibration.a": model.a,
+                "calibration.b": model.b, "calibration.c": model.c,
+                "calibration.force_min": model.force_min,
+                "calibration.force_max": model.force_max,
+                "calibration.max_force": model.max_force}
+
+    def close(self) -> None:
+        self.server.stop()
+        if self.mcap is not None:
+            self.mcap.close()
+
+
+class _Listener(ServerListener):
+    """The server's callbacks, on the SDK's threads, handed to the bridge."""
+
+    def __init__(self, bridge: FoxgloveBridge) -> None:
+        self.bridge = bridge
+
+    def on_subscribe(self, client, channel) -> None:
+        self.bridge.on_subscribe(client, channel)
+
+    def on_client_advertise(self, client, channel) -> None:
+        self.bridge.on_client_advertise(client, channel)
+
+    def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+        self.bridge.on_client_unadvertise(client, client_channel_id)
+
+    def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+        self.bridge.on_message_data(client, client_channel_id, data)
+
+    def on_get_parameters(self, client, param_names, request_id=None) -> list[Parameter]:
+        return self.bridge.on_get_parameters(client, param_names, request_id)
+
+    def on_set_parameters(self, client, parameters, request_id=None) -> list[Parameter]:
+        return self.bridge.on_set_parameters(client, parameters, request_id)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = FoxgloveBridge()
+    except BridgeSetupError as error:
+        print(f"foxglove_bridge: {error}", flush=True)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        spin_until_stopped(node)
+    except ExternalShutdownException:
+        pass
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

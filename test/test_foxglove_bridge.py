@@ -1,0 +1,446 @@
+"""The Foxglove bridge: a WebSocket client (foxglove.sdk.v1, the foxglove.* protobuf schemas)
+connected to it during a simulated insertion sees the plan in 3D, the forces the driver
+commands, and drives the insertion: a request, a moved waypoint, start, emergency stop. And the
+pure parts: the scene's entities, the console's request checks, where the bridge may listen."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import re
+import sys
+import threading
+
+import pytest
+import yaml
+from conftest import REPO_ROOT
+from foxglove_client import FoxgloveClient, schema_messages
+from test_driver_node import BIN_DIR, BRING_UP, CLIENT, read_can_log, start_nodes, stop_cleanly
+from test_loopback import LOOPBACK_HEX, inet_sockets
+
+from needle_planner.geometry.segments import segment_end
+from needle_planner.io.scenario import load_scenario
+from needle_planner.live.console import SCHEMA_NAME, TOPIC, parse_console_request
+from needle_planner.live.scene import Scene
+from needle_planner.live.settings import BridgeSettings, BridgeSetupError, tls_files
+from needle_planner.model.config_files import default_calibration_path
+from needle_planner.model.force_model import load_calibration
+from needle_planner.model.plan import InputError
+from needle_planner.search.planner import plan_request
+
+GENTLE = REPO_ROOT / "config" / "scenarios" / "gentle.yaml"
+BRIDGE_PARAMS = REPO_ROOT / "config" / "foxglove" / "bridge.yaml"
+SCENE, COMMAND, STATUS, PLAN_INFO, LOG = ("/needle/scene", "/needle/command", "/needle/status",
+                                          "/needle/plan", "/needle/log")
+SERVED = {SCENE: ("protobuf", "foxglove.SceneUpdate"), LOG: ("protobuf", "foxglove.Log"),
+          COMMAND: ("json", "needle.Command"), STATUS: ("json", "needle.Status"),
+          "/needle/deviation": ("json", "needle.Deviation"),
+          PLAN_INFO: ("json", "needle.PlanInfo")}
+SERVICES = {f"/driver/{name}" for name in ("start", "pause", "resume", "stop", "emergency_stop")}
+MM = 1e-3
+
+
+def scenario_json(path) -> dict:
+    """A scenario file as the console request a browser would publish."""
+    data = yaml.safe_load(path.read_text())
+    return {key: data[key] for key in ("needle", "entry", "waypoints", "obstacles", "margin")
+            if key in data}
+
+
+def close(a, b, tolerance=1e-9) -> bool:
+    return math.dist(a, b) <= tolerance
+
+
+def xyz(point) -> tuple[float, float, float]:
+    return (point.x, point.y, point.z)
+
+
+class RosWatch:
+    """What DDS carries, seen from this process (a node in the test's domain): plans, tendon
+    commands and the waypoints the bridge publishes."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from needle_msgs.msg import Plan, TendonCommand, WaypointList
+        from rclpy.executors import SingleThreadedExecutor
+
+        from needle_planner.ros.topics import PLAN, TENDON_COMMAND, WAYPOINTS, profile
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("test_watch", context=self.context)
+        self.plans, self.commands, self.waypoints = [], [], []
+        self.node.create_subscription(Plan, PLAN.name, self.plans.append, profile(PLAN.qos))
+        self.node.create_subscription(TendonCommand, TENDON_COMMAND.name, self.commands.append,
+                                      profile(TENDON_COMMAND.qos, depth=5000))
+        self.node.create_subscription(WaypointList, WAYPOINTS.name, self.waypoints.append,
+                                      profile(WAYPOINTS.qos, depth=50))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.stopping = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.stopping.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.thread.join(5)
+        self.executor.shutdown(timeout_sec=0.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def bring_up_driver(processes, env, tmp_path, nodes) -> None:
+    """The driver configured and activated through its lifecycle (operator_client)."""
+    steps = tmp_path / "bring_up.json"
+    steps.write_text(json.dumps(BRING_UP))
+    client = processes.start([sys.executable, CLIENT, steps], env=env, name="bring_up")
+    assert client.wait(45) == 0, client.describe() + "\n".join(p.describe() for p in nodes)
+    report = json.loads([line for line in client.stdout().splitlines()
+                         if line.startswith("{")][-1])
+    assert not report["error"], report["error"]
+
+
+def bridge_address(bridge) -> str:
+    assert bridge.wait_for_output("Foxglove bridge listening on", 20, stream="stderr"), \
+        bridge.describe()
+    return re.search(r"listening on (ws://\S+)", bridge.stderr()).group(1)
+
+
+def scene_entities(client) -> dict:
+    """The latest entity of each id the client received on the scene channel."""
+    entities = {}
+    for update in client.decoded(SCENE):
+        for entity in update.entities:
+            entities[entity.id] = entity
+    return entities
+
+
+def states(client) -> list[str]:
+    return [s["state_name"] for s in client.decoded(STATUS)]
+
+
+@pytest.mark.integration
+def test_a_browser_sees_the_insertion_and_drives_it(processes, ros_env, ros_domain_id,
+                                                    tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    can_log = tmp_path / "can.log"
+    scene_mcap = tmp_path / "scene.mcap"
+    nodes = start_nodes(processes, env, "-p", "insertion_speed:=0.01", "-p",
+                        f"can_log:={can_log}")
+    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "--params-file",
+                              BRIDGE_PARAMS, "-p", "port:=0", "-p",
+                              f"scene_mcap:={scene_mcap}"], env=env, name="bridge")
+    nodes.append(bridge)
+    address = bridge_address(bridge)
+    bring_up_driver(processes, env, tmp_path, nodes)
+    watch = RosWatch(ros_domain_id)
+    try:
+        asyncio.run(_drive(address, watch, tmp_path))
+        sockets = inet_sockets(bridge.pid)
+        assert any(table == "tcp" for table, _ in sockets.values()), sockets
+        off_loopback = {inode: entry for inode, entry in sockets.items()
+                        if not entry[1].startswith(LOOPBACK_HEX)}
+        assert not off_loopback, f"bridge sockets not on 127.0.0.1: {off_loopback}"
+        commands = list(watch.commands)
+    finally:
+        watch.close()
+    for proc in nodes:
+        stop_cleanly(proc)
+
+    # On the bus: after the emergency stop frame, every command is a safe stop at zero force.
+    frames = read_can_log(can_log)
+    stop_at = next(i for i, (name, _, _) in enumerate(frames) if name == "EmergencyStop")
+    after = [values for name, _, values in frames[stop_at:] if name == "NeedleCommand"]
+    assert after and all(v["TendonForce"] == 0.0 and v["Mode"] == 3 for v in after), after[:3]
+    assert commands and commands[-1].tendon_force == 0.0
+
+    # The companion recording holds the scene in foxglove's own schema.
+    from mcap.reader import make_reader
+    with open(scene_mcap, "rb") as file:
+        reader = make_reader(file)
+        summary = reader.get_summary()
+        schemas = {channel.topic: summary.schemas[channel.schema_id].name
+                   for channel in summary.channels.values()}
+        counts = summary.statistics.channel_message_counts
+    assert schemas[SCENE] == "foxglove.SceneUpdate" and schemas[LOG] == "foxglove.Log"
+    scene_id = next(i for i, c in summary.channels.items() if c.topic == SCENE)
+    assert counts[scene_id] > 0
+
+
+async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
+    client = await FoxgloveClient.connect(address)
+    try:
+        await client.wait_for(lambda: set(SERVED) <= set(client.channels)
+                              and SERVICES <= set(client.services), 10, "the advertisements")
+        assert client.server_info["name"] == "needle"
+        assert {"clientPublish", "services", "parameters"} <= set(
+            client.server_info["capabilities"])
+        for topic, (encoding, schema) in SERVED.items():
+            channel = client.channels[topic]
+            assert (channel["encoding"], channel["schemaName"]) == (encoding, schema), channel
+        assert "foxglove.SceneUpdate" in schema_messages(client.channels[SCENE])
+        await client.subscribe(*SERVED)
+
+        parameters = await client.get_parameters()
+        assert parameters["software.version"] == "0.1.0"
+        assert parameters["calibration.identity"].startswith("sha256:")
+
+        # The gentle scenario from the browser: planned, armed, drawn.
+        request = scenario_json(GENTLE)
+        await client.publish(TOPIC, request, SCHEMA_NAME)
+        await client.wait_for(lambda: "ARMED" in states(client), 20, "ARMED")
+        plan_msg = await client.wait_for(lambda: watch.plans[-1:], 5, "the plan on DDS")
+        plan_msg = plan_msg[0]
+        entities = await client.wait_for(
+            lambda: (e := scene_entities(client)).get("plan") and len(e["plan"].lines) and e,
+            5, "the plan in the scene")
+        spheres = [xyz(s.pose.position) for s in entities["waypoints"].spheres]
+        assert len(spheres) == len(request["waypoints"])
+        for drawn, point in zip(spheres, request["waypoints"], strict=True):
+            assert close(drawn, (*point, 0.0)), (drawn, point)
+        lines = entities["plan"].lines
+        assert len(lines) == len(plan_msg.segments)
+        from needle_planner.ros.convert import plan_from_msg
+        for line, segment in zip(lines, plan_from_msg(plan_msg).segments, strict=True):
+            assert close(xyz(line.points[0]), segment.position, 1e-7)
+            assert close(xyz(line.points[-1]), segment_end(segment)[0], 1e-7)
+
+        # Start from the browser, the driver's answer back.
+        answer = await client.call("/driver/start")
+        assert answer["success"], answer
+        await client.wait_for(lambda: any(s["progress"] and s["progress"] >= 0.25
+                                          for s in client.decoded(STATUS)), 20, "25 % inserted")
+
+        # Malformed requests: each gets its reason; none reaches DDS.
+        for bad, named in [
+            (dict(request, waypoints=[[0.02, "x"]]), "waypoints[0][1]"),
+            (dict(request, needle={"min_radius": -1.0}), "needle.min_radius"),
+            (dict(request, waypoints=[[5.0, 0.0]]), "beyond the workspace radius"),
+            (dict(request, calibration="/etc/passwd"), "calibration: unknown key"),
+            (b"{not json", "not JSON"),
+        ]:
+            seen = len(client.statuses)
+            await client.publish(TOPIC, bad, SCHEMA_NAME)
+            status = await client.wait_for(
+                lambda seen=seen: [s for s in client.statuses[seen:] if s.get("id") == "request"],
+                5, f"the reason for {named}")
+            assert status[0]["level"] == 2 and named in status[0]["message"], status
+
+        # A moved waypoint: the continuation's plan comes back, its take-over in the scene.
+        moved = dict(request, waypoints=[*request["waypoints"][:-1],
+                                         [request["waypoints"][-1][0],
+                                          request["waypoints"][-1][1] + 2 * MM]])
+        first_id = plan_msg.plan_id
+        await client.publish(TOPIC, moved, SCHEMA_NAME)
+        info = await client.wait_for(
+            lambda: [p for p in client.decoded(PLAN_INFO) if p["continues_plan_id"] == first_id],
+            10, "the continuation's plan")
+        assert info[0]["status"] == "ok", info
+        entities = await client.wait_for(
+            lambda: (e := scene_entities(client)).get("takeovers")
+            and len(e["takeovers"].spheres) and e, 5, "the take-over in the scene")
+        assert len(entities["replaced"].lines) > 0
+        assert close(xyz(entities["waypoints"].spheres[-1].pose.position),
+                     (*moved["waypoints"][-1], 0.0))
+        # Only the two good requests went out on waypoints.
+        assert [len(w.points) for w in watch.waypoints] == [len(request["waypoints"])] * 2
+        assert close(xyz(watch.waypoints[-1].points[-1]), (*moved["waypoints"][-1], 0.0))
+
+        # The force samples are tendon_command's, one for one.
+        samples = client.decoded(COMMAND)
+        assert len(samples) > 50
+        sent = {(round(c.header.stamp.sec + c.header.stamp.nanosec * 1e-9, 9), c.tendon_force,
+                 c.insertion_depth) for c in list(watch.commands)}
+        got = {(round(s["stamp"], 9), s["force"], s["depth"]) for s in samples}
+        assert got <= sent and any(f != 0.0 for _, f, _ in got)
+
+        # Emergency stop from the browser: FAULT, zero force.
+        answer = await client.call("/driver/emergency_stop")
+        assert answer["success"] and "emergency stop" in answer["message"], answer
+        await client.wait_for(lambda: "FAULT" in states(client), 5, "FAULT")
+        await client.wait_for(
+            lambda: [s for s in client.decoded(COMMAND)[len(samples):]
+                     if s["mode"] == 3 and s["force"] == 0.0], 5, "a zero-force safe stop")
+        logs = [m.message for m in client.decoded(LOG)]
+        assert any("FAULT" in m and "emergency stop" in m for m in logs), logs[-5:]
+        assert any(s.get("id") == "driver" and s["level"] == 2 for s in client.statuses)
+    finally:
+        await client.close()
+
+
+# --- the pure parts ---------------------------------------------------------------------------
+
+def decoded(update) -> dict:
+    """A scene update as a Foxglove client decodes it: entity id -> entity."""
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    return {e.id: e for e in SceneUpdate.FromString(update.encode()).entities}
+
+
+def planned(path):
+    request = load_scenario(path).request
+    plan = plan_request(request, load_calibration(default_calibration_path()))
+    assert plan.ok, plan.reason
+    return request, plan
+
+
+def test_the_scene_draws_every_waypoint_and_segment_of_the_plan():
+    request, plan = planned(GENTLE)
+    scene = Scene()
+    scene.set_plan(1, 0, plan, request, "world")
+    entities = decoded(scene.plan_update(0))
+    assert all(e.frame_id == "world" for e in entities.values())
+    assert [xyz(s.pose.position) for s in entities["waypoints"].spheres] == list(
+        request.waypoints)
+    lines = entities["plan"].lines
+    assert len(lines) == len(plan.segments)
+    for line, segment in zip(lines, plan.segments, strict=True):
+        assert close(xyz(line.points[0]), segment.position)
+        assert close(xyz(line.points[-1]), segment_end(segment)[0])
+    # Coloured by curvature: red bends one way, blue the other, grey straight.
+    for line, segment in zip(lines, plan.segments, strict=True):
+        colour = line.color
+        if segment.curvature > 0:
+            assert colour.r > colour.b
+        elif segment.curvature < 0:
+            assert colour.b > colour.r
+    assert entities["entry"].arrows and not entities["takeovers"].spheres
+
+
+def test_the_scene_draws_obstacles_and_the_margin_kept_about_them():
+    request, plan = planned(REPO_ROOT / "config" / "scenarios" / "twisting_3d.yaml")
+    assert request.obstacles and request.margin > 0
+    scene = Scene()
+    scene.set_plan(1, 0, plan, request, "world")
+    entities = decoded(scene.plan_update(0))
+    solid = [xyz(p) for t in entities["obstacles"].triangles for p in t.points]
+    grown = [xyz(p) for t in entities["margin"].triangles for p in t.points]
+    vertices = [v for hull in request.obstacles for v in hull]
+    assert set(solid) <= set(vertices) and len(solid) % 3 == 0
+    # Every drawn margin corner is one margin from a vertex: the drawing is the clearance.
+    for corner in grown:
+        assert min(math.dist(corner, v) for v in vertices) <= request.margin + 1e-12
+    assert grown and max(min(math.dist(c, v) for v in vertices)
+                         for c in grown) >= request.margin - 1e-12
+
+
+def test_a_continuation_keeps_what_it_replaced_and_marks_its_take_over():
+    from dataclasses import replace
+
+    from needle_planner.geometry.segments import plan_frame_at
+
+    request, plan = planned(GENTLE)
+    scene = Scene()
+    scene.set_plan(1, 0, plan, request, "world")
+    scene.set_plan(2, 1, replace(plan, splice_depth=0.02), request, "world")
+    entities = decoded(scene.plan_update(0))
+    takeover = xyz(entities["takeovers"].spheres[0].pose.position)
+    assert close(takeover, plan_frame_at(plan.segments, 0.02)[0])
+    assert "plan 2 at 20.0 mm" in entities["takeovers"].texts[0].text
+    assert close(xyz(entities["replaced"].lines[0].points[0]), takeover, 1e-9)
+    # A plan that continues nothing starts afresh.
+    scene.set_plan(3, 0, plan, request, "world")
+    entities = decoded(scene.plan_update(0))
+    assert not entities["takeovers"].spheres and not entities["replaced"].lines
+
+
+def test_the_tip_and_its_bending_plane_follow_the_tracked_pose_or_else_the_depth():
+    from needle_planner.geometry.frames import matrix_to_quaternion
+    from needle_planner.geometry.segments import plan_frame_at
+
+    request, plan = planned(GENTLE)
+    scene = Scene()
+    assert not decoded(scene.tip_update(0))["tip"].arrows  # nothing known yet
+    scene.set_plan(1, 0, plan, request, "world")
+    scene.set_depth(0.03)
+    tip = decoded(scene.tip_update(0))["tip"]
+    position, rotation, _ = plan_frame_at(plan.segments, 0.03)
+    q = matrix_to_quaternion(rotation)
+    assert close(xyz(tip.arrows[0].pose.position), position)
+    plane = tip.cubes[0]
+    assert close(xyz(plane.pose.position), position)
+    o = plane.pose.orientation
+    assert close((o.x, o.y, o.z, o.w), q) or close((-o.x, -o.y, -o.z, -o.w), q)
+    assert plane.size.z < plane.size.x == plane.size.y  # the plane of x and y, normal z
+    scene.set_tip((0.01, 0.002, 0.0), (0.0, 0.0, 0.0, 1.0))
+    scene.set_tip((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))  # not finite: ignored
+    tip = decoded(scene.tip_update(0))["tip"]
+    assert close(xyz(tip.arrows[0].pose.position), (0.01, 0.002, 0.0))
+
+
+def test_the_executed_path_is_drawn_bounded():
+    from needle_planner.live.drawing import MOST_POSES
+
+    request, plan = planned(GENTLE)
+    scene = Scene()
+    scene.set_plan(1, 0, plan, request, "world")
+    path = [(i * 1e-5, 0.0, 0.0) for i in range(3 * MOST_POSES)]
+    scene.set_executed(path)
+    line = decoded(scene.plan_update(0))["executed"].lines[0]
+    assert len(line.points) == MOST_POSES
+    assert close(xyz(line.points[0]), path[0]) and close(xyz(line.points[-1]), path[-1])
+
+
+def test_a_console_request_is_the_scenario_file_s_request():
+    expected = load_scenario(GENTLE).request
+    assert parse_console_request(json.dumps(scenario_json(GENTLE)).encode()) == expected
+
+
+@pytest.mark.parametrize("message, named", [
+    (b"\xff", "request: not UTF-8"),
+    (b"[", "request: not JSON"),
+    (b"[" * 100000 + b"]" * 100000, "request: not readable as JSON"),
+    (b"1" * 5000, "request: not readable as JSON"),
+    (b" " * (1 << 20) + b"{}", "beyond the 1048576"),
+    (b"[]", "scenario: expected a mapping"),
+    (b'{"needle": {"min_radius": 0.03}, "entry": {"position": [0, 0], "direction": [1, 0]}}',
+     "waypoints: missing key"),
+    (b'{"mode": "optimal"}', "mode: unknown key"),
+    (b'{"cost": {}}', "cost: unknown key"),
+    (b'{"needle": {"min_radius": 0.03}, "entry": {"position": [0, 0], "direction": [1, 0]},'
+     b' "waypoints": [[0.02, NaN]]}', "waypoints[0][1]"),
+    (b'{"needle": {"min_radius": 0.03}, "entry": {"position": [0, 0], "direction": [1, 0]},'
+     b' "waypoints": [[0, 0]]}', "waypoints[0]: coincides with the entry position"),
+    (b'{"needle": {"min_radius": 0.03}, "entry": {"position": [0, 0], "direction": [0, 0]},'
+     b' "waypoints": [[0.02, 0]]}', "entry.direction: the zero vector"),
+])
+def test_a_bad_console_request_is_refused_naming_what_is_wrong(message, named):
+    with pytest.raises(InputError) as error:
+        parse_console_request(message)
+    assert named in str(error.value)
+
+
+@pytest.mark.parametrize("settings, named", [
+    (BridgeSettings(host="0.0.0.0"), "tls_cert_file: required to listen on '0.0.0.0'"),
+    (BridgeSettings(host="192.168.1.20"), "tls_cert_file: required"),
+    (BridgeSettings(host="lab-pc"), "tls_cert_file: required"),
+    (BridgeSettings(tls_cert_file="cert.pem"), "tls_key_file: empty"),
+    (BridgeSettings(tls_key_file="key.pem"), "tls_cert_file: empty"),
+    (BridgeSettings(host="0.0.0.0", tls_cert_file="/nonexistent/cert.pem",
+                    tls_key_file="/nonexistent/key.pem"), "tls_cert_file: cannot read"),
+    (BridgeSettings(host="0.0.0.0", tls_cert_file="/dev/null", tls_key_file="/dev/null"),
+     "tls_cert_file: cannot read /dev/null: a character device"),
+])
+def test_the_bridge_listens_off_loopback_only_with_tls(settings, named):
+    with pytest.raises(BridgeSetupError, match=re.escape(named)):
+        tls_files(settings)
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.2", "::1", "localhost"])
+def test_loopback_needs_no_tls(host):
+    assert tls_files(BridgeSettings(host=host)) is None
+
+
+@pytest.mark.integration
+def test_the_bridge_refuses_to_start_off_loopback_without_tls(processes, ros_env, tmp_path):
+    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p",
+                              "host:=0.0.0.0", "-p", "port:=0"],
+                             env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")),
+                             name="bridge")
+    assert bridge.wait(20) == 2, bridge.describe()
+    assert "tls_cert_file: required to listen on '0.0.0.0'" in bridge.stdout()
+    assert "Traceback" not in bridge.stderr(), bridge.describe()
