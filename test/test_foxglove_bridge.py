@@ -444,3 +444,36 @@ def test_the_bridge_refuses_to_start_off_loopback_without_tls(processes, ros_env
     assert bridge.wait(20) == 2, bridge.describe()
     assert "tls_cert_file: required to listen on '0.0.0.0'" in bridge.stdout()
     assert "Traceback" not in bridge.stderr(), bridge.describe()
+
+
+def _layout_values(node) -> list[str]:
+    """Every string of the layout that names a channel or service (starts with /), keys too."""
+    if isinstance(node, dict):
+        return [v for key, value in node.items() for v in _layout_values(key)
+                + _layout_values(value)]
+    if isinstance(node, list):
+        return [v for value in node for v in _layout_values(value)]
+    return [node] if isinstance(node, str) and node.startswith("/") else []
+
+
+def test_the_layout_shows_only_what_the_bridge_serves_and_is_installed():
+    from needle_planner.live.layout import layout_json
+    from needle_planner.ros import foxglove_bridge as bridge
+
+    shipped = REPO_ROOT / "config" / "foxglove" / "needle.json"
+    assert shipped.read_text() == layout_json(), (
+        "regenerate: python -m needle_planner.live.layout > config/foxglove/needle.json")
+    fields = {COMMAND: bridge.COMMAND_SCHEMA, STATUS: bridge.STATUS_SCHEMA,
+              "/needle/deviation": bridge.DEVIATION_SCHEMA, PLAN_INFO: bridge.PLAN_SCHEMA}
+    named = _layout_values(json.loads(shipped.read_text()))
+    assert {SCENE, LOG, TOPIC} | SERVICES <= set(named)
+    for value in named:
+        topic, _, field = value.partition(".")
+        if field:
+            assert field in fields[topic]["properties"], value
+        else:
+            assert value in SERVED or value in SERVICES or value == TOPIC, value
+    installed = REPO_ROOT / "install" / "needle_planner" / "share" / "needle_planner" / \
+        "config" / "foxglove"
+    assert (installed / "needle.json").read_text() == shipped.read_text()
+    assert (installed / "bridge.yaml").is_file()

@@ -10,7 +10,7 @@ from conftest import BIN_DIR, REPO_ROOT, SESSION_DOMAIN_ID, VENV, overlay_env
 
 # setup.py's console_scripts: name = module:function
 ENTRY_POINTS = dict(re.findall(r'"([\w-]+) = ([\w.]+):main"', (REPO_ROOT / "setup.py").read_text()))
-NODES = {"planner", "driver"}  # started by the process tests (test_planner_node, ...)
+NODES = {"planner", "driver", "foxglove_bridge"}  # started by the process tests
 
 
 def test_setup_names_every_executable():

@@ -1,11 +1,6 @@
 """Requests from a browser console (Foxglove's client publish): a JSON object in the scenario
-file's form, checked exactly as a scenario file and a WaypointList are, no ROS.
-
-    {"needle": {"min_radius": 0.03},
-     "entry": {"position": [0, 0], "direction": [1, 0]},
-     "waypoints": [[0.02, 0.003], [0.04, 0.006]],
-     "obstacles": [{"vertices": [[0.01, 0.01], [0.012, 0.02], [0.005, 0.018]]}],
-     "margin": 0.001}
+file's form (EXAMPLE; obstacles as `"obstacles": [{"vertices": [[x, y], ...]}]`), checked
+exactly as a scenario file and a WaypointList are, no ROS.
 
 `parse_console_request` runs io.scenario.parse_scenario (keys and types, each error naming its
 key) and then search.validate.validate_request (values and the request limits), the checks the
@@ -32,6 +27,10 @@ KEYS = ("needle", "entry", "waypoints", "obstacles", "margin")
 # The largest message read (bytes): 100 obstacles of 100 vertices in 3D as JSON are ~700 kB.
 MOST_BYTES = 1 << 20
 
+# A request as the layout's Publish panel starts from.
+EXAMPLE = {"needle": {"min_radius": 0.03},
+           "entry": {"position": [0.0, 0.0], "direction": [1.0, 0.0]},
+           "waypoints": [[0.02, 0.003], [0.04, 0.006]], "margin": 0.001}
 _POINT = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 3}
 # The JSON schema advertised with the channel (what Foxglove's Publish panel shows).
 SCHEMA = {

@@ -59,6 +59,7 @@ from std_srvs.srv import Trigger
 
 import needle_planner
 from needle_planner.live import console
+from needle_planner.live.layout import COMMAND, DEVIATION, LOG, PLAN_INFO, SCENE, STATUS
 from needle_planner.live.scene import Scene
 from needle_planner.live.settings import BridgeSettings, BridgeSetupError, tls_files
 from needle_planner.model.config_files import default_calibration_path
@@ -91,12 +92,6 @@ from needle_planner.ros.topics import (
 )
 
 NODE_NAME = "foxglove_bridge"
-SCENE = "/needle/scene"
-COMMAND = "/needle/command"
-STATUS = "/needle/status"
-DEVIATION = "/needle/deviation"
-PLAN_INFO = "/needle/plan"
-LOG = "/needle/log"
 # Diagnostics statuses remembered for "changed?": bounded whatever a node publishes.
 MOST_DIAGNOSTICS = 256
 
