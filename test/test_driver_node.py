@@ -746,7 +746,7 @@ def test_the_demo_drives_a_plan_to_the_end(processes, ros_env, tmp_path):
     can_log = tmp_path / "out" / "can.log"
     demo = processes.start(
         [BIN_DIR / "needle-demo", GENTLE, "--plot", tmp_path / "out" / "plan.png",
-         "--can-log", can_log, "--insertion-speed", str(TRACKING)],
+         "--can-log", can_log, "--insertion-speed", str(TRACKING), "--foxglove-port", "0"],
         env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")), name="demo", cwd=tmp_path)
     try:
         code = demo.wait(40)
@@ -769,6 +769,9 @@ def test_the_demo_drives_a_plan_to_the_end(processes, ros_env, tmp_path):
     (log_line,) = [line for line in summary.splitlines() if "CAN log:" in line]
     path = Path(log_line.split("CAN log:")[1].split(" (")[0].strip())
     assert path.is_absolute() and path == can_log and can_log.stat().st_size > 0
+    assert re.search(r"Foxglove:\s+ws://127\.0\.0\.1:\d+, layout config/foxglove/needle.json; "
+                     r"scene \S+demo_scene\.mcap\n", summary), summary
+    assert (can_log.parent / "demo_scene.mcap").stat().st_size > 0
     assert "demo finished" in out
     assert "Traceback" not in demo.stderr(), demo.describe()
 
@@ -776,7 +779,8 @@ def test_the_demo_drives_a_plan_to_the_end(processes, ros_env, tmp_path):
 def test_the_demo_stops_its_children_on_sigint(processes, ros_env, tmp_path):
     demo = processes.start(
         [BIN_DIR / "needle-demo", GENTLE, "--plot", tmp_path / "plan.png",
-         "--can-log", tmp_path / "can.log", "--insertion-speed", str(TRACKING)],
+         "--can-log", tmp_path / "can.log", "--insertion-speed", str(TRACKING),
+         "--foxglove-port", "0"],
         env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")), name="demo", cwd=tmp_path)
     assert demo.wait_for_output("driver armed plan", 30), demo.describe()
     children = _children(demo.pid)

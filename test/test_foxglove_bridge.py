@@ -477,3 +477,17 @@ def test_the_layout_shows_only_what_the_bridge_serves_and_is_installed():
         "config" / "foxglove"
     assert (installed / "needle.json").read_text() == shipped.read_text()
     assert (installed / "bridge.yaml").is_file()
+
+
+@pytest.mark.integration
+def test_a_port_in_use_stops_the_bridge_naming_the_port(processes, ros_env, tmp_path):
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    first = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p", "port:=0"],
+                            env=env, name="first")
+    port = bridge_address(first).rsplit(":", 1)[1]
+    second = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p",
+                              f"port:={port}"], env=env, name="second")
+    assert second.wait(20) == 2, second.describe()
+    assert f"port: cannot listen on 127.0.0.1:{port}" in second.stdout(), second.describe()
+    assert "Traceback" not in second.stderr(), second.describe()
+    stop_cleanly(first)

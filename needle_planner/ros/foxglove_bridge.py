@@ -194,12 +194,19 @@ class FoxgloveBridge(Node):
         self.create_timer(1.0 / self.settings.tip_rate, self.send_tip)
 
         self.client_channels: dict[tuple[int, int], str] = {}
-        self.server = foxglove.start_server(
-            name="needle", host=self.settings.host, port=self.settings.port,
-            capabilities=[Capability.ClientPublish, Capability.Services, Capability.Parameters],
-            supported_encodings=["json"], server_listener=_Listener(self), context=self.sinks,
-            services=[self._service(name) for name in DRIVER_SERVICES],
-            tls_cert=tls[0] if tls else None, tls_key=tls[1] if tls else None)
+        try:
+            self.server = foxglove.start_server(
+                name="needle", host=self.settings.host, port=self.settings.port,
+                capabilities=[Capability.ClientPublish, Capability.Services,
+                              Capability.Parameters],
+                supported_encodings=["json"], server_listener=_Listener(self),
+                context=self.sinks, services=[self._service(name) for name in DRIVER_SERVICES],
+                tls_cert=tls[0] if tls else None, tls_key=tls[1] if tls else None)
+        except Exception as error:  # the SDK's own: a port in use, an address not here, bad TLS
+            if self.mcap is not None:
+                self.mcap.close()
+            raise BridgeSetupError(f"port: cannot listen on {self.settings.host}:"
+                                   f"{self.settings.port}: {error}") from None
         scheme = "wss" if tls else "ws"
         self.address = f"{scheme}://{self.settings.host}:{self.server.port}"
         self.get_logger().info(f"Foxglove bridge listening on {self.address}")

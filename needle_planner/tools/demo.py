@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -352,6 +353,9 @@ def _parser() -> argparse.ArgumentParser:
                              "or 'off'")
     parser.add_argument("--move-at", type=_fraction, default=0.4, metavar="FRACTION",
                         help="the fraction of the insertion at which it moves (default 0.4)")
+    parser.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
+                        help="the Foxglove bridge's port on 127.0.0.1 (default 8765; 0: any "
+                             "free one); its scene goes to demo_scene.mcap beside the CAN log")
     return parser
 
 
@@ -397,6 +401,21 @@ def _start_nodes(children: Children, env, args, can_log: Path, recording: Path) 
            "-p", f"can_log:={can_log}", "-p", f"insertion_speed:={args.insertion_speed}"],
         env, out / "demo_driver.log",
     )
+    children.start(
+        "foxglove_bridge",
+        _tool("foxglove_bridge", "needle_planner.ros.foxglove_bridge")
+        + ["--ros-args", "--params-file", str(CONFIG / "foxglove" / "bridge.yaml"),
+           "-p", f"port:={args.foxglove_port}", "-p", f"scene_mcap:={out / 'demo_scene.mcap'}"],
+        env, out / "demo_foxglove_bridge.log",
+    )
+
+
+def _foxglove_address(children: Children) -> str | None:
+    """The address the bridge logged it listens on, once it has."""
+    log = children.logs.get("foxglove_bridge")
+    text = log.read_text(errors="replace") if log is not None and log.is_file() else ""
+    found = re.search(r"Foxglove bridge listening on (\S+)", text)
+    return found.group(1) if found else None
 
 
 def _run(args, move, env, children: Children, can_log: Path, recording: Path):
@@ -416,6 +435,9 @@ def _run(args, move, env, children: Children, can_log: Path, recording: Path):
         op = Operator()
         for label in ("configure", "activate"):
             print(f"driver lifecycle {label}: {op.transition(label, children)}", flush=True)
+        address = _foxglove_address(children)
+        if address:
+            print(f"Foxglove: open {address} (layout: config/foxglove/needle.json)", flush=True)
         console = children.start(
             "console",
             _tool("needle-console", "needle_planner.tools.console")
@@ -477,6 +499,11 @@ def _summary(op: Operator | None, children: Children, can_log: Path, recording: 
             lines.append(f"  recording:         {why}")
     else:
         lines.append(f"  recording:         {recording} (not written)")
+    address = _foxglove_address(children)
+    scene = can_log.parent / "demo_scene.mcap"
+    lines.append(f"  Foxglove:          {address or 'the bridge did not start (see its log)'}"
+                 f", layout config/foxglove/needle.json; scene {scene}"
+                 + ("" if scene.is_file() else " (not written)"))
     lines.append(f"  node logs:         {', '.join(str(p) for p in children.logs.values())}")
     lines.append(f"  time:              {time.monotonic() - began:.1f} s")
     return lines
@@ -497,6 +524,7 @@ def main(argv: list[str] | None = None) -> int:
     can_log.unlink(missing_ok=True)  # the summary reports this run's log, not an old one
     recording = can_log.parent / "demo_session.mcap"
     recording.unlink(missing_ok=True)
+    (can_log.parent / "demo_scene.mcap").unlink(missing_ok=True)  # the bridge never overwrites
     print(f"starting the planner and driver nodes (DDS profile "
           f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
     children = Children()
@@ -514,7 +542,7 @@ def main(argv: list[str] | None = None) -> int:
             f": {op.fault}" if op is not None and op.fault else "")
     if error:
         print(f"demo failed: {error}", file=sys.stderr)
-        for name in ("driver", "planner"):
+        for name in ("driver", "planner", "foxglove_bridge"):
             tail = children.tail(name)
             if tail and code != 130:
                 print(f"last lines of the {name}'s log:\n{tail}", file=sys.stderr)
