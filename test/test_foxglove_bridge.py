@@ -111,6 +111,14 @@ def bridge_address(bridge) -> str:
     return re.search(r"listening on (ws://\S+)", bridge.stderr()).group(1)
 
 
+async def _until(done, timeout: float, what: str) -> None:
+    """Poll a condition of this process's ROS node (no WebSocket message says it changed)."""
+    deadline = asyncio.get_running_loop().time() + timeout
+    while not done():
+        assert asyncio.get_running_loop().time() < deadline, f"timed out waiting for {what}"
+        await asyncio.sleep(0.02)
+
+
 def scene_entities(client) -> dict:
     """The latest entity of each id the client received on the scene channel."""
     entities = {}
@@ -190,7 +198,9 @@ async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
         assert parameters["software.version"] == "0.1.0"
         assert parameters["calibration.identity"].startswith("sha256:")
 
-        # The gentle scenario from the browser: planned, armed, drawn.
+        # The gentle scenario from the browser: planned, armed, drawn (once this process
+        # hears the bridge's waypoints publisher, so that it sees every request it sends).
+        await _until(lambda: watch.node.count_publishers("waypoints") > 0, 10, "discovery")
         request = scenario_json(GENTLE)
         await client.publish(TOPIC, request, SCHEMA_NAME)
         await client.wait_for(lambda: "ARMED" in states(client), 20, "ARMED")
@@ -251,13 +261,18 @@ async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
         assert [len(w.points) for w in watch.waypoints] == [len(request["waypoints"])] * 2
         assert close(xyz(watch.waypoints[-1].points[-1]), (*moved["waypoints"][-1], 0.0))
 
-        # The force samples are tendon_command's, one for one.
-        samples = client.decoded(COMMAND)
-        assert len(samples) > 50
-        sent = {(round(c.header.stamp.sec + c.header.stamp.nanosec * 1e-9, 9), c.tendon_force,
+        # The force samples are tendon_command's, one for one, over the time both have seen
+        # (a sample's log time is its command's stamp, in ns).
+        samples = list(client.messages[COMMAND])
+        sent = {(c.header.stamp.sec * 10**9 + c.header.stamp.nanosec, c.tendon_force,
                  c.insertion_depth) for c in list(watch.commands)}
-        got = {(round(s["stamp"], 9), s["force"], s["depth"]) for s in samples}
-        assert got <= sent and any(f != 0.0 for _, f, _ in got)
+        got = {(log_time, s["force"], s["depth"]) for log_time, s in samples}
+        assert len(got) > 50 and any(f != 0.0 for _, f, _ in got)
+        first, last = max(min(got)[0], min(sent)[0]), min(max(got)[0], max(sent)[0])
+
+        def window(found):
+            return {sample for sample in found if first <= sample[0] <= last}
+        assert window(got) == window(sent)
 
         # Emergency stop from the browser: FAULT, zero force.
         answer = await client.call("/driver/emergency_stop")

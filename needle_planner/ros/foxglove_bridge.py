@@ -94,6 +94,8 @@ from needle_planner.ros.topics import (
 NODE_NAME = "foxglove_bridge"
 # Diagnostics statuses remembered for "changed?": bounded whatever a node publishes.
 MOST_DIAGNOSTICS = 256
+# Request channels the clients may have advertised at once (a browser has one).
+MOST_CLIENT_CHANNELS = 64
 
 
 def _object_schema(title: str, properties: dict[str, str]) -> dict:
@@ -353,7 +355,13 @@ class FoxgloveBridge(Node):
                 id="request")
             return
         with self.lock:
-            self.client_channels[(client.id, channel.id)] = channel.topic
+            full = len(self.client_channels) >= MOST_CLIENT_CHANNELS
+            if not full:
+                self.client_channels[(client.id, channel.id)] = channel.topic
+        if full:
+            self.server.publish_status(f"{console.TOPIC}: {MOST_CLIENT_CHANNELS} request "
+                                       "channels are open already; this one is ignored",
+                                       StatusLevel.Warning, id="request")
 
     def on_client_unadvertise(self, client, client_channel_id: int) -> None:
         with self.lock:
