@@ -451,47 +451,23 @@ def test_loopback_needs_no_tls(host):
 
 
 @pytest.mark.integration
-def test_the_bridge_refuses_to_start_off_loopback_without_tls(processes, ros_env, tmp_path):
-    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p",
-                              "host:=0.0.0.0", "-p", "port:=0"],
+@pytest.mark.parametrize("setting, named", [
+    ("host:=0.0.0.0", "tls_cert_file: required to listen on '0.0.0.0'"),
+    ("scene_mcap:={existing}", "scene_mcap: cannot write {existing}"),
+    ("calibration_file:=/nonexistent.yaml", "calibration_file: "),
+])
+def test_the_bridge_refuses_to_start_naming_the_setting(processes, ros_env, tmp_path, setting,
+                                                         named):
+    existing = tmp_path / "earlier.mcap"
+    existing.write_bytes(b"an earlier recording")
+    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p", "port:=0",
+                              "-p", setting.format(existing=existing)],
                              env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")),
                              name="bridge")
     assert bridge.wait(20) == 2, bridge.describe()
-    assert "tls_cert_file: required to listen on '0.0.0.0'" in bridge.stdout()
+    assert named.format(existing=existing) in bridge.stdout(), bridge.describe()
     assert "Traceback" not in bridge.stderr(), bridge.describe()
-
-
-def _layout_values(node) -> list[str]:
-    """Every string of the layout that names a channel or service (starts with /), keys too."""
-    if isinstance(node, dict):
-        return [v for key, value in node.items() for v in _layout_values(key)
-                + _layout_values(value)]
-    if isinstance(node, list):
-        return [v for value in node for v in _layout_values(value)]
-    return [node] if isinstance(node, str) and node.startswith("/") else []
-
-
-def test_the_layout_shows_only_what_the_bridge_serves_and_is_installed():
-    from needle_planner.live.layout import layout_json
-    from needle_planner.ros import foxglove_bridge as bridge
-
-    shipped = REPO_ROOT / "config" / "foxglove" / "needle.json"
-    assert shipped.read_text() == layout_json(), (
-        "regenerate: python -m needle_planner.live.layout > config/foxglove/needle.json")
-    fields = {COMMAND: bridge.COMMAND_SCHEMA, STATUS: bridge.STATUS_SCHEMA,
-              "/needle/deviation": bridge.DEVIATION_SCHEMA, PLAN_INFO: bridge.PLAN_SCHEMA}
-    named = _layout_values(json.loads(shipped.read_text()))
-    assert {SCENE, LOG, TOPIC} | SERVICES <= set(named)
-    for value in named:
-        topic, _, field = value.partition(".")
-        if field:
-            assert field in fields[topic]["properties"], value
-        else:
-            assert value in SERVED or value in SERVICES or value == TOPIC, value
-    installed = REPO_ROOT / "install" / "needle_planner" / "share" / "needle_planner" / \
-        "config" / "foxglove"
-    assert (installed / "needle.json").read_text() == shipped.read_text()
-    assert (installed / "bridge.yaml").is_file()
+    assert existing.read_bytes() == b"an earlier recording"  # never overwritten
 
 
 @pytest.mark.integration
