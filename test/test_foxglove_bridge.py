@@ -482,3 +482,26 @@ def test_a_port_in_use_stops_the_bridge_naming_the_port(processes, ros_env, tmp_
     assert f"port: cannot listen on 127.0.0.1:{port}" in second.stdout(), second.describe()
     assert "Traceback" not in second.stderr(), second.describe()
     stop_cleanly(first)
+
+
+@pytest.mark.integration
+def test_a_service_without_a_driver_answers_that_it_is_not_available(processes, ros_env,
+                                                                      tmp_path):
+    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p", "port:=0"],
+                             env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")),
+                             name="bridge")
+    address = bridge_address(bridge)
+
+    async def call() -> dict:
+        client = await FoxgloveClient.connect(address)
+        try:
+            await client.wait_for(lambda: SERVICES <= set(client.services), 10, "services")
+            assert client.services["/driver/emergency_stop"]["type"] == "std_srvs/srv/Trigger"
+            return await client.call("/driver/emergency_stop")
+        finally:
+            await client.close()
+
+    answer = asyncio.run(call())
+    assert answer == {"success": False, "message": "driver/emergency_stop: the driver's "
+                      "service is not available (waited 2 s)"}
+    stop_cleanly(bridge)

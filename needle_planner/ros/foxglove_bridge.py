@@ -407,9 +407,9 @@ class FoxgloveBridge(Node):
         thread while the executor answers on the main one; bounded by service_timeout."""
         client = self.driver_clients[name]
         timeout = self.settings.service_timeout
-        if not client.service_is_ready():
+        if not client.wait_for_service(timeout_sec=timeout):
             answer = {"success": False, "message": f"{of_driver(name)}: the driver's service "
-                      "is not available"}
+                      f"is not available (waited {timeout:g} s)"}
         else:
             done = threading.Event()
             future = client.call_async(Trigger.Request())
