@@ -505,3 +505,46 @@ def test_a_service_without_a_driver_answers_that_it_is_not_available(processes, 
     assert answer == {"success": False, "message": "driver/emergency_stop: the driver's "
                       "service is not available (waited 2 s)"}
     stop_cleanly(bridge)
+
+
+@pytest.mark.integration
+def test_a_plan_beyond_the_limits_is_not_drawn_but_said(processes, ros_env, ros_domain_id,
+                                                        tmp_path):
+    import rclpy
+    from needle_msgs.msg import Plan, Segment
+
+    from needle_planner.ros.topics import PLAN, profile
+
+    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p", "port:=0"],
+                             env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")),
+                             name="bridge")
+    address = bridge_address(bridge)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    node = rclpy.create_node("forger", context=context)
+    publisher = node.create_publisher(Plan, PLAN.name, profile(PLAN.qos))
+    forged = Plan(plan_id=7, status=Plan.STATUS_OK, segments=[Segment()] * 1001)
+    forged.segments[0].start.orientation.w = 1.0
+
+    async def watch() -> list[str]:
+        client = await FoxgloveClient.connect(address)
+        try:
+            await client.wait_for(lambda: LOG in client.channels, 10, "the log channel")
+            await client.subscribe(LOG, SCENE)
+            publisher.publish(forged)  # latched: the bridge gets it once it has matched
+            found = await client.wait_for(
+                lambda: [m.message for m in client.decoded(LOG) if "plan 7" in m.message],
+                10, "the bridge's word on plan 7")
+            assert not any(u.entities and any(e.id == "plan" and e.lines for e in u.entities)
+                           for u in client.decoded(SCENE))
+            return found
+        finally:
+            await client.close()
+
+    try:
+        found = asyncio.run(watch())
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    assert found == ["plan 7: not shown: segments: 1001 of them, beyond 1000"], found
+    stop_cleanly(bridge)

@@ -90,10 +90,14 @@ from needle_planner.ros.topics import (
     of_driver,
     profile,
 )
+from needle_planner.search.validate import size_problem
 
 NODE_NAME = "foxglove_bridge"
 # Diagnostics statuses remembered for "changed?": bounded whatever a node publishes.
 MOST_DIAGNOSTICS = 256
+# Segments of a plan drawn at most: a longer one is not the planner's (as the driver's
+# max_plan_segments default and needle-report, which leave it out too).
+MOST_SEGMENTS = 1000
 # Request channels the clients may have advertised at once (a browser has one).
 MOST_CLIENT_CHANNELS = 64
 
@@ -216,6 +220,13 @@ class FoxgloveBridge(Node):
     # --- ROS in -------------------------------------------------------------------------------
 
     def on_plan(self, msg: PlanMsg) -> None:
+        too_large = (f"segments: {len(msg.segments)} of them, beyond {MOST_SEGMENTS}"
+                     if len(msg.segments) > MOST_SEGMENTS else
+                     size_problem(len(msg.waypoints), [len(o.vertices) for o in msg.obstacles],
+                                  self.limits))
+        if too_large:  # not the planner's (its plans keep to the limits): a forged one
+            self.log(LogLevel.Warning, f"plan {msg.plan_id}: not shown: {too_large}")
+            return
         plan = plan_from_msg(msg)
         info = {"plan_id": msg.plan_id, "continues_plan_id": msg.continues_plan_id,
                 "status": plan.status, "reason": plan.reason,
