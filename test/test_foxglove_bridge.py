@@ -548,3 +548,37 @@ def test_a_plan_beyond_the_limits_is_not_drawn_but_said(processes, ros_env, ros_
         context.try_shutdown()
     assert found == ["plan 7: not shown: segments: 1001 of them, beyond 1000"], found
     stop_cleanly(bridge)
+
+
+@pytest.mark.integration
+def test_with_tls_files_the_bridge_serves_wss_only(processes, ros_env, tmp_path):
+    import shutil
+    import ssl
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed: no certificate to test with")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
+                    "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1",
+                    "-keyout", str(key), "-out", str(cert)], check=True, capture_output=True)
+    bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "-p", "port:=0",
+                              "-p", f"tls_cert_file:={cert}", "-p", f"tls_key_file:={key}"],
+                             env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")),
+                             name="bridge")
+    assert bridge.wait_for_output("listening on wss://127.0.0.1:", 20, stream="stderr"), \
+        bridge.describe()
+    port = re.search(r"listening on wss://127\.0\.0\.1:(\d+)", bridge.stderr()).group(1)
+    trusted = ssl.create_default_context(cafile=str(cert))
+
+    async def connect(url: str, **options) -> dict:
+        import websockets
+        async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"],
+                                      **options) as websocket:
+            return json.loads(await asyncio.wait_for(websocket.recv(), 10))
+
+    assert asyncio.run(connect(f"wss://127.0.0.1:{port}", ssl=trusted))["op"] == "serverInfo"
+    from websockets.exceptions import InvalidMessage
+    with pytest.raises(InvalidMessage):  # plain ws:// gets no WebSocket handshake
+        asyncio.run(connect(f"ws://127.0.0.1:{port}", open_timeout=5))
+    stop_cleanly(bridge)

@@ -211,7 +211,8 @@ class FoxgloveBridge(Node):
         except Exception as error:  # the SDK's own: a port in use, an address not here, bad TLS
             if self.mcap is not None:
                 self.mcap.close()
-            raise BridgeSetupError(f"port: cannot listen on {self.settings.host}:"
+            named = "tls_cert_file, tls_key_file or port" if tls else "port"
+            raise BridgeSetupError(f"{named}: cannot listen on {self.settings.host}:"
                                    f"{self.settings.port}: {error}") from None
         scheme = "wss" if tls else "ws"
         self.address = f"{scheme}://{self.settings.host}:{self.server.port}"
