@@ -47,7 +47,7 @@ from needle_msgs.msg import Obstacle  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
 from needle_planner.geometry.frames import Frame, entry_frame, matrix_to_quaternion  # noqa: E402
-from needle_planner.live.drawing import _hull_triangles  # noqa: E402
+from needle_planner.live.drawing import clear_hull_cache  # noqa: E402
 from needle_planner.model.bounds import curvature_bounds  # noqa: E402
 from needle_planner.model.config_files import default_calibration_path  # noqa: E402
 from needle_planner.model.force_model import load_calibration  # noqa: E402
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(row("the same: markers, from the 50 ms timer", marker_time, "verify_plan on it",
                     verifier, "<= 5 ms", "never before the next request"))
     solids = obstacle_msgs(random.Random(args.seed))
-    _hull_triangles.cache_clear()
+    clear_hull_cache()
     first = timed(lambda: markers_cdr(plan, header, [], solids, PATH_STEP))[0]
     again = median(timed(lambda: markers_cdr(plan, header, [], solids, PATH_STEP))[0]
                    for _ in range(5))

@@ -327,20 +327,23 @@ def test_the_scene_draws_every_waypoint_and_segment_of_the_plan():
 
 
 def test_the_scene_draws_obstacles_and_the_margin_kept_about_them():
+    from needle_planner.collision.polyhedron import polyhedron_hull
+
     request, plan = planned(REPO_ROOT / "config" / "scenarios" / "twisting_3d.yaml")
     assert request.obstacles and request.margin > 0
     scene = Scene()
     scene.set_plan(1, 0, plan, request, "world")
     entities = decoded(scene.plan_update(0))
-    solid = [xyz(p) for t in entities["obstacles"].triangles for p in t.points]
-    grown = [xyz(p) for t in entities["margin"].triangles for p in t.points]
-    vertices = [v for hull in request.obstacles for v in hull]
-    assert set(solid) <= set(vertices) and len(solid) % 3 == 0
-    # Every drawn margin corner is one margin from a vertex: the drawing is the clearance.
-    for corner in grown:
-        assert min(math.dist(corner, v) for v in vertices) <= request.margin + 1e-12
-    assert grown and max(min(math.dist(c, v) for v in vertices)
-                         for c in grown) >= request.margin - 1e-12
+    solids, grown = entities["obstacles"].triangles, entities["margin"].triangles
+    assert len(solids) == len(grown) == len(request.obstacles)
+    for hull, solid, margin in zip(request.obstacles, solids, grown, strict=True):
+        shape = polyhedron_hull(hull)
+        for mesh in (solid, margin):
+            assert len(mesh.indices) % 3 == 0 and max(mesh.indices) < len(mesh.points)
+        assert {xyz(p) for p in solid.points} <= set(hull)
+        # Every drawn margin corner is exactly one margin from the obstacle.
+        distances = [shape.distance(xyz(p)) for p in margin.points]
+        assert max(abs(d - request.margin) for d in distances) < 1e-9, distances[:5]
 
 
 def test_a_continuation_keeps_what_it_replaced_and_marks_its_take_over():

@@ -34,43 +34,61 @@ def curvature_rgba(curvature: float, limit: float) -> Rgba:
 def obstacle_points(vertex_sets) -> tuple[np.ndarray, np.ndarray]:
     """(the corners of every polyhedron's hull triangles, 3 rows per triangle; the ends of every
     other obstacle's hull outline edges in its plane, 2 rows per edge), from each obstacle's
-    vertices ((x, y, z) tuples, m): two drawn objects for all obstacles."""
-    solids, outlines = [np.zeros((0, 3))], [np.zeros((0, 3))]
+    vertices ((x, y, z) tuples, m): two drawn objects for all obstacles (the RViz markers)."""
+    meshes, outlines = obstacle_meshes(vertex_sets)
+    solids = [corners[triangles.reshape(-1)] for corners, triangles in meshes]
+    return np.concatenate([np.zeros((0, 3)), *solids]), outlines
+
+
+def obstacle_meshes(vertex_sets) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+    """(each polyhedron's hull as (corners (n, 3), triangles (m, 3) indices into them); the
+    ends of every other obstacle's hull outline edges, 2 rows per edge): a mesh names each
+    corner once (the Foxglove scene sends indices, not 3 points per triangle)."""
+    meshes, outlines = [], [np.zeros((0, 3))]
     for vertices in vertex_sets:
         vertices = tuple(tuple(v) for v in vertices)
-        triangles = _hull_triangles(vertices) if any(v[2] != 0.0 for v in vertices) else None
-        if triangles is not None:
-            solids.append(triangles)
+        solid = _hull(vertices) if any(v[2] != 0.0 for v in vertices) else None
+        if solid is not None:
+            meshes.append((solid[0], solid[1]))
             continue
         outlines.append(_outline_edges(vertices))
-    return np.concatenate(solids), np.concatenate(outlines)
+    return meshes, np.concatenate(outlines)
 
 
-# Directions (unit vectors) a vertex is moved along to draw the margin about an obstacle: the
-# hull of every vertex so moved lies within the margin (each moved point is exactly `margin`
-# from the vertex) and reaches it at every moved point; 16 in a plane (the drawn ring is short
-# of the margin by at most margin * (1 - cos(pi / 16)), 2 %), 26 in space (the cube's faces,
-# edges and corners).
+# Directions (unit vectors) a planar obstacle's vertices are moved along to draw the margin
+# about it: 16, so that the drawn ring (the hull of the moved points, each exactly `margin`
+# from its vertex) is short of the margin by at most margin * (1 - cos(pi / 16)), 2 %.
 PLANAR_DIRECTIONS = tuple((math.cos(2 * math.pi * i / 16), math.sin(2 * math.pi * i / 16), 0.0)
                           for i in range(16))
-SPATIAL_DIRECTIONS = tuple(
-    tuple(c / math.sqrt(x * x + y * y + z * z) for c in (x, y, z))
-    for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if (x, y, z) != (0, 0, 0))
 
 
-def margin_points(vertex_sets, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """obstacle_points of each obstacle grown by `margin` (m) (see the directions above): the
-    clearance a plan keeps, drawn about the obstacles. Empty arrays for a zero margin."""
+def margin_meshes(vertex_sets, margin: float) -> tuple[list, np.ndarray]:
+    """obstacle_meshes of each obstacle grown by `margin` (m), the clearance a plan keeps: a
+    polygon's vertices moved along PLANAR_DIRECTIONS; a polyhedron's hull faces pushed out by
+    the margin along their normals (each face's corners moved so): exact on the faces, its
+    edges and corners cut flat. Every drawn point is exactly `margin` from the obstacle, so
+    the drawing lies within the margin and reaches it. Nothing for a zero margin."""
     if not margin > 0.0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
+        return [], np.zeros((0, 3))
     grown = []
     for vertices in vertex_sets:
         vertices = tuple(tuple(v) for v in vertices)
-        spatial = any(v[2] != 0.0 for v in vertices)
-        directions = SPATIAL_DIRECTIONS if spatial else PLANAR_DIRECTIONS
-        grown.append(tuple(tuple(c + margin * d for c, d in zip(v, direction, strict=True))
-                           for v in vertices for direction in directions))
-    return obstacle_points(grown)
+        solid = _hull(vertices) if any(v[2] != 0.0 for v in vertices) else None
+        if solid is None:
+            grown.append(tuple(tuple(c + margin * d for c, d in zip(v, direction, strict=True))
+                               for v in vertices for direction in PLANAR_DIRECTIONS))
+            continue
+        corners, triangles, normals = solid
+        pushed = corners[triangles] + margin * normals[:, None, :]
+        grown.append(tuple(map(tuple, pushed.reshape(-1, 3).tolist())))
+    return obstacle_meshes(grown)
+
+
+def margin_points(vertex_sets, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """margin_meshes as obstacle_points gives them (3 rows per triangle)."""
+    meshes, outlines = margin_meshes(vertex_sets, margin)
+    solids = [corners[triangles.reshape(-1)] for corners, triangles in meshes]
+    return np.concatenate([np.zeros((0, 3)), *solids]), outlines
 
 
 def _outline_edges(vertices) -> np.ndarray:
@@ -81,16 +99,23 @@ def _outline_edges(vertices) -> np.ndarray:
                      for end in edge], dtype=float).reshape(-1, 3)
 
 
-@functools.lru_cache(maxsize=256)
-def _hull_triangles(vertices) -> np.ndarray | None:
-    """A polyhedron's hull triangles' corners (3 rows per triangle), None when flat; kept for
-    the obstacles of the latest requests (they rarely change between plans, and 100 hulls
-    took most of the markers' time)."""
+@functools.lru_cache(maxsize=512)
+def _hull(vertices) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """A polyhedron's hull as (corners (n, 3), triangles (m, 3) indices, each triangle's unit
+    outward normal (m, 3)), None when flat; kept for the obstacles of the latest requests and
+    their margins (they rarely change between plans, and 100 hulls took most of the markers'
+    time)."""
     try:
         solid = polyhedron_hull(vertices)
     except ValueError:
         return None
-    corners = np.array(solid.vertices, dtype=float)
-    triangles = corners[np.array(solid.triangles, dtype=int).reshape(-1)]
-    triangles.flags.writeable = False  # shared by every call that hits the cache
-    return triangles
+    found = (np.array(solid.vertices, dtype=float), np.array(solid.triangles, dtype=int),
+             np.array([plane[:3] for plane in solid.planes], dtype=float))
+    for array in found:
+        array.flags.writeable = False  # shared by every call that hits the cache
+    return found
+
+
+def clear_hull_cache() -> None:
+    """Forget the hulls kept (bench/: the time of new obstacles)."""
+    _hull.cache_clear()

@@ -3,8 +3,9 @@
 Entities, each replaced whole by the next update of its id (frame: the plan's):
   entry        an arrow along the insertion direction at the entry
   waypoints    a sphere per waypoint, in order
-  obstacles    every polyhedron's hull triangles, every polygon's outline
-  margin       the same, grown by the request's margin (translucent: the clearance kept)
+  obstacles    every polyhedron's hull (a triangle list each), every polygon's outline
+  margin       the same, grown by the request's margin (translucent: the clearance kept;
+               live.drawing.margin_meshes)
   plan         one line per segment of the executing plan, coloured by curvature
                (live.drawing.curvature_rgba: blue negative, grey straight, red positive)
   replaced     what continuations replaced: each earlier plan beyond its take-over, grey
@@ -44,7 +45,7 @@ from foxglove.messages import (
 
 from needle_planner.geometry.frames import entry_frame, matrix_to_quaternion
 from needle_planner.geometry.segments import plan_after, plan_frame_at, sample_plan
-from needle_planner.live.drawing import MOST_POSES, curvature_rgba, margin_points, obstacle_points
+from needle_planner.live.drawing import MOST_POSES, curvature_rgba, margin_meshes, obstacle_meshes
 from needle_planner.model.plan import Plan, PlanRequest
 
 # Sizes drawn (m), at the scale of a brain: waypoints and take-overs 1.5 mm and 1 mm spheres,
@@ -161,10 +162,10 @@ class Scene:
             parts["waypoints"] = {"spheres": [
                 SpherePrimitive(pose=_pose(p), size=_size(WAYPOINT_SIZE),
                                 color=_colour(WAYPOINT_COLOUR)) for p in request.waypoints]}
-            parts["obstacles"] = _solids_and_outlines(*obstacle_points(request.obstacles),
+            parts["obstacles"] = _solids_and_outlines(*obstacle_meshes(request.obstacles),
                                                       OBSTACLE_COLOUR)
             parts["margin"] = _solids_and_outlines(
-                *margin_points(request.obstacles, request.margin), MARGIN_COLOUR)
+                *margin_meshes(request.obstacles, request.margin), MARGIN_COLOUR)
         if plan is not None:
             limit = plan.metrics.max_curvature
             samples = sample_plan(plan.segments, SAMPLE_STEP, MOST_POSES)
@@ -244,11 +245,15 @@ def _arrow(position, orientation, rgba) -> ArrowPrimitive:
                           head_diameter=ARROW_LENGTH * 0.2, color=_colour(rgba))
 
 
-def _solids_and_outlines(solids, outlines, rgba) -> dict:
+def _solids_and_outlines(meshes, outlines, rgba) -> dict:
+    """A triangle list per mesh (its corners once, the triangles as indices), and one line
+    list of every outline edge."""
     parts = {}
-    if len(solids):
-        parts["triangles"] = [TriangleListPrimitive(pose=_pose((0.0, 0.0, 0.0)),
-                                                    points=_points(solids), color=_colour(rgba))]
+    if meshes:
+        parts["triangles"] = [
+            TriangleListPrimitive(pose=_pose((0.0, 0.0, 0.0)), points=_points(corners),
+                                  indices=triangles.reshape(-1).tolist(), color=_colour(rgba))
+            for corners, triangles in meshes]
     if len(outlines):
         parts["lines"] = [_line(outlines, rgba, LinePrimitiveLineType.LineList)]
     return parts
