@@ -54,13 +54,12 @@ def main(argv: list[str] | None = None) -> int:
         build = median(timed(lambda s=scene: s.plan_update(0).encode())[0] for _ in range(5))
         markers = median(timed(lambda o=obstacles: markers_cdr(plan, header, [], o, PATH_STEP))[0]
                          for _ in range(5))
-        rows.append(row(f"{label}: scene, built and encoded", build, "markers_cdr", markers,
-                        "once per plan, off the answer path",
-                        f"{first * 1e3:.1f} ms the first time (new hulls)"))
         scene.set_depth(0.8)
         tip = median(timed(lambda s=scene: s.tip_update(0).encode())[0] for _ in range(5))
-        rows.append(row(f"{label}: the tip's entity", tip, "the scene", build,
-                        "<= 50 ms (tip_rate 20 Hz)"))
+        rows.append(row(f"{label}: scene, built and encoded", build, "markers_cdr", markers,
+                        "once per plan, off the answer path",
+                        f"{first * 1e3:.1f} ms the first time (new hulls); the tip's entity "
+                        f"{tip * 1e3:.3f} ms (at most 20 a second)"))
     print("\n".join(rows))
     return 0
 
