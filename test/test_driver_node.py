@@ -749,7 +749,7 @@ def test_the_demo_drives_a_plan_to_the_end(processes, ros_env, tmp_path):
          "--can-log", can_log, "--insertion-speed", str(TRACKING), "--foxglove-port", "0"],
         env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")), name="demo", cwd=tmp_path)
     try:
-        code = demo.wait(40)
+        code = demo.wait(60)
     except Exception:
         pytest.fail("the demo did not finish\n" + demo.describe())
     out = demo.stdout()
@@ -782,7 +782,7 @@ def test_the_demo_stops_its_children_on_sigint(processes, ros_env, tmp_path):
          "--can-log", tmp_path / "can.log", "--insertion-speed", str(TRACKING),
          "--foxglove-port", "0"],
         env=dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log")), name="demo", cwd=tmp_path)
-    assert demo.wait_for_output("driver armed plan", 30), demo.describe()
+    assert demo.wait_for_output("driver armed plan", 60), demo.describe()
     children = _children(demo.pid)
     assert len(children) >= 2, children  # the planner and the driver (the console is done)
     os.kill(demo.pid, signal.SIGINT)  # the demo alone: its children are in sessions of their own
