@@ -138,7 +138,9 @@ def test_a_browser_sees_the_insertion_and_drives_it(processes, ros_env, ros_doma
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     can_log = tmp_path / "can.log"
     scene_mcap = tmp_path / "scene.mcap"
-    nodes = start_nodes(processes, env, "-p", "insertion_speed:=0.01", "-p",
+    # Half the demo's speed: a continuation takes over 1 mm ahead of the needle (the planner's
+    # replan_lead), 200 ms of insertion here for the planner to answer on a loaded machine.
+    nodes = start_nodes(processes, env, "-p", "insertion_speed:=0.005", "-p",
                         f"can_log:={can_log}")
     bridge = processes.start([BIN_DIR / "foxglove_bridge", "--ros-args", "--params-file",
                               BRIDGE_PARAMS, "-p", "port:=0", "-p",
@@ -223,8 +225,8 @@ async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
         # Start from the browser, the driver's answer back.
         answer = await client.call("/driver/start")
         assert answer["success"], answer
-        await client.wait_for(lambda: any(s["progress"] and s["progress"] >= 0.25
-                                          for s in client.decoded(STATUS)), 20, "25 % inserted")
+        await client.wait_for(lambda: any(s["progress"] and s["progress"] >= 0.2
+                                          for s in client.decoded(STATUS)), 20, "20 % inserted")
 
         # Malformed requests: each gets its reason; none reaches DDS.
         for bad, named in [
@@ -251,6 +253,10 @@ async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
             lambda: [p for p in client.decoded(PLAN_INFO) if p["continues_plan_id"] == first_id],
             10, "the continuation's plan")
         assert info[0]["status"] == "ok", info
+        await client.wait_for(lambda: [s for s in client.decoded(STATUS)
+                                       if s["plan_id"] == info[0]["plan_id"]
+                                       and s["state_name"] == "EXECUTING"], 5,
+                              "the driver executing the continuation")
         entities = await client.wait_for(
             lambda: (e := scene_entities(client)).get("takeovers")
             and len(e["takeovers"].spheres) and e, 5, "the take-over in the scene")
