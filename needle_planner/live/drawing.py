@@ -84,13 +84,6 @@ def margin_meshes(vertex_sets, margin: float) -> tuple[list, np.ndarray]:
     return obstacle_meshes(grown)
 
 
-def margin_points(vertex_sets, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """margin_meshes as obstacle_points gives them (3 rows per triangle)."""
-    meshes, outlines = margin_meshes(vertex_sets, margin)
-    solids = [corners[triangles.reshape(-1)] for corners, triangles in meshes]
-    return np.concatenate([np.zeros((0, 3)), *solids]), outlines
-
-
 def _outline_edges(vertices) -> np.ndarray:
     """The ends of a planar vertex set's hull edges, 2 rows per edge (z = 0)."""
     polygon, _ = Polygon.from_vertices(vertices)
