@@ -7,6 +7,7 @@ from conftest import REPO_ROOT
 
 from needle_driver.config import DriverConfig, DriverSetup
 from needle_planner.closed_loop import ClosedLoopSettings
+from needle_planner.live.settings import BridgeSettings
 from needle_planner.model.limits import RequestLimits
 from needle_planner.model.settings import SettingError, check_value, specs
 from needle_planner.replanning import PlannerSettings
@@ -31,6 +32,8 @@ def flattened(values: dict, prefix: str = "") -> dict:
     ("planner.yaml", "/**/planner", ((PlannerSettings, ""), (RequestLimits, ""),
                                      (ClosedLoopSettings, CLOSED_LOOP),
                                      (EstimatorSettings, TRACKER))),
+    ("foxglove/bridge.yaml", "/**/foxglove_bridge", ((BridgeSettings, ""),
+                                                     (RequestLimits, ""))),
 ])
 def test_the_parameter_file_holds_every_setting_and_each_is_valid(file, node, classes):
     values = flattened(yaml.safe_load((REPO_ROOT / "config" / file).read_text())[node][

@@ -133,6 +133,11 @@ NODES = (
     Interfaces("tissue_sim", publishes=(TIP_POSE,), subscribes=(PLAN, DRIVER_STATUS)),
     Interfaces("needle_record", subscribes=RECORDED),
     Interfaces("needle_replay", publishes=VIEWS),
+    # Foxglove: what it shows, the console's requests it passes on, the driver's services.
+    Interfaces("foxglove_bridge", publishes=(WAYPOINTS, OBSTACLES),
+               subscribes=(PLAN, DRIVER_STATUS, TENDON_COMMAND, DIAGNOSTICS, TIP_POSE,
+                           EXECUTED_PATH, TIP_DEVIATION),
+               requests=tuple(of_driver(name) for name in DRIVER_SERVICES)),
 )
 
 
