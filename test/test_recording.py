@@ -65,32 +65,104 @@ def write_session(path, count=3):
     return writer, waypoints, obstacles
 
 
-def test_a_recording_reads_back_with_mcap_ros2_and_rosbags(tmp_path):
-    path = tmp_path / "session.mcap"
-    writer, waypoints, _ = write_session(path)
-    writer.close()
+def _decoded_with_mcap_ros2(path, topic):
     with path.open("rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        decoded = [m for _, _, _, m in reader.iter_decoded_messages(topics=["waypoints"])]
+        return [m for _, _, _, m in reader.iter_decoded_messages(topics=[topic])]
+
+
+@pytest.mark.parametrize("name", ["session", "session.mcap"], ids=["bag", "single file"])
+def test_a_recording_reads_back_with_mcap_ros2_and_rosbags(tmp_path, name):
+    path = tmp_path / name
+    writer, waypoints, _ = write_session(path)
+    writer.close()
+    mcap_file = path / "session_0.mcap" if name == "session" else path
+    if name == "session":  # a rosbag2 bag: metadata.yaml beside the MCAP file
+        assert sorted(p.name for p in path.iterdir()) == ["metadata.yaml", "session_0.mcap"]
+    decoded = _decoded_with_mcap_ros2(mcap_file, "/waypoints")
     assert [m.header.stamp.sec for m in decoded] == [0, 1, 2]
     assert [(p.x, p.y, p.z) for p in decoded[0].points] == [(p.x, p.y, p.z)
                                                             for p in waypoints.points]
     assert decoded[0].margin == waypoints.margin
     with AnyReader([path]) as reader:
-        connections = [c for c in reader.connections if c.topic == "waypoints"]
+        assert {c.topic for c in reader.connections} == {"/waypoints", "/obstacles"}
+        connections = [c for c in reader.connections if c.topic == "/waypoints"]
         messages = [reader.deserialize(raw, c.msgtype)
                     for c, _, raw in reader.messages(connections=connections)]
     assert [m.header.stamp.sec for m in messages] == [0, 1, 2]
     assert messages[0].min_radius == waypoints.min_radius
+    ours = read_recording(path)
+    assert [(m.topic, m.log_time_ns) for m in ours] == [
+        (topic, 1_000_000_000 * i + k) for i in range(3)
+        for k, topic in enumerate(("/obstacles", "/waypoints"))]
 
 
-def test_channels_carry_their_qos_and_the_file_its_rosbag2_metadata(tmp_path):
-    path = tmp_path / "session.mcap"
+def _typestore_with_needle_msgs():
+    """rosbags' Jazzy type store with the suite's messages: its own RIHS01 computation."""
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    share = INSTALL_PREFIX / "needle_msgs" / "share" / "needle_msgs" / "msg"
+    for path in sorted(share.glob("*.msg")):
+        typestore.register(get_types_from_msg(path.read_text(), f"needle_msgs/msg/{path.stem}"))
+    return typestore
+
+
+# A profile as rosbag2 writes it on Jazzy (metadata version 9): policies by name, rmw's
+# infinite durations (not Foxy's 2147483647 / 4294967295).
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+LATCHED_PROFILE = {
+    "history": "keep_last", "depth": 1, "reliability": "reliable",
+    "durability": "transient_local", "deadline": INFINITE, "lifespan": INFINITE,
+    "liveliness": "automatic", "liveliness_lease_duration": INFINITE,
+    "avoid_ros_namespace_conventions": False,
+}
+
+
+def test_a_bag_has_the_metadata_rosbag2_jazzy_writes(tmp_path):
+    path = tmp_path / "session"
     writer, _, _ = write_session(path)
     writer.add_topic("tendon_command", TOPICS["tendon_command"].type_name,
                      TOPICS["tendon_command"].qos)
     writer.close()
-    with path.open("rb") as stream:
+    text = (path / "metadata.yaml").read_text()
+    assert not re.search(r"[&*]id\d", text)  # no YAML anchors or aliases
+    info = yaml.safe_load(text)["rosbag2_bagfile_information"]
+    # The keys of rosbag2_storage's BagMetadata encoder, in its order.
+    assert list(info) == ["version", "storage_identifier", "duration", "starting_time",
+                          "message_count", "topics_with_message_count", "compression_format",
+                          "compression_mode", "relative_file_paths", "files", "custom_data",
+                          "ros_distro"]
+    assert (info["version"], info["storage_identifier"], info["ros_distro"]) == (9, "mcap",
+                                                                                 "jazzy")
+    assert (info["compression_format"], info["compression_mode"]) == ("", "")
+    assert info["starting_time"] == {"nanoseconds_since_epoch": 0}
+    assert info["duration"] == {"nanoseconds": 2_000_000_001}
+    assert info["message_count"] == 6
+    assert info["relative_file_paths"] == ["session_0.mcap"]
+    assert info["files"] == [{"path": "session_0.mcap",
+                              "starting_time": {"nanoseconds_since_epoch": 0},
+                              "duration": {"nanoseconds": 2_000_000_001}, "message_count": 6}]
+    assert info["custom_data"] == {"software_version": __version__}
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert {name: t["message_count"] for name, t in topics.items()} == {
+        "/waypoints": 3, "/obstacles": 3, "/tendon_command": 0}
+    typestore = _typestore_with_needle_msgs()
+    for name, entry in topics.items():
+        metadata = entry["topic_metadata"]
+        assert list(metadata) == ["name", "type", "serialization_format",
+                                  "offered_qos_profiles", "type_description_hash"]
+        assert metadata["type"] == TOPICS[name[1:]].type_name
+        assert metadata["serialization_format"] == "cdr"
+        assert metadata["type_description_hash"] == typestore.hash_rihs01(metadata["type"])
+    assert topics["/waypoints"]["topic_metadata"]["offered_qos_profiles"] == [LATCHED_PROFILE]
+    volatile = topics["/tendon_command"]["topic_metadata"]["offered_qos_profiles"][0]
+    assert (volatile["durability"], volatile["reliability"]) == ("volatile", "reliable")
+
+
+def test_channels_carry_their_qos_hash_and_the_file_its_rosbag2_metadata(tmp_path):
+    path = tmp_path / "session"
+    writer, _, _ = write_session(path)
+    writer.close()
+    with (path / "session_0.mcap").open("rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
         header = reader.get_header()
@@ -99,16 +171,18 @@ def test_channels_carry_their_qos_and_the_file_its_rosbag2_metadata(tmp_path):
     schemas = {s.name: s for s in summary.schemas.values()}
     assert schemas["needle_msgs/msg/WaypointList"].encoding == "ros2msg"
     assert "MSG: geometry_msgs/Pose" in schemas["needle_msgs/msg/WaypointList"].data.decode()
-    profiles = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0]
-                for c in summary.channels.values()}
-    assert profiles["waypoints"]["durability"] == 1  # transient local: latched on replay
-    assert profiles["tendon_command"]["durability"] == 2  # volatile
-    assert all(c.message_encoding == "cdr" for c in summary.channels.values())
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert set(channels) == {"/waypoints", "/obstacles"}
+    assert all(c.message_encoding == "cdr" for c in channels.values())
+    assert yaml.safe_load(channels["/waypoints"].metadata["offered_qos_profiles"]) == [
+        LATCHED_PROFILE]
+    typestore = _typestore_with_needle_msgs()
+    assert channels["/obstacles"].metadata["topic_type_hash"] == typestore.hash_rihs01(
+        "needle_msgs/msg/ObstacleArray")
+    # As rosbag2's MCAP storage writes it: the bag's metadata itself, not under a key.
     info = yaml.safe_load(metadata["rosbag2"]["serialized_metadata"])
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]}
-    assert counts == {"waypoints": 3, "obstacles": 3, "tendon_command": 0}
-    assert metadata["needle_suite"] == {"software_version": __version__}
+    assert info == yaml.safe_load((path / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]
 
 
 def test_a_file_cut_short_is_read_up_to_its_last_whole_chunk(tmp_path, monkeypatch):
@@ -137,7 +211,7 @@ def test_bad_files_and_topics_are_named(tmp_path):
     write_session(path)[0].close()
     problems = []
     assert list(read_recording(path, {"nonexistent"}, problems)) == []
-    assert problems == [f"{path}: topic nonexistent is not in the recording"]
+    assert problems == [f"{path}: topic /nonexistent is not in the recording"]
 
 
 def _session_bytes(tmp_path, monkeypatch, finished: bool) -> tuple[bytes, list]:
@@ -207,12 +281,94 @@ def test_files_that_are_no_recording_are_refused_naming_them(tmp_path):
     os.mkfifo(fifo)  # opened without waiting for a writer, then refused
     folder = tmp_path / "folder.mcap"
     folder.mkdir()
-    for path, text in ((empty, "empty file"), (magic, "holds only the MCAP magic"),
-                       (fifo, "not a regular file (a FIFO)"),
-                       (folder, "not a regular file (a directory)"),
-                       ("/dev/zero", "not a regular file (a character device)")):
-        with pytest.raises(RecordingError, match=f"^{path}: {re.escape(text)}"):
+    for path, named, text in ((empty, empty, "empty file"),
+                              (magic, magic, "holds only the MCAP magic"),
+                              (fifo, fifo, "not a regular file (a FIFO)"),
+                              # A directory is read as a bag, whatever its name.
+                              (folder, folder / "metadata.yaml", "missing, so"),
+                              ("/dev/zero", "/dev/zero", "not a regular file (a character "
+                               "device)")):
+        with pytest.raises(RecordingError, match=f"^{named}: {re.escape(text)}"):
             read_recording(path)
+
+
+def _bag_with_metadata(tmp_path, name, edit):
+    """A finished bag whose metadata.yaml `edit(info)` changed (or, given text, replaced)."""
+    bag = tmp_path / name
+    write_session(bag)[0].close()
+    metadata = bag / "metadata.yaml"
+    if isinstance(edit, str):
+        metadata.write_text(edit)
+    else:
+        document = yaml.safe_load(metadata.read_text())
+        edit(document["rosbag2_bagfile_information"])
+        metadata.write_text(yaml.safe_dump(document))
+    return bag
+
+
+# An alias bomb: nine aliases a level, eight levels: 43 million strings once expanded.
+ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n"
+    for i in range(8))
+
+
+@pytest.mark.parametrize("edit, field, text", [
+    (lambda info: info.update(relative_file_paths=["other_0.mcap"]),
+     "rosbag2_bagfile_information.relative_file_paths[0]", "other_0.mcap is not in"),
+    (lambda info: info.update(relative_file_paths=["../elsewhere.mcap"]),
+     "rosbag2_bagfile_information.relative_file_paths[0]", "'../elsewhere.mcap' is not a file"),
+    (lambda info: info.update(relative_file_paths=[]),
+     "rosbag2_bagfile_information.relative_file_paths", "names no file"),
+    (lambda info: info.update(storage_identifier="sqlite3"),
+     "rosbag2_bagfile_information.storage_identifier", "'sqlite3'; only mcap bags"),
+    (lambda info: info.update(compression_mode="file"),
+     "rosbag2_bagfile_information.compression_mode", "compressed bags are not read"),
+    (lambda info: info.update(version="nine"),
+     "rosbag2_bagfile_information.version", "expected an integer, got 'nine'"),
+    (lambda info: info.update(version=10), "rosbag2_bagfile_information.version", "10, read"),
+    (lambda info: info.update(message_count=7),
+     "message_count", "7, but its files hold 6 messages"),
+    (lambda info: info.pop("message_count"), "rosbag2_bagfile_information.message_count",
+     "expected an integer, got None"),
+    ("[1, 2]", "rosbag2_bagfile_information", "expected a mapping"),
+    (ALIAS_BOMB, "not valid YAML", "line 1, column 4: anchor &a: anchors and aliases"),
+], ids=["missing file", "file outside", "no file", "sqlite3", "compressed", "version type",
+        "version", "count", "no count", "no mapping", "alias bomb"])
+def test_a_bag_whose_metadata_is_damaged_is_refused_naming_the_field(tmp_path, edit, field,
+                                                                      text):
+    bag = _bag_with_metadata(tmp_path, "session", edit)
+    with pytest.raises(RecordingError) as raised:
+        read_recording(bag)
+    message = str(raised.value)
+    assert message.startswith(f"{bag / 'metadata.yaml'}: {field}"), message
+    assert text in message, message
+
+
+def test_a_bag_without_metadata_or_with_a_file_cut_short_is_refused_naming_the_file(tmp_path,
+                                                                                    monkeypatch):
+    monkeypatch.setattr(recording, "FLUSH_PERIOD", 0.0)  # a chunk per message
+    killed = tmp_path / "killed"
+    write_session(killed)  # never closed: a recorder killed leaves no metadata.yaml
+    with pytest.raises(RecordingError, match=(
+            f"^{killed / 'metadata.yaml'}: missing, so {killed} is no rosbag2 bag; a recorder "
+            f"stopped before finishing writes none: read its MCAP file directly "
+            f"\\({killed / 'killed_0.mcap'}\\)")):
+        read_recording(killed)
+    problems = []
+    assert len(read_recording(killed / "killed_0.mcap", None, problems)) == 6
+    assert "without its footer" in problems[0]
+    finished = tmp_path / "finished"
+    write_session(finished)[0].close()
+    mcap_file = finished / "finished_0.mcap"
+    mcap_file.write_bytes(mcap_file.read_bytes()[:-200])
+    with pytest.raises(RecordingError, match=(
+            f"^{mcap_file}: ends at byte \\d+ without its footer, but "
+            f"{finished / 'metadata.yaml'} says the bag was finished")):
+        read_recording(finished)
+    (finished / "metadata.yaml").unlink()
+    (finished / "metadata.yaml").mkdir()
+    with pytest.raises(RecordingError, match=f"^{finished / 'metadata.yaml'}: cannot read"):
+        read_recording(finished)
 
 
 def test_a_recording_expanding_past_the_read_limit_is_refused(tmp_path, monkeypatch):
@@ -231,13 +387,19 @@ def test_an_output_that_is_no_regular_file_is_refused_without_waiting(tmp_path):
 
     fifo = tmp_path / "fifo.mcap"
     os.mkfifo(fifo)  # opened for writing, it would wait for a reader
-    for target in (fifo, tmp_path):
+    folder = tmp_path / "folder.mcap"
+    folder.mkdir()
+    bag = tmp_path / "earlier_bag"
+    bag.mkdir()
+    for target, text in ((fifo, "not a regular file"), (folder, "not a regular file"),
+                         (bag, "exists; a bag is written to a new directory")):
         for replace_on_close in (False, True):
-            with pytest.raises(RecordingError, match=f"^{target}: not a regular file"):
+            with pytest.raises(RecordingError, match=f"^{target}: {text}"):
                 RecordingWriter(target, replace_on_close=replace_on_close)
         result = run_tool(record_main, "--output", target)
         assert result.returncode == 2
-        assert f"needle-record: {target}: not a regular file" in result.stderr
+        assert f"needle-record: {target}: {text}" in result.stderr
+    assert list(bag.iterdir()) == []  # never written into
 
 
 def test_a_damaged_recording_leaves_no_replanned_output(tmp_path):
@@ -257,17 +419,27 @@ def test_a_damaged_recording_leaves_no_replanned_output(tmp_path):
     assert sorted(target.parent.iterdir()) == [target]  # no temporary file left either
     into_a_folder = run_tool(plan_main, "--from-mcap", good, "--to-mcap", tmp_path / "out")
     assert into_a_folder.returncode == 2
-    assert f"{tmp_path / 'out'}: not a regular file" in into_a_folder.stderr
+    assert f"{tmp_path / 'out'}: exists; a bag is written" in into_a_folder.stderr
     replayed = run_tool(replay_main, damaged)
     assert replayed.returncode == 2
     assert f"needle-replay: {damaged}: damaged at byte" in replayed.stderr
 
 
-def test_the_qos_yaml_round_trips_and_bad_yaml_is_named():
+def test_the_qos_yaml_round_trips_older_forms_read_and_bad_yaml_is_named():
     for qos in (Qos(1, True, True), Qos(10, False, False)):
         assert Qos.from_yaml(qos.to_yaml()) == qos
-    with pytest.raises(RecordingError, match="offered_qos_profiles"):
-        Qos.from_yaml("- {depth: 1}")
+    # Metadata version 8 and before: policies by number (Humble's, and older recordings').
+    assert Qos.from_yaml("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n"
+                         "  liveliness: 1\n") == Qos(10, True, True)  # depth 0: not known
+    assert Qos.from_yaml("- {history: keep_last, depth: 5, reliability: best_effort, "
+                         "durability: volatile}") == Qos(5, False, False)
+    for text, named in (("- {depth: 1}", "reliability: None is none of"),
+                        ("- {reliability: sometimes, durability: volatile}", "reliability"),
+                        ("- {reliability: 1, durability: 1, depth: -1}", "depth: -1"),
+                        ("{}", "not a list of profiles"),
+                        ("- &a {reliability: 1}\n- *a", "not readable YAML")):
+        with pytest.raises(RecordingError, match=f"^offered_qos_profiles: .*{named}"):
+            Qos.from_yaml(text)
 
 
 def test_schema_text_lists_every_used_type_once():
@@ -288,7 +460,7 @@ def _wait(process, text, stream="stdout", timeout=20.0):
 
 
 def _plans(path):
-    return [deserialize_message(m.data, PlanMsg) for m in read_recording(path, {"plan"}, [])]
+    return [deserialize_message(m.data, PlanMsg) for m in read_recording(path, {"/plan"}, [])]
 
 
 def _wait_for_file(path, done, what: str, timeout: float = 20.0) -> None:
@@ -312,7 +484,8 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     planner = processes.start([str(BIN_DIR / "planner"), "--ros-args", "-p", "mode:=lookahead"],
                               env=ros_env)
     recorder = processes.start([str(BIN_DIR / "needle-record"), "--output",
-                                str(tmp_path / "live.mcap")], env=ros_env)
+                                str(tmp_path / "live")], env=ros_env)
+    live = tmp_path / "live" / "live_0.mcap"  # the bag's MCAP file, growing
     _wait(planner, "planner ready", "stderr")
     _wait(recorder, "recording")
     # --hold: the request stays published a while after the plan, for a recorder whose DDS
@@ -320,22 +493,24 @@ def test_a_killed_recorder_leaves_a_readable_prefix_and_replanning_it_offline_ag
     console = subprocess.run([str(BIN_DIR / "needle-console"), str(SCENARIO), "--hold", "3"],
                              env=ros_env, capture_output=True, text=True, timeout=60)
     assert console.returncode == 0, console.stdout + console.stderr
-    _wait_for_file(tmp_path / "live.mcap",
-                   lambda found: {"waypoints", "obstacles", "plan"} <= {m.topic for m in found},
+    requested = {"/waypoints", "/obstacles", "/plan"}
+    _wait_for_file(live, lambda found: requested <= {m.topic for m in found},
                    "the request and its plan")
     recorder.popen.send_signal(signal.SIGKILL)
     recorder.wait(10)
     problems = []
-    topics = {m.topic for m in read_recording(tmp_path / "live.mcap", None, problems)}
-    assert {"waypoints", "obstacles", "plan"} <= topics
+    topics = {m.topic for m in read_recording(live, None, problems)}
+    assert requested <= topics
     assert any("without its footer" in p for p in problems)
-    recorded = _plans(tmp_path / "live.mcap")
+    with pytest.raises(RecordingError, match="metadata.yaml: missing"):  # killed: none
+        read_recording(tmp_path / "live")
+    recorded = _plans(live)
     assert recorded and recorded[-1].status == PlanMsg.STATUS_OK
-    replanned = run_tool(plan_main, "--from-mcap", tmp_path / "live.mcap",
-                         "--to-mcap", tmp_path / "replanned.mcap", "--mode", "lookahead")
+    replanned = run_tool(plan_main, "--from-mcap", live, "--to-mcap", tmp_path / "replanned",
+                         "--mode", "lookahead")
     assert replanned.returncode == 0, replanned.stdout + replanned.stderr
     assert "requests replanned" in replanned.stdout
-    again = _plans(tmp_path / "replanned.mcap")
+    again = _plans(tmp_path / "replanned")  # a bag directory
     assert _shape(again[-1]) == _shape(recorded[-1])
 
 
@@ -361,10 +536,10 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
     planner = processes.start([str(BIN_DIR / "planner"), "--ros-args", "-p", "mode:=lookahead"],
                               env=ros_env)
     recorder = processes.start([str(BIN_DIR / "needle-record"), "--output",
-                                str(tmp_path / "replay.mcap"), "--topics", "plan"], env=ros_env)
+                                str(tmp_path / "replay"), "--topics", "plan"], env=ros_env)
     _wait(planner, "planner ready", "stderr")
     _wait(recorder, "recording")
-    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(files[0]), "--allow-commands"],
+    replay = subprocess.run([str(BIN_DIR / "needle-replay"), str(bag), "--allow-commands"],
                             env=ros_env,
                             capture_output=True, text=True, timeout=60)
     assert replay.returncode == 0, replay.stdout + replay.stderr
@@ -374,17 +549,28 @@ def test_a_rosbags_file_replayed_into_a_planner_reproduces_the_plan(tmp_path, pr
     expected = [(s.curvature, s.length) for s in offline.segments]
 
     def planned_around_the_obstacles(found) -> bool:
-        plans = [deserialize_message(m.data, PlanMsg) for m in found if m.topic == "plan"]
+        plans = [deserialize_message(m.data, PlanMsg) for m in found if m.topic == "/plan"]
         return bool(plans) and [(c, length) for c, length, _ in _shape(plans[-1])] == expected
 
-    _wait_for_file(tmp_path / "replay.mcap", planned_around_the_obstacles, "the replanned plan")
+    _wait_for_file(tmp_path / "replay" / "replay_0.mcap", planned_around_the_obstacles,
+                   "the replanned plan")
     recorder.popen.send_signal(signal.SIGINT)
     assert recorder.wait(10) == 0, recorder.describe()
-    recorded = _plans(tmp_path / "replay.mcap")
+    recorded = _plans(tmp_path / "replay")
+    # The finished bag as rosbag2 has it: `/plan`, and the hash its publisher states, which
+    # is the one rosbags computes from the definitions.
+    info = yaml.safe_load((tmp_path / "replay" / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]
+    [entry] = info["topics_with_message_count"]
+    assert entry["topic_metadata"]["name"] == "/plan"
+    assert entry["topic_metadata"]["type_description_hash"] == \
+        _typestore_with_needle_msgs().hash_rihs01("needle_msgs/msg/Plan")
+    with AnyReader([tmp_path / "replay"]) as reader:
+        assert sum(1 for _ in reader.messages()) == len(recorded) == entry["message_count"]
     # The obstacles and the waypoints come on two topics, in no guaranteed order. Waypoints first
     # are planned without obstacles, then again when the obstacles come; obstacles first, once.
     assert len(recorded) in (1, 2), [len(p.obstacles) for p in recorded]
-    assert f"plan x{len(recorded)}" in recorder.stdout(), recorder.describe()
+    assert f"/plan x{len(recorded)}" in recorder.stdout(), recorder.describe()
     assert list(recorded[-1].obstacles) == list(obstacles.obstacles)
     if len(recorded) == 2:
         assert list(recorded[0].obstacles) == []
@@ -398,7 +584,7 @@ def test_the_tools_name_a_bad_file_or_topic(tmp_path):
     write_session(good)[0].close()
     runs = [
         ("not an MCAP file", replay_main, [junk]),
-        ("topic nope is not in the recording", replay_main, [good, "--topics", "nope"]),
+        ("topic /nope is not in the recording", replay_main, [good, "--topics", "nope"]),
         ("not an MCAP file", plan_main, ["--from-mcap", junk, "--to-mcap", tmp_path / "y.mcap"]),
     ]
     for text, main, args in runs:
@@ -425,7 +611,7 @@ def test_replay_options_select_what_is_played(tmp_path, processes, ros_env):
     common = dict(env=ros_env, capture_output=True, text=True, timeout=60)
     default = subprocess.run([replay, str(good), "--wait", "0"], **common)
     assert default.returncode == 2, default.stderr  # requests only: nothing it may play
-    assert "left out obstacles, waypoints: they may command" in default.stderr
+    assert "left out /obstacles, /waypoints: they may command" in default.stderr
     offset = subprocess.run([replay, str(good), "--start-offset", "1.5", "--rate", "4",
                              "--wait", "0", "--allow-commands"], **common)
     assert offset.returncode == 0, offset.stderr
@@ -469,8 +655,8 @@ def test_a_topic_recorded_with_another_definition_is_skipped_naming_it(tmp_path)
         out.finish()
     problems = []
     topics = {m.topic for m in read_recording(other, None, problems)}
-    assert topics == {"obstacles"}
-    assert problems == [f"{other}: topic waypoints: recorded with a definition of "
+    assert topics == {"/obstacles"}
+    assert problems == [f"{other}: topic /waypoints: recorded with a definition of "
                         "needle_msgs/WaypointList that differs from the installed one; skipped"]
 
 
@@ -510,9 +696,9 @@ def test_a_replay_commands_the_robot_only_when_asked(tmp_path, capsys, options, 
         rclpy.shutdown(context=context)
     left_out = capsys.readouterr().err
     if not options:
-        assert ("left out driver_status, obstacles, plan, tendon_command, tip_pose, waypoints: "
-                "they may command a live planner or driver") in left_out
-        assert "left out rosout: the recorded log would read as the live nodes'" in left_out
+        assert ("left out /driver_status, /obstacles, /plan, /tendon_command, /tip_pose, "
+                "/waypoints: they may command a live planner or driver") in left_out
+        assert "left out /rosout: the recorded log would read as the live nodes'" in left_out
     else:
         assert "left out" not in left_out
 
@@ -543,7 +729,7 @@ def test_a_replay_names_a_command_topic_asked_for_and_a_bad_namespace(tmp_path):
     _every_topic_recorded(path)
     asked = run_tool(replay_main, path, "--topics", "plan")
     assert asked.returncode == 2
-    assert "left out plan" in asked.stderr and "no message to play" in asked.stderr
+    assert "left out /plan:" in asked.stderr and "no message to play" in asked.stderr
     for namespace in ("/", "bad name"):
         bad = run_tool(replay_main, path, "--namespace", namespace)
         assert bad.returncode == 2 and "--namespace" in bad.stderr, bad.stderr

@@ -48,7 +48,7 @@ def test_the_report_finds_the_driven_plan_and_its_clearance(tmp_path):
     plan = plan_request(SCENARIO.request, MODEL)
     assert plan.ok and SCENARIO.request.obstacles
     other = replace(plan, calibration_id="sha256:0000000000000000")
-    path = tmp_path / "session.mcap"
+    path = tmp_path / "session"  # a bag directory, as needle-record writes it
     record_session(path, [(1, plan, 0), (2, other, 0)], [
         (DriverStatus.STATE_ARMED, 1, 0.0, ""), (DriverStatus.STATE_EXECUTING, 1, 0.002, ""),
         (DriverStatus.STATE_FAULT, 1, 0.003, "emergency stop")])
@@ -60,11 +60,12 @@ def test_the_report_finds_the_driven_plan_and_its_clearance(tmp_path):
     assert depths[-1] == pytest.approx(plan.metrics.length, rel=1e-6)
     assert distances.min() >= plan.metrics.min_clearance - 1e-9  # the plan's least, sampled
     assert distances.min() >= request.margin * (1 - 1e-9)
-    out = tmp_path / "report.png"
-    result = run_tool(report.main, path, "-o", out)
+    result = run_tool(report.main, path)
     assert result.returncode == 0, result.stderr
+    out = tmp_path / "session_report.png"  # beside the bag by default
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "2 plans, 3 commands, 3 statuses" in result.stdout
+    assert session == report.read_session(path / "session_0.mcap")  # its MCAP file alone
 
 
 def test_a_plan_too_big_to_read_is_left_out_and_said(tmp_path, monkeypatch):
@@ -112,3 +113,4 @@ def test_a_topic_of_another_type_or_bytes_that_do_not_decode_are_left_out_and_sa
     assert any("driver_status: a message that does not decode" in n for n in session.notes)
     result = run_tool(report.main, path, "-o", tmp_path / "r.png")
     assert result.returncode == 0 and "Traceback" not in result.stderr
+

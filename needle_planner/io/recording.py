@@ -1,25 +1,31 @@
-"""Recordings: MCAP files in the ROS 2 profile that `ros2 bag`, Foxglove, `mcap` and `rosbags`
-open (no ROS imports; the nodes pass serialized CDR bytes in and out).
+"""Recordings: rosbag2 bags (a directory: metadata.yaml and an MCAP file) as `ros2 bag record
+-s mcap` writes them on Jazzy, or single MCAP files in the ROS 2 profile; `ros2 bag`, Foxglove,
+`mcap` and `rosbags` open both (no ROS imports; the nodes pass serialized CDR bytes in and out).
 
 Written as rosbag2's MCAP storage writes them: profile `ros2`, one `ros2msg` schema per type
 whose text is the type's .msg definition followed by every type it uses (`MSG: pkg/Type`
-sections, found in the installed packages' share/ directories), channels with `cdr` payloads
-and `offered_qos_profiles` metadata (rosbag2's YAML, so latched topics stay latched on replay),
-and a `rosbag2` metadata record at the end, with every CRC MCAP has. Chunks are written at
-least every second, so a recorder killed without warning leaves a file readable up to its last
-chunk.
+sections, found in the installed packages' share/ directories), channels under fully qualified
+topic names (`/plan`) with `cdr` payloads and the metadata `offered_qos_profiles` (rosbag2's
+version 9 YAML, so latched topics stay latched on replay) and `topic_type_hash` (the type's
+RIHS01 hash), and a `rosbag2` metadata record at the end, with every CRC MCAP has. A bag's
+metadata.yaml (version 9) is written when the recording is finished. Chunks are written at
+least every second, so a recorder killed without warning leaves an MCAP file readable up to its
+last chunk (and a bag directory without metadata.yaml: its .mcap file is read directly).
 
-Read back whole and checked before any message is used (`read_recording`): every record walked
-with mcap's record classes, every CRC the file carries compared, any damage a RecordingError
-naming the file, the byte and what is wrong.
+Read back whole and checked before any message is used (`read_recording`): a bag's
+metadata.yaml read as bounded YAML and its fields checked, every record of every MCAP file
+walked with mcap's record classes, every CRC the file carries compared, any damage a
+RecordingError naming the file, the byte or the field and what is wrong.
 """
 
 from __future__ import annotations
 
 import functools
 import io
+import json
 import os
 import re
+import shutil
 import struct
 import tempfile
 import time
@@ -55,6 +61,7 @@ from mcap.writer import CompressionType, Writer
 
 from needle_planner import __version__
 from needle_planner.model.files import FileTooLarge, NotARegularFile, read_regular_file
+from needle_planner.model.yaml_files import load_yaml, load_yaml_file, shown
 
 PRIMITIVES = {
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
@@ -63,6 +70,7 @@ PRIMITIVES = {
 SEPARATOR = "=" * 80
 MAGIC = b"\x89MCAP0\r\n"
 FLUSH_PERIOD = 1.0  # s, the longest a message waits in memory before it reaches the file
+TYPE_DESCRIPTION_LIMIT = 1 << 20  # bytes of a type description (.json) read at most
 
 
 class RecordingError(ValueError):
@@ -131,6 +139,48 @@ def message_definition(type_name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
+@functools.lru_cache(maxsize=256)
+def type_description_hash(type_name: str) -> str:
+    """The RIHS01 hash of an installed type (`pkg/msg/Type`), as rosbag2 records it: the one
+    rosidl generated beside its .msg (share/pkg/msg/Type.json), which is also what a
+    publisher of it states on the graph."""
+    package, _, name = type_name.partition("/msg/")
+    for share in _share_dirs():
+        path = share / package / "msg" / f"{name}.json"
+        if not path.is_file():
+            continue
+        try:
+            described = json.loads(read_regular_file(path, TYPE_DESCRIPTION_LIMIT))
+            hashes = {entry["type_name"]: entry["hash_string"]
+                      for entry in described["type_hashes"]}
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise RecordingError(f"{path}: not a type description ({error})") from None
+        if isinstance(hashes.get(type_name), str) and hashes[type_name].startswith("RIHS01_"):
+            return hashes[type_name]
+        raise RecordingError(f"{path}: no RIHS01 hash of {type_name}")
+    raise RecordingError(f"{type_name}: no type description (.json) in any AMENT_PREFIX_PATH "
+                         "share/")
+
+
+def qualified_topic(name: str) -> str:
+    """A topic name as rosbag2 records it, fully qualified: a relative name (`plan`, as older
+    recordings have it) is taken as in the root namespace (`/plan`)."""
+    return "/" + name.lstrip("/")
+
+
+# rmw's infinite duration (RMW_DURATION_INFINITE), which Jazzy's publishers offer for the
+# deadline, the lifespan and the liveliness lease they do not set.
+INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
+# The values of the policies a replay keeps, as rosbag2 writes them from metadata version 9
+# on, and their numbers in the versions before (rmw's enums).
+_POLICIES = {
+    "reliability": {"system_default": 0, "reliable": 1, "best_effort": 2, "unknown": 3,
+                    "best_available": 4},
+    "durability": {"system_default": 0, "transient_local": 1, "volatile": 2, "unknown": 3,
+                   "best_available": 4},
+}
+
+
 @dataclass(frozen=True)
 class Qos:
     """The QoS a topic was offered with: reliable or best effort, latched or volatile."""
@@ -139,58 +189,119 @@ class Qos:
     reliable: bool = True
     transient_local: bool = False
 
-    def to_yaml(self) -> str:
-        """rosbag2's offered_qos_profiles YAML (one profile)."""
-        never = {"sec": 2147483647, "nsec": 4294967295}
-        return yaml.safe_dump([{
-            "history": 1,  # keep last
+    def profile(self) -> dict:
+        """The profile as rosbag2 writes it (metadata version 9): policies by name, keep last
+        this depth, the durations infinite, liveliness automatic."""
+        return {
+            "history": "keep_last",
             "depth": self.depth,
-            "reliability": 1 if self.reliable else 2,
-            "durability": 1 if self.transient_local else 2,
-            "deadline": never,
-            "lifespan": never,
-            "liveliness": 1,
-            "liveliness_lease_duration": never,
+            "reliability": "reliable" if self.reliable else "best_effort",
+            "durability": "transient_local" if self.transient_local else "volatile",
+            "deadline": dict(INFINITE_DURATION),
+            "lifespan": dict(INFINITE_DURATION),
+            "liveliness": "automatic",
+            "liveliness_lease_duration": dict(INFINITE_DURATION),
             "avoid_ros_namespace_conventions": False,
-        }], sort_keys=False)
+        }
+
+    def to_yaml(self) -> str:
+        """A channel's `offered_qos_profiles`: the list of one profile, as rosbag2 writes it."""
+        return _dump_yaml([self.profile()])
 
     @staticmethod
     @functools.lru_cache(maxsize=256)  # a recording repeats a few profiles on every channel
     def from_yaml(text: str) -> Qos:
-        """The first profile of an offered_qos_profiles YAML; RecordingError when unreadable."""
+        """The first profile of an offered_qos_profiles YAML, of any metadata version (policies
+        by name or by number); RecordingError naming what is unreadable."""
         try:
-            profiles = yaml.safe_load(text)
-            first = profiles[0]
-            return Qos(int(first.get("depth") or 10) or 10, int(first["reliability"]) != 2,
-                       int(first["durability"]) == 1)
-        except (yaml.YAMLError, KeyError, IndexError, TypeError, ValueError) as error:
-            raise RecordingError(f"offered_qos_profiles: not readable ({error})") from None
+            profiles = load_yaml(text)
+        except yaml.YAMLError as error:
+            raise RecordingError(f"offered_qos_profiles: not readable YAML ({error})") from None
+        if not isinstance(profiles, list) or not profiles or not isinstance(profiles[0], dict):
+            raise RecordingError("offered_qos_profiles: not a list of profiles")
+        first = profiles[0]
+        policies = {key: _policy(first, key) for key in _POLICIES}
+        depth = first.get("depth", 0)
+        if isinstance(depth, bool) or not isinstance(depth, int) or not 0 <= depth < 1 << 31:
+            raise RecordingError(f"offered_qos_profiles: depth: {shown(depth)} is not a depth")
+        # A depth of 0 is the graph's "not known" (DDS discovery does not carry it).
+        return Qos(depth or 10, policies["reliability"] != _POLICIES["reliability"]["best_effort"],
+                   policies["durability"] == _POLICIES["durability"]["transient_local"])
+
+
+def _policy(profile: dict, key: str) -> int:
+    """A policy's number (rmw's enum) from a profile of any metadata version."""
+    value, names = profile.get(key), _POLICIES[key]
+    if isinstance(value, str) and value in names:
+        return names[value]
+    if isinstance(value, int) and not isinstance(value, bool) and value in names.values():
+        return value
+    raise RecordingError(f"offered_qos_profiles: {key}: {shown(value)} is none of "
+                         f"{', '.join(names)}")
+
+
+class _Dumper(yaml.SafeDumper):
+    """YAML as rosbag2's yaml-cpp writes it: block style, sequences indented under their key,
+    never an anchor or alias (a value used twice is written twice)."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False):
+        return super().increase_indent(flow, False)
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
+def _dump_yaml(data) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False,
+                     allow_unicode=True)
+
+
+BAG_METADATA = "metadata.yaml"
+BAG_VERSION = 9  # rosbag2's metadata version on Jazzy
 
 
 class RecordingWriter:
-    """Writes one MCAP recording; `close()` (also on SIGINT/SIGTERM via the caller) finishes it
-    with its summary and rosbag2 metadata. Every CRC MCAP has is written: the chunks', the data
-    section's and the summary's.
+    """Writes one recording: a rosbag2 bag (a directory holding NAME_0.mcap and, once
+    finished, metadata.yaml) or, for a path ending in .mcap, a single MCAP file. `close()` (also
+    on SIGINT/SIGTERM via the caller) finishes it with its summary and rosbag2 metadata. Every
+    CRC MCAP has is written: the chunks', the data section's and the summary's. Topic names are
+    written fully qualified (`plan` as `/plan`).
 
-    In place (the recorder's way), the file grows at `path` as messages come, so a recorder
-    killed without warning leaves it readable up to its last chunk. With `replace_on_close`,
-    it is written to a temporary file in the same directory and renamed onto `path` only when
-    closed: `path` then holds a whole recording or what it held before, and `discard()` (on an
-    error) removes the temporary file."""
+    In place (the recorder's way), the MCAP file grows as messages come, so a recorder killed
+    without warning leaves it readable up to its last chunk. A bag directory that exists is
+    never written into (as `ros2 bag record` refuses it). With `replace_on_close`, the
+    recording is written to a temporary file or directory beside `path` and renamed onto it
+    only when closed: `path` then holds a whole recording or what it held before (a bag
+    directory: nothing), and `discard()` (on an error) removes the temporary one."""
 
     def __init__(self, path: str | Path, *, replace_on_close: bool = False) -> None:
         self.path = Path(path)
-        if self.path.exists() and not self.path.is_file():
+        self.is_bag = self.path.suffix != ".mcap"
+        if self.is_bag and (self.path.exists() or self.path.is_symlink()):
+            raise RecordingError(f"{self.path}: exists; a bag is written to a new directory "
+                                 "(give another name, or a FILE.mcap for a single file)")
+        if not self.is_bag and self.path.exists() and not self.path.is_file():
             raise RecordingError(f"{self.path}: not a regular file; give a file to write to")
+        if self.is_bag and not self.path.name:
+            raise RecordingError(f"{self.path}: give a name for the bag directory")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            if replace_on_close:
+            if self.is_bag:
+                if replace_on_close:
+                    self._writing = Path(tempfile.mkdtemp(
+                        dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".partial"))
+                else:
+                    self._writing = self.path
+                    self._writing.mkdir()
+                self.file_name = f"{self.path.name}_0.mcap"  # rosbag2's name of the first file
+                self._stream = (self._writing / self.file_name).open("xb")
+            elif replace_on_close:
                 fd, name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
                                             suffix=".partial")
-                self._writing = Path(name)
+                self._writing, self.file_name = Path(name), self.path.name
                 self._stream = os.fdopen(fd, "wb")
             else:
-                self._writing = self.path
+                self._writing, self.file_name = self.path, self.path.name
                 self._stream = self.path.open("wb")
         except OSError as error:
             raise RecordingError(f"{self.path}: cannot write: {error.strerror}") from None
@@ -199,23 +310,34 @@ class RecordingWriter:
                               enable_data_crcs=True)
         self._writer.start(profile="ros2", library="needle-record")
         self._schemas: dict[str, int] = {}
-        self._channels: dict[str, tuple[int, str, Qos]] = {}
+        self._channels: dict[str, tuple[int, str, Qos, str]] = {}
         self.counts: Counter[str] = Counter()
         self._first = self._last = None
         self._flushed = time.monotonic()
         self.closed = False
 
-    def add_topic(self, topic: str, type_name: str, qos: Qos) -> None:
+    @property
+    def mcap_path(self) -> Path:
+        """Where the MCAP file is once the recording is finished."""
+        return self.path / self.file_name if self.is_bag else self.path
+
+    def add_topic(self, topic: str, type_name: str, qos: Qos, type_hash: str | None = None):
+        """A topic to write, under its fully qualified name, with the QoS its publishers offer
+        and its type's RIHS01 hash (by default the installed type's)."""
+        topic = qualified_topic(topic)
         if topic in self._channels:
             return
+        type_hash = type_hash or type_description_hash(type_name)
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
                 type_name, "ros2msg", message_definition(type_name).encode())
         channel = self._writer.register_channel(
-            topic, "cdr", self._schemas[type_name], {"offered_qos_profiles": qos.to_yaml()})
-        self._channels[topic] = (channel, type_name, qos)
+            topic, "cdr", self._schemas[type_name],
+            {"offered_qos_profiles": qos.to_yaml(), "topic_type_hash": type_hash})
+        self._channels[topic] = (channel, type_name, qos, type_hash)
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None):
+        topic = qualified_topic(topic)
         channel = self._channels[topic][0]
         self._writer.add_message(channel, log_time_ns, bytes(data),
                                  publish_time_ns if publish_time_ns is not None else log_time_ns,
@@ -234,55 +356,76 @@ class RecordingWriter:
         if self.closed:
             return
         self.closed = True
+        metadata = self.metadata()
         try:
-            # What made the file; the plans in it name their calibration (Plan.calibration_id).
-            self._writer.add_metadata("needle_suite", {"software_version": __version__})
-            self._writer.add_metadata("rosbag2", {"serialized_metadata": self._metadata()})
+            self._writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(metadata)})
             self._writer.finish()
             if self._replace:
                 self._stream.flush()
                 os.fsync(self._stream.fileno())
             self._stream.close()
-            if self._replace:
+            if self.is_bag:
+                written = self._writing / BAG_METADATA
+                partial = written.with_name(f".{BAG_METADATA}.partial")
+                partial.write_text(_dump_yaml({"rosbag2_bagfile_information": metadata}))
+                os.replace(partial, written)
+                if self._replace:
+                    os.rename(self._writing, self.path)  # refused if it appeared meanwhile
+            elif self._replace:
                 os.replace(self._writing, self.path)
         except OSError as error:
             self._stream.close()
             if self._replace:
-                self._writing.unlink(missing_ok=True)
+                self._remove_partial()
             raise RecordingError(f"{self.path}: cannot write: {error.strerror}") from None
 
     def discard(self) -> None:
-        """Stop without a recording: with `replace_on_close`, the temporary file is removed and
-        `path` left as it was; in place, the file is left as far as it was written."""
+        """Stop without a recording: with `replace_on_close`, the temporary file or directory
+        is removed and `path` left as it was; in place, the file is left as far as it was
+        written."""
         if self.closed:
             return
         self.closed = True
         self._stream.close()
         if self._replace:
+            self._remove_partial()
+
+    def _remove_partial(self) -> None:
+        if self.is_bag:
+            shutil.rmtree(self._writing, ignore_errors=True)
+        else:
             self._writing.unlink(missing_ok=True)
 
-    def _metadata(self) -> str:
+    def metadata(self) -> dict:
+        """The bag's metadata as rosbag2 writes it on Jazzy (version 9): in metadata.yaml under
+        `rosbag2_bagfile_information`, and in the MCAP file's `rosbag2` record."""
         start = self._first or 0
-        topics = [
-            {"topic_metadata": {"name": topic, "type": type_name, "serialization_format": "cdr",
-                                "offered_qos_profiles": qos.to_yaml()},
-             "message_count": self.counts[topic]}
-            for topic, (_, type_name, qos) in self._channels.items()
-        ]
-        return yaml.safe_dump({"rosbag2_bagfile_information": {
-            "version": 8,
+        duration = {"nanoseconds": (self._last or start) - start}
+        count = sum(self.counts.values())
+        return {
+            "version": BAG_VERSION,
             "storage_identifier": "mcap",
-            "duration": {"nanoseconds": (self._last or start) - start},
+            "duration": duration,
             "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": sum(self.counts.values()),
-            "topics_with_message_count": topics,
+            "message_count": count,
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": topic, "type": type_name,
+                                    "serialization_format": "cdr",
+                                    "offered_qos_profiles": [qos.profile()],
+                                    "type_description_hash": type_hash},
+                 "message_count": self.counts[topic]}
+                for topic, (_, type_name, qos, type_hash) in self._channels.items()
+            ],
             "compression_format": "",
             "compression_mode": "",
-            "relative_file_paths": [self.path.name],
-            "files": [],
-            "custom_data": {},
+            "relative_file_paths": [self.file_name],
+            "files": [{"path": self.file_name,
+                       "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": dict(duration), "message_count": count}],
+            # What made the file; the plans in it name their calibration (Plan.calibration_id).
+            "custom_data": {"software_version": __version__},
             "ros_distro": "jazzy",
-        }}, sort_keys=False)
+        }
 
 
 def _sections(definition: str, package: str) -> dict[str, tuple[str, ...]]:
@@ -557,12 +700,19 @@ class _Contents:
 
 def read_recording(path: str | Path, topics: set[str] | None = None,
                    problems: list[str] | None = None) -> list[Recorded]:
-    """The messages of a recording in log-time order (ours or any rosbag2-style writer's).
+    """The messages of a recording in log-time order: a rosbag2 bag directory (its
+    metadata.yaml and every MCAP file it names) or a single MCAP file (ours or any
+    rosbag2-style writer's). Topics are fully qualified (`/plan`; a relative name in an older
+    file, or in `topics`, is taken as in the root namespace).
 
-    The whole file is read and checked before any message is returned: the chunks' CRCs, the
-    data section's and the summary's when the file has them, the message count the summary
-    states, and every record's structure. Damage of any kind, a file that is not a regular
-    file, is empty or is not MCAP raises RecordingError naming the file and what is wrong.
+    Everything is read and checked before any message is returned. A bag's metadata.yaml must
+    be bounded YAML (no aliases, at most 1 MiB) with the fields rosbag2 reads, each a file in
+    the bag directory, and the files must be whole and hold the messages it counts (a file cut
+    short in a finished bag is damage). Of each MCAP file: the
+    chunks' CRCs, the data section's and the summary's when the file has them, the message
+    count the summary states, and every record's structure. Damage of any kind, a file that is
+    not a regular file, is empty or is not MCAP raises RecordingError naming the file (and
+    the field) and what is wrong.
 
     A file without its footer (a recorder stopped without finishing it, or a file cut short) is
     read up to its last whole record, and that goes to `problems` (naming the file): every
@@ -571,6 +721,88 @@ def read_recording(path: str | Path, topics: set[str] | None = None,
     would decode wrongly), is skipped and named in `problems`."""
     path = Path(path)
     problems = problems if problems is not None else []
+    wanted = None if topics is None else {qualified_topic(t) for t in topics}
+    files, stated = _bag_files(path) if path.is_dir() else ([path], None)
+    result: list[Recorded] = []
+    known: set[str] = set()
+    counted, cut = 0, False
+    for file in files:
+        contents = _read_mcap(file, problems)
+        if contents.cut_at is not None and stated is not None:
+            # metadata.yaml is written when a recording is finished: its files are whole.
+            raise RecordingError(f"{file}: ends at byte {contents.cut_at} without its footer, "
+                                 f"but {path / BAG_METADATA} says the bag was finished: the "
+                                 "file was cut short")
+        counted += len(contents.messages)
+        cut = cut or contents.cut_at is not None
+        known |= {qualified_topic(c.topic) for c in contents.channels.values()}
+        result += _usable_messages(contents, wanted, problems)
+    if stated is not None and counted != stated:
+        raise RecordingError(f"{path / BAG_METADATA}: message_count: {stated}, but its files "
+                             f"hold {counted} messages")
+    result.sort(key=lambda m: m.log_time_ns)  # stable: a file's order among equal times
+    if wanted is not None:
+        where = "the recording" if not cut else "the part of the recording read"
+        for topic in sorted(wanted - known):
+            problems.append(f"{path}: topic {topic} is not in {where}")
+    return result
+
+
+def _bag_files(bag: Path) -> tuple[list[Path], int]:
+    """The MCAP files of a bag directory, as its metadata.yaml names them, and the messages it
+    counts; RecordingError naming metadata.yaml and the field when it cannot be read as rosbag2
+    writes it."""
+    metadata = bag / BAG_METADATA
+    if not metadata.exists():
+        found = sorted(p.name for p in bag.glob("*.mcap"))
+        hint = (f"; a recorder stopped before finishing writes none: read its MCAP file "
+                f"directly ({bag / found[0]})" if found else "")
+        raise RecordingError(f"{metadata}: missing, so {bag} is no rosbag2 bag{hint}")
+    document = load_yaml_file(metadata, RecordingError, "a bag's metadata")
+
+    def field(mapping, key: str, kind: type, where: str):
+        value = mapping.get(key) if isinstance(mapping, dict) else None
+        if not isinstance(value, kind) or isinstance(value, bool):
+            expected = {dict: "a mapping", list: "a list", int: "an integer", str: "a string"}
+            raise RecordingError(f"{metadata}: {where}{key}: expected {expected[kind]}, got "
+                                 f"{shown(value)}")
+        return value
+
+    info = field(document, "rosbag2_bagfile_information", dict, "")
+    where = "rosbag2_bagfile_information."
+    version = field(info, "version", int, where)
+    if not 1 <= version <= BAG_VERSION:
+        raise RecordingError(f"{metadata}: {where}version: {version}, read here: 1 to "
+                             f"{BAG_VERSION}")
+    storage = field(info, "storage_identifier", str, where)
+    if storage != "mcap":
+        raise RecordingError(f"{metadata}: {where}storage_identifier: {shown(storage)}; only "
+                             "mcap bags are read here")
+    compression = info.get("compression_mode") or ""
+    if compression:
+        raise RecordingError(f"{metadata}: {where}compression_mode: {shown(compression)}; "
+                             "compressed bags are not read here (decompress them first)")
+    names = field(info, "relative_file_paths", list, where)
+    count = field(info, "message_count", int, where)
+    if not names:
+        raise RecordingError(f"{metadata}: {where}relative_file_paths: names no file")
+    files = []
+    for index, name in enumerate(names):
+        key = f"{where}relative_file_paths[{index}]"
+        # rosbag2 writes plain names of files beside metadata.yaml; a path leading out of the
+        # bag directory (or into a subdirectory) is not one of its files.
+        if not isinstance(name, str) or not name or Path(name).name != name or name in ("..",
+                                                                                        "."):
+            raise RecordingError(f"{metadata}: {key}: {shown(name)} is not a file name in "
+                                 "the bag directory")
+        if not (bag / name).exists():
+            raise RecordingError(f"{metadata}: {key}: {name} is not in {bag}")
+        files.append(bag / name)
+    return files, count
+
+
+def _read_mcap(path: Path, problems: list[str]) -> _Contents:
+    """Every record of one MCAP file, checked (see read_recording)."""
     data = _read_regular_file(path)
     if not data:
         raise RecordingError(f"{path}: empty file (0 bytes)")
@@ -585,42 +817,44 @@ def read_recording(path: str | Path, topics: set[str] | None = None,
         problems.append(f"{path}: ends at byte {contents.cut_at} of {len(data)} without its "
                         "footer (a recorder stopped without finishing it, or the file was cut "
                         f"short); the {len(contents.messages)} messages before were read")
-    result: list[Recorded] = []
-    usable: dict[int, Qos | None] = {}  # channel id -> its QoS, for the channels played
+    return contents
+
+
+def _usable_messages(contents: _Contents, wanted: set[str] | None,
+                     problems: list[str]) -> list[Recorded]:
+    """The messages of the channels of `wanted` topics (all when None) that can be played: of
+    cdr channels whose type is installed as recorded (the others named in `problems`)."""
+    path = contents.path
+    usable: dict[int, tuple[str, Qos | None]] = {}  # channel id -> (topic, its QoS)
     for channel_id, channel in sorted(contents.channels.items()):
-        if topics is not None and channel.topic not in topics:
+        topic = qualified_topic(channel.topic)
+        if wanted is not None and topic not in wanted:
             continue
         schema = contents.schemas.get(channel.schema_id)
         if channel.message_encoding != "cdr" or schema is None:
-            problems.append(f"{path}: topic {channel.topic}: encoding "
+            problems.append(f"{path}: topic {topic}: encoding "
                             f"{channel.message_encoding!r} is not cdr; skipped")
             continue
         why = definition_problem(schema.name, schema.data.decode(errors="replace"))
         if why is not None:
-            problems.append(f"{path}: topic {channel.topic}: {why}; skipped")
+            problems.append(f"{path}: topic {topic}: {why}; skipped")
             continue
         qos = None
         if channel.metadata.get("offered_qos_profiles"):
             try:
                 qos = Qos.from_yaml(channel.metadata["offered_qos_profiles"])
             except RecordingError as error:
-                problems.append(f"{path}: topic {channel.topic}: {error}")
-        usable[channel_id] = qos
-    for message in sorted(contents.messages, key=lambda m: m.log_time):
-        if message.channel_id in usable:
-            channel = contents.channels[message.channel_id]
-            result.append(Recorded(channel.topic, contents.schemas[channel.schema_id].name,
-                                   message.data, message.log_time, usable[message.channel_id]))
-    if topics is not None:
-        known = {c.topic for c in contents.channels.values()}
-        where = "the recording" if contents.cut_at is None else "the part of the recording read"
-        for topic in sorted(topics - known):
-            problems.append(f"{path}: topic {topic} is not in {where}")
-    return result
+                problems.append(f"{path}: topic {topic}: {error}")
+        usable[channel_id] = (topic, qos)
+    return [Recorded(usable[m.channel_id][0],
+                     contents.schemas[contents.channels[m.channel_id].schema_id].name,
+                     m.data, m.log_time, usable[m.channel_id][1])
+            for m in sorted(contents.messages, key=lambda m: m.log_time)
+            if m.channel_id in usable]
 
 
 def summary_line(path: str | Path) -> str:
-    """`FILE: N messages: topic xK, ...` of a recording."""
+    """`PATH: N messages: topic xK, ...` of a recording."""
     counts: Counter[str] = Counter(m.topic for m in read_recording(path))
     listed = ", ".join(f"{topic} x{count}" for topic, count in sorted(counts.items()))
     return f"{path}: {sum(counts.values())} messages: {listed}"

@@ -139,7 +139,7 @@ def recorded_qos(topic: str, recorded: Qos | None) -> Qos:
     topics (latched ones stay latched), else reliable and volatile."""
     if recorded is not None:
         return recorded
-    known = TOPICS.get(topic)
+    known = TOPICS.get(topic.removeprefix("/"))  # recorded as `/plan` (older files: `plan`)
     return known.qos if known is not None else Qos()
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -470,7 +471,7 @@ def _summary(op: Operator | None, children: Children, can_log: Path, recording: 
         lines.append(f"  CAN log:           {can_log} ({_count_lines(can_log)} frames)")
     else:
         lines.append(f"  CAN log:           {can_log} (not written)")
-    if recording.is_file():
+    if recording.is_dir():
         try:
             lines.append(f"  recording:         {summary_line(recording.resolve())}")
         except RecordingError as why:
@@ -495,8 +496,9 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
     can_log.parent.mkdir(parents=True, exist_ok=True)
     can_log.unlink(missing_ok=True)  # the summary reports this run's log, not an old one
-    recording = can_log.parent / "demo_session.mcap"
-    recording.unlink(missing_ok=True)
+    recording = can_log.parent / "demo_session"  # a rosbag2 bag directory
+    if recording.is_dir() and not recording.is_symlink():
+        shutil.rmtree(recording)  # the summary and the report are of this run's recording
     print(f"starting the planner and driver nodes (DDS profile "
           f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
     children = Children()

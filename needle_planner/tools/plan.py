@@ -1,10 +1,11 @@
 """needle-plan: plan scenario files offline, print a table or JSON lines, optionally plot.
 
     needle-plan SCENARIO.yaml ... [--json] [--plot FILE.png] [--mode M] [--calibration FILE]
-    needle-plan --from-mcap IN.mcap --to-mcap OUT.mcap
+    needle-plan --from-mcap IN --to-mcap OUT
 
-The second form replans every WaypointList of a recording (with the obstacles recorded before
-it) with no ROS graph running, and writes the requests and the new plans to a recording, for
+The second form replans every WaypointList of a recording (a bag directory or an MCAP file; with
+the obstacles recorded before it) with no ROS graph running, and writes the requests and the new
+plans to a recording (OUT.mcap a single MCAP file, any other name a new bag directory), for
 regression runs. Exit status: 0 when every scenario or request planned, 1 when any was invalid
 or infeasible, 2 on usage errors or an unreadable recording.
 
@@ -70,8 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="needle-plan", description="Plan ribbon needle paths through scenario files."
     )
     parser.add_argument("scenarios", nargs="*", help="scenario YAML files")
-    parser.add_argument("--from-mcap", metavar="IN.mcap", help="replan a recording's requests")
-    parser.add_argument("--to-mcap", metavar="OUT.mcap", help="where --from-mcap writes")
+    parser.add_argument("--from-mcap", metavar="IN", help="replan a recording's requests (a bag "
+                        "directory or an .mcap file)")
+    parser.add_argument("--to-mcap", metavar="OUT", help="where --from-mcap writes (OUT.mcap: one "
+                        "MCAP file; else a new bag directory)")
     parser.add_argument("--json", action="store_true", help="one JSON object per scenario per line")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the plans to a PNG file")
     parser.add_argument("--mode", choices=MODES,

@@ -1,13 +1,16 @@
-"""needle-record: record topics to an MCAP file that ros2 bag, Foxglove, mcap and rosbags open.
+"""needle-record: record topics to a rosbag2 bag (metadata.yaml and an MCAP file) as `ros2 bag
+record -s mcap` writes it on Jazzy, which ros2 bag, Foxglove, mcap and rosbags open.
 
-    needle-record [--output FILE.mcap] [--topics T ...] [--duration S]
+    needle-record [--output BAG | FILE.mcap] [--topics T ...] [--duration S]
 
 Subscribes to each topic with the QoS its publishers offer (latched topics stay latched on
-replay: the offered QoS goes into the file), writes every message as it arrives (serialized,
-never decoded), flushes at least every second, and on SIGINT or SIGTERM finishes the file and
-prints its path with a summary. The file grows in place, so a recorder killed without warning
-leaves it readable up to its last chunk. Exit status: 0 recorded, 2 usage error, an unknown
-topic or an output that cannot be written (a directory, a FIFO).
+replay: the offered QoS goes into the bag), records it under its fully qualified name (`/plan`)
+with its type's hash, writes every message as it arrives (serialized, never decoded), flushes
+at least every second, and on SIGINT or SIGTERM finishes the bag (its metadata.yaml) and prints
+its path with a summary. An output ending in .mcap is a single MCAP file instead. The MCAP file
+grows in place, so a recorder killed without warning leaves it readable up to its last chunk.
+Exit status: 0 recorded, 2 usage error, an unknown topic or an output that cannot be written
+(a bag directory that exists, a FIFO).
 """
 
 from __future__ import annotations
@@ -35,16 +38,19 @@ class RecorderNode(Node):
         self.writer = writer
         self.create_timer(0.25, writer.flush_if_due)
 
-    def offered(self, topic: str, fallback: Qos) -> Qos:
-        """The QoS the topic's publishers offer (latched if any of them is), else `fallback`."""
+    def offered(self, topic: str, fallback: Qos) -> tuple[Qos, str | None]:
+        """The QoS the topic's publishers offer (latched if any of them is; the depth
+        `fallback`'s where the graph does not say it, as DDS discovery does not carry it), else
+        `fallback`; and the type hash they state (None without a publisher)."""
         infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
         if not infos:
-            return fallback
-        return Qos(
-            max(1, max(i.qos_profile.depth for i in infos)),
+            return fallback, None
+        qos = Qos(
+            max(i.qos_profile.depth for i in infos) or fallback.depth,
             all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos),
             any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos),
         )
+        return qos, str(infos[0].topic_type_hash) or None
 
     def discover(self, topic: str) -> str | None:
         name = self.resolve_topic_name(topic)
@@ -56,10 +62,13 @@ class RecorderNode(Node):
             rclpy.spin_once(self, timeout_sec=0.1)
         return None
 
-    def record(self, topic: str, type_name: str, qos: Qos) -> None:
-        self.writer.add_topic(topic, type_name, qos)
+    def record(self, topic: str, type_name: str, qos: Qos, type_hash: str | None = None):
+        """Subscribe to `topic` and write it under its fully qualified name (as the node
+        resolves it: `/plan`, or `/lab1/plan` in the namespace /lab1)."""
+        name = self.resolve_topic_name(topic)
+        self.writer.add_topic(name, type_name, qos, type_hash)
 
-        def on_message(data: bytes, topic: str = topic) -> None:
+        def on_message(data: bytes, topic: str = name) -> None:
             self.writer.write(topic, data, self.get_clock().now().nanoseconds)
 
         self.create_subscription(message_class(type_name), topic, on_message, profile(qos),
@@ -68,13 +77,14 @@ class RecorderNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="needle-record", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output", "-o", metavar="FILE.mcap",
-                        help="default: out/session_<date>_<time>.mcap")
+    parser.add_argument("--output", "-o", metavar="BAG",
+                        help="the bag directory to create (default: out/session_<date>_<time>)"
+                        "; a name ending in .mcap writes a single MCAP file")
     parser.add_argument("--topics", nargs="+", default=[t.name for t in RECORDED],
                         metavar="TOPIC")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     args, ros_args = parser.parse_known_args(argv)
-    output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}.mcap")
+    output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}")
     try:
         writer = RecordingWriter(output)  # in place: a killed recorder leaves a readable prefix
     except RecordingError as error:
@@ -86,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     try:
         for topic in args.topics:
-            known = TOPICS.get(topic)
+            known = TOPICS.get(topic.lstrip("/"))  # `/plan` or `plan`: the suite's
             type_name = known.type_name if known is not None else node.discover(topic)
             fallback = known.qos if known is not None else Qos()
             if type_name is None:
@@ -96,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                 status = 2
                 break
             try:
-                node.record(topic, type_name, node.offered(topic, fallback))
+                node.record(topic, type_name, *node.offered(topic, fallback))
             except ValueError as error:
                 print(f"needle-record: topic {topic}: {error}", file=sys.stderr)
                 status = 2

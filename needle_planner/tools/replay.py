@@ -1,11 +1,12 @@
 """needle-replay: publish a recording's messages with their recorded timing and QoS.
 
-    needle-replay FILE.mcap [--rate R] [--topics T ...] [--loop] [--start-offset S]
+    needle-replay BAG [--rate R] [--topics T ...] [--loop] [--start-offset S]
                             [--allow-commands | --namespace NS]
 
-Plays MCAP files in the ROS 2 profile written by needle-record, ros2 bag or any rosbag2-style
-writer (serialized CDR, never decoded). Each topic is published with the QoS it was recorded
-with, so latched topics stay latched.
+Plays rosbag2 bags (a directory with metadata.yaml) and MCAP files in the ROS 2 profile written
+by needle-record, ros2 bag or any rosbag2-style writer (serialized CDR, never decoded), under
+the fully qualified names they were recorded with. Each topic is published with the QoS it was
+recorded with, so latched topics stay latched.
 
 A replay never commands the robot by default: it publishes only the topics that show what
 happened (plan_path, plan_markers, diagnostics) and leaves out, naming them, every other
@@ -44,7 +45,7 @@ HOLD = 1.0  # s the publishers stay up after the last message, for late latched 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="needle-replay", description=__doc__.split("\n\n")[0],
                                      epilog=__doc__.split("\n\n")[3])
-    parser.add_argument("file", help="recording (.mcap)")
+    parser.add_argument("file", help="recording: a bag directory or an .mcap file")
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     parser.add_argument("--loop", action="store_true", help="play again from the start")
@@ -104,8 +105,9 @@ def _messages(args) -> tuple[int, list]:
               "a live planner or driver (--allow-commands or --namespace NS plays them)",
               file=sys.stderr)
     if len(commands) < len(left_out):
-        print(f"needle-replay: {args.file}: left out {ROSOUT.name}: the recorded log would read "
-              "as the live nodes' (--allow-commands or --namespace NS plays it)", file=sys.stderr)
+        print(f"needle-replay: {args.file}: left out /{ROSOUT.name}: the recorded log would "
+              "read as the live nodes' (--allow-commands or --namespace NS plays it)",
+              file=sys.stderr)
     messages = [m for m in messages if m.topic not in left_out]
     if not messages:
         raise RecordingError(f"{args.file}: no message to play")

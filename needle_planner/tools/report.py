@@ -1,8 +1,9 @@
 """needle-report: one page (PNG) of what a recorded session did.
 
-    needle-report SESSION.mcap [-o REPORT.png]
+    needle-report SESSION [-o REPORT.png]
 
-From a recording (needle-record's, or any rosbag2-style MCAP with the suite's topics): the
+From a recording (a bag directory or an MCAP file: needle-record's, or any rosbag2 recording
+with the suite's topics): the
 planned and re-planned paths with the take-over points and, where the recording has
 `tip_pose`, the executed tip path; tendon force and twist against insertion depth, commanded
 (tendon_command) and measured (driver_status); the driven plan's clearance from the obstacles
@@ -68,7 +69,7 @@ def read_session(path: Path) -> Session:
     cannot be read (what read_recording refuses)."""
     problems: list[str] = []
     topics = {PLAN.name, TENDON_COMMAND.name, DRIVER_STATUS.name, TIP_POSE}
-    messages = read_recording(path, topics | {f"/{t}" for t in topics}, problems)
+    messages = read_recording(path, topics, problems)  # `/plan`, or `plan` in older files
     session = Session(notes=[p for p in problems if "is not in the recording" not in p])
     if not messages:
         raise RecordingError(f"{path}: none of {', '.join(sorted(topics))} is recorded")
@@ -255,9 +256,10 @@ def write_report(session: Session, path: Path, title: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="needle-report", description=__doc__.split("\n\n")[0])
-    parser.add_argument("recording", type=Path, help="a session recording (.mcap)")
+    parser.add_argument("recording", type=Path,
+                        help="a session recording (a bag directory or an .mcap file)")
     parser.add_argument("--output", "-o", type=Path,
-                        help="default: the recording's name with _report.png")
+                        help="default: beside the recording, its name with _report.png")
     args = parser.parse_args(argv)
     output = args.output or args.recording.with_name(args.recording.stem + "_report.png")
     if output.suffix.lower() != ".png":
