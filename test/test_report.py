@@ -114,3 +114,43 @@ def test_a_topic_of_another_type_or_bytes_that_do_not_decode_are_left_out_and_sa
     result = run_tool(report.main, path, "-o", tmp_path / "r.png")
     assert result.returncode == 0 and "Traceback" not in result.stderr
 
+
+def test_the_demo_gets_the_report_and_the_driven_continuation_drawn_with_its_take_over(
+        tmp_path, monkeypatch):
+    from needle_planner.tools import plot
+
+    plan = plan_request(SCENARIO.request, MODEL)
+    continuation = replace(plan, splice_depth=0.02)  # as if it took over at 20 mm
+    path = tmp_path / "demo_session"
+    record_session(path, [(1, plan, 0), (2, continuation, 1)], [
+        (DriverStatus.STATE_EXECUTING, 1, 0.01, ""), (DriverStatus.STATE_EXECUTING, 2, 0.03, ""),
+        (DriverStatus.STATE_DONE, 2, plan.metrics.length, "")])
+    figures = []
+    monkeypatch.setattr(plot.plt, "close", figures.append)  # kept to look at
+    said = report.report_and_driven_plot(path, tmp_path / "demo_plan.png")
+    assert said == (f"{tmp_path / 'demo_session_report.png'}; the driven plan 2 drawn in "
+                    f"{tmp_path / 'demo_plan.png'}")
+    for png in ("demo_session_report.png", "demo_plan.png"):
+        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
+    [axis] = [a for a in figures[-1].axes if a.get_legend() is not None]
+    assert "plan 2, driven (continues plan 1 from 20.0 mm)" in axis.get_title()
+    [marker] = [line for line in axis.get_lines() if line.get_label().startswith("take-over")]
+    assert marker.get_label() == "take-over (20.0 mm)"
+    at = plot.take_over_point(continuation)
+    assert (marker.get_xdata()[0], marker.get_ydata()[0]) == pytest.approx(
+        (at[0] * 1e3, at[1] * 1e3))
+    assert plot.take_over_point(plan) is None  # a plan from the entry takes over nothing
+
+
+def test_the_demo_says_why_there_is_no_report_or_no_driven_plot(tmp_path):
+    plan = plan_request(SCENARIO.request, MODEL)
+    path = tmp_path / "never_driven"
+    record_session(path, [(1, plan, 0)], [(DriverStatus.STATE_ARMED, 1, 0.0, "")])
+    plot_path = tmp_path / "demo_plan.png"
+    said = report.report_and_driven_plot(path, plot_path)
+    assert said == f"{tmp_path / 'never_driven_report.png'} (no plan was driven: {plot_path} " \
+        "not redrawn)"
+    assert not plot_path.exists()
+    missing = tmp_path / "missing"
+    assert report.report_and_driven_plot(missing, plot_path).startswith(
+        f"not written: {missing}: cannot read")

@@ -30,6 +30,7 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.plan import InputError
 from needle_planner.tools.progress import ProgressBar
+from needle_planner.tools.report import report_and_driven_plot
 
 CONFIG = default_calibration_path().parent
 SPEED_RANGE = (1e-5, 0.02)  # m/s, the driver's insertion_speed parameter range
@@ -505,6 +506,7 @@ def main(argv: list[str] | None = None) -> int:
     op, error, code, exits = _run(args, move, env, children, can_log, recording)
     sys.stdout.flush()
     print("\n".join(_summary(op, children, can_log, recording, began)))
+    print(f"  report:            {report_and_driven_plot(recording, Path(args.plot))}")
     unclean = [f"{name} exit {c}" for name, c in exits.items()
                if name != "console" and c not in (0, None)]
     done = op is not None and op.status is not None and op.status.state == DriverState.DONE \

@@ -16,7 +16,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noq
 from needle_planner.collision.polygon import Polygon, convex_hull, offset_corners  # noqa: E402
 from needle_planner.collision.polyhedron import polyhedron_hull  # noqa: E402
 from needle_planner.geometry.frames import unit_vector  # noqa: E402
-from needle_planner.geometry.segments import sample_plan  # noqa: E402
+from needle_planner.geometry.segments import plan_frame_at, sample_plan  # noqa: E402
 from needle_planner.model.plan import Plan, PlanRequest  # noqa: E402
 
 SAMPLE_STEP = 0.0002  # m between drawn points
@@ -25,8 +25,18 @@ SAMPLE_STEP = 0.0002  # m between drawn points
 MOST_POINTS = 5000
 
 
+def take_over_point(plan: Plan) -> tuple[float, float, float] | None:
+    """Where a continuation takes over from the plan it continues (m), None for a plan from the
+    entry (or one without segments)."""
+    if plan.splice_depth <= 0.0 or not plan.segments:
+        return None
+    position, _, _ = plan_frame_at(plan.segments, plan.splice_depth - plan.start_depth)
+    return position
+
+
 def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> None:
-    """Write one panel per (title, request, plan) to `path` (PNG); axes in mm."""
+    """Write one panel per (title, request, plan) to `path` (PNG); axes in mm; a continuation's
+    take-over point marked."""
     count = len(items)
     columns = min(count, 3)
     rows = math.ceil(count / columns)
@@ -73,6 +83,10 @@ def plot_plans(items: list[tuple[str, PlanRequest, Plan]], path: str | Path) -> 
         wx = [p[0] * 1e3 for p in request.waypoints]
         wy = [p[1] * 1e3 for p in request.waypoints]
         axis.plot(wx, wy, "o", color="tab:green", markeredgecolor="black", label="waypoints")
+        taken_over = take_over_point(plan)
+        if taken_over is not None:
+            axis.plot([taken_over[0] * 1e3], [taken_over[1] * 1e3], "kx", ms=10, mew=2,
+                      label=f"take-over ({plan.splice_depth * 1e3:.1f} mm)")
         for i, (x, y) in enumerate(zip(wx, wy, strict=True)):
             axis.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
         axis.set_title(f"{title}\n{_subtitle(plan)}", fontsize=9)
@@ -124,6 +138,10 @@ def _draw_3d(figure, axis, title: str, request: PlanRequest, plan: Plan, limit: 
                  edgecolor="black", label="waypoints")
     axis.scatter(*[[points[0][i] * 1e3] for i in range(3)], color="black", marker="s",
                  label="entry")
+    taken_over = take_over_point(plan)
+    if taken_over is not None:
+        axis.scatter(*[[taken_over[i] * 1e3] for i in range(3)], color="black", marker="x",
+                     s=60, label=f"take-over ({plan.splice_depth * 1e3:.1f} mm)")
     everything = [tuple(c * 1e3 for c in p) for p in points] + [p for ln in lines for p in ln]
     for vertices in request.obstacles:
         everything += [tuple(c * 1e3 for c in v) for v in vertices]

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
 from needle_planner.collision.shape import shapes_of  # noqa: E402
-from needle_planner.geometry.segments import plan_frame_at, sample_plan  # noqa: E402
+from needle_planner.geometry.segments import sample_plan  # noqa: E402
 from needle_planner.io.recording import RecordingError, read_recording  # noqa: E402
 from needle_planner.model.driver_state import DriverState  # noqa: E402
 from needle_planner.model.plan import InputError  # noqa: E402
@@ -40,6 +40,7 @@ from needle_planner.ros.convert import (  # noqa: E402
     request_from_plan_msg,
 )
 from needle_planner.ros.topics import DRIVER_STATUS, PLAN, TENDON_COMMAND, message_class  # noqa: E402,E501
+from needle_planner.tools.plot import plot_plans, take_over_point  # noqa: E402
 
 TIP_POSE = "tip_pose"  # where a recording has it
 # The type each topic the report reads must have (a recording by another tool may differ).
@@ -177,8 +178,8 @@ def write_report(session: Session, path: Path, title: str) -> None:
                    ls="-" if not continues else "--",
                    label=f"plan {plan_id}" + (f" (continues {continues})" if continues else "")
                    + (", driven" if bold else ""))
-        if continues and plan.splice_depth > 0.0:
-            at, _, _ = plan_frame_at(plan.segments, plan.splice_depth)
+        at = take_over_point(plan) if continues else None
+        if at is not None:
             paths.plot([at[0] * 1e3], [at[1] * 1e3], "kx", ms=9)
     if session.plans:
         request = session.plans[-1][2]
@@ -254,6 +255,36 @@ def write_report(session: Session, path: Path, title: str) -> None:
     plt.close(figure)
 
 
+def default_output(recording: Path) -> Path:
+    """Where the report of a recording goes by default: beside it, `NAME_report.png`."""
+    return recording.with_name(recording.stem + "_report.png")
+
+
+def report_and_driven_plot(recording: Path, plot: Path) -> str:
+    """Write the report of a recording beside it and draw the plan the driver executed (a
+    continuation with its take-over point) to `plot`; what was written, or why not (the
+    demo's summary line)."""
+    try:
+        session = read_session(recording)
+    except RecordingError as error:
+        return f"not written: {error}"
+    output = default_output(recording)
+    try:
+        write_report(session, output, str(recording))
+        driven = driven_plan(session)
+        if driven is None or not driven[3]:
+            return f"{output} (no plan was driven: {plot} not redrawn)"
+        plan_id, plan, request, _ = driven
+        continues = next(c for i, _, _, c in session.plans if i == plan_id)
+        title = f"plan {plan_id}, driven" + (
+            f" (continues plan {continues} from {plan.splice_depth * 1e3:.1f} mm)"
+            if continues else "")
+        plot_plans([(title, request, plan)], plot)
+    except OSError as error:
+        return f"not written: {error.filename}: {error.strerror}"
+    return f"{output}; the driven plan {plan_id} drawn in {plot}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="needle-report", description=__doc__.split("\n\n")[0])
     parser.add_argument("recording", type=Path,
@@ -261,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", "-o", type=Path,
                         help="default: beside the recording, its name with _report.png")
     args = parser.parse_args(argv)
-    output = args.output or args.recording.with_name(args.recording.stem + "_report.png")
+    output = args.output or default_output(args.recording)
     if output.suffix.lower() != ".png":
         print(f"needle-report: {output}: the report is a PNG; give a .png name", file=sys.stderr)
         return 2
