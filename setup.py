@@ -17,6 +17,7 @@ setup(
             + glob("config/*.csv") + glob("config/*.rviz"),
         ),
         ("share/" + PACKAGE + "/config/scenarios", glob("config/scenarios/*.yaml")),
+        ("share/" + PACKAGE + "/launch", glob("launch/*.launch.xml")),
         ("share/" + PACKAGE + "/config/sros2", glob("config/sros2/*.xml")),
     ],
     install_requires=["setuptools"],
