@@ -158,6 +158,30 @@ def test_a_bag_has_the_metadata_rosbag2_jazzy_writes(tmp_path):
     assert (volatile["durability"], volatile["reliability"]) == ("volatile", "reliable")
 
 
+def test_the_recorder_writes_the_names_it_subscribes_to_fully_qualified(tmp_path):
+    import rclpy
+
+    from needle_planner.tools.record import RecorderNode
+
+    context = rclpy.Context()
+    rclpy.init(args=["needle-record", "--ros-args", "-r", "__ns:=/lab1"], context=context)
+    writer = RecordingWriter(tmp_path / "bag")
+    try:
+        # As `needle-record --topics plan /rosout` in the namespace /lab1 (a rig of its own).
+        node = RecorderNode(writer, context=context)
+        for name in ("plan", "/rosout"):
+            topic = TOPICS[name.lstrip("/")]
+            node.record(name, topic.type_name, topic.qos)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    writer.close()
+    info = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    names = [t["topic_metadata"]["name"]
+             for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]]
+    assert names == ["/lab1/plan", "/rosout"]
+
+
 def test_channels_carry_their_qos_hash_and_the_file_its_rosbag2_metadata(tmp_path):
     path = tmp_path / "session"
     writer, _, _ = write_session(path)

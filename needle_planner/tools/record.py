@@ -33,8 +33,8 @@ DISCOVERY_WAIT = 2.0  # s to find the type of a topic the suite does not define
 
 
 class RecorderNode(Node):
-    def __init__(self, writer: RecordingWriter) -> None:
-        super().__init__("needle_record")
+    def __init__(self, writer: RecordingWriter, **node_options) -> None:
+        super().__init__("needle_record", **node_options)
         self.writer = writer
         self.create_timer(0.25, writer.flush_if_due)
 
