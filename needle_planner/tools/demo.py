@@ -34,6 +34,7 @@ from needle_planner.tools.report import report_and_driven_plot
 
 CONFIG = default_calibration_path().parent
 SPEED_RANGE = (1e-5, 0.02)  # m/s, the driver's insertion_speed parameter range
+TAKE_OVER_LEAD_TIME = 0.5  # s of insertion a continuation takes over ahead (replan_lead / speed)
 
 
 def _tool(name: str, module: str) -> list[str]:
@@ -386,10 +387,15 @@ def _start_nodes(children: Children, env, args, can_log: Path, recording: Path) 
         _tool("needle-record", "needle_planner.tools.record") + ["--output", str(recording)],
         env, out / "demo_recorder.log",
     )
+    # The take-over lead as long in time as the defaults' (1 mm at 2 mm/s): at the demo's
+    # faster insertion 1 mm is 0.1 s, which a loaded machine's status age, planning time and
+    # DDS can outlast, and the driver then refuses the continuation (it would start behind).
+    lead = min(args.insertion_speed * TAKE_OVER_LEAD_TIME, 0.05)
     children.start(
         "planner",
         _tool("planner", "needle_planner.ros.planner_node")
-        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml")],
+        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml"),
+           "-p", f"replan_lead:={lead}"],
         env, out / "demo_planner.log",
     )
     children.start(
