@@ -158,7 +158,7 @@ def test_a_bag_has_the_metadata_rosbag2_jazzy_writes(tmp_path):
     assert (volatile["durability"], volatile["reliability"]) == ("volatile", "reliable")
 
 
-def test_the_recorder_writes_the_names_it_subscribes_to_fully_qualified(tmp_path):
+def test_the_recorder_writes_qualified_names_and_refuses_another_definition(tmp_path):
     import rclpy
 
     from needle_planner.tools.record import RecorderNode
@@ -171,7 +171,16 @@ def test_the_recorder_writes_the_names_it_subscribes_to_fully_qualified(tmp_path
         node = RecorderNode(writer, context=context)
         for name in ("plan", "/rosout"):
             topic = TOPICS[name.lstrip("/")]
-            node.record(name, topic.type_name, topic.qos)
+            # Publishers stating the installed type's hash, as the suite's do.
+            node.record(name, topic.type_name, topic.qos,
+                        {recording.type_description_hash(topic.type_name)})
+        # One of another definition (an older needle_msgs) would be misnamed: refused.
+        other = "RIHS01_" + "0" * 64
+        with pytest.raises(RecordingError, match=(
+                f"^a publisher's needle_msgs/msg/WaypointList has the type hash {other}, the "
+                "installed one RIHS01_")):
+            node.record("waypoints", TOPICS["waypoints"].type_name, TOPICS["waypoints"].qos,
+                        {other})
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)

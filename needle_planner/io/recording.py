@@ -321,13 +321,13 @@ class RecordingWriter:
         """Where the MCAP file is once the recording is finished."""
         return self.path / self.file_name if self.is_bag else self.path
 
-    def add_topic(self, topic: str, type_name: str, qos: Qos, type_hash: str | None = None):
+    def add_topic(self, topic: str, type_name: str, qos: Qos) -> None:
         """A topic to write, under its fully qualified name, with the QoS its publishers offer
-        and its type's RIHS01 hash (by default the installed type's)."""
+        and the installed type's definition and RIHS01 hash."""
         topic = qualified_topic(topic)
         if topic in self._channels:
             return
-        type_hash = type_hash or type_description_hash(type_name)
+        type_hash = type_description_hash(type_name)
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
                 type_name, "ros2msg", message_definition(type_name).encode())

@@ -25,7 +25,13 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-from needle_planner.io.recording import Qos, RecordingError, RecordingWriter, summary_line
+from needle_planner.io.recording import (
+    Qos,
+    RecordingError,
+    RecordingWriter,
+    summary_line,
+    type_description_hash,
+)
 from needle_planner.ros.spin import stop_on_signals
 from needle_planner.ros.topics import RECORDED, TOPICS, message_class, profile
 
@@ -38,19 +44,20 @@ class RecorderNode(Node):
         self.writer = writer
         self.create_timer(0.25, writer.flush_if_due)
 
-    def offered(self, topic: str, fallback: Qos) -> tuple[Qos, str | None]:
+    def offered(self, topic: str, fallback: Qos) -> tuple[Qos, set[str]]:
         """The QoS the topic's publishers offer (latched if any of them is; the depth
         `fallback`'s where the graph does not say it, as DDS discovery does not carry it), else
-        `fallback`; and the type hash they state (None without a publisher)."""
+        `fallback`; and the type hashes they state (none without a publisher)."""
         infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        hashes = {str(i.topic_type_hash) for i in infos} - {"INVALID"}  # INVALID: not said
         if not infos:
-            return fallback, None
+            return fallback, hashes
         qos = Qos(
             max(i.qos_profile.depth for i in infos) or fallback.depth,
             all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos),
             any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos),
         )
-        return qos, str(infos[0].topic_type_hash) or None
+        return qos, hashes
 
     def discover(self, topic: str) -> str | None:
         name = self.resolve_topic_name(topic)
@@ -62,11 +69,19 @@ class RecorderNode(Node):
             rclpy.spin_once(self, timeout_sec=0.1)
         return None
 
-    def record(self, topic: str, type_name: str, qos: Qos, type_hash: str | None = None):
+    def record(self, topic: str, type_name: str, qos: Qos, hashes: set[str] = frozenset()):
         """Subscribe to `topic` and write it under its fully qualified name (as the node
-        resolves it: `/plan`, or `/lab1/plan` in the namespace /lab1)."""
+        resolves it: `/plan`, or `/lab1/plan` in the namespace /lab1). RecordingError when a
+        publisher states another type hash than the installed type's (`hashes`): its messages
+        are of another definition than the one the bag would name."""
         name = self.resolve_topic_name(topic)
-        self.writer.add_topic(name, type_name, qos, type_hash)
+        installed = type_description_hash(type_name)
+        other = sorted(hashes - {installed})
+        if other:
+            raise RecordingError(f"a publisher's {type_name} has the type hash {other[0]}, the "
+                                 f"installed one {installed}: another definition, which the "
+                                 "bag would misname; record it where that one is installed")
+        self.writer.add_topic(name, type_name, qos)
 
         def on_message(data: bytes, topic: str = name) -> None:
             self.writer.write(topic, data, self.get_clock().now().nanoseconds)
