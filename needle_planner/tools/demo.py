@@ -25,6 +25,7 @@ import argparse
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -38,10 +39,12 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.plan import InputError
 from needle_planner.tools.progress import ProgressBar
+from needle_planner.tools.report import report_and_driven_plot
 
 CONFIG = default_calibration_path().parent
 DEMO_DISTURBANCE = 0.5  # 1/m, the closed-loop demo tissue's inhomogeneity
 SPEED_RANGE = (1e-5, 0.02)  # m/s, the driver's insertion_speed parameter range
+TAKE_OVER_LEAD_TIME = 0.5  # s of insertion a continuation takes over ahead (replan_lead / speed)
 
 
 def _tool(name: str, module: str) -> list[str]:
@@ -431,11 +434,16 @@ def _start_nodes(children: Children, env, args, can_log: Path, recording: Path) 
         _tool("needle-record", "needle_planner.tools.record") + ["--output", str(recording)],
         env, out / "demo_recorder.log",
     )
+    # The take-over lead as long in time as the defaults' (1 mm at 2 mm/s): at the demo's
+    # faster insertion 1 mm is 0.1 s, which a loaded machine's status age, planning time and
+    # DDS can outlast, and the driver then refuses the continuation (it would start behind).
+    lead = min(args.insertion_speed * TAKE_OVER_LEAD_TIME, 0.05)
     tracking = [] if args.tissue_gain is None else ["-p", "tip_tracking:=true"]
     children.start(
         "planner",
         _tool("planner", "needle_planner.ros.planner_node")
-        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml"), *tracking],
+        + ["--ros-args", "--params-file", str(CONFIG / "planner.yaml"),
+           "-p", f"replan_lead:={lead}", *tracking],
         env, out / "demo_planner.log",
     )
     if args.tissue_gain is not None:
@@ -544,7 +552,7 @@ def _summary(args, op: Operator | None, children: Children, can_log: Path, recor
         lines.append(f"  CAN log:           {can_log} ({_count_lines(can_log)} frames)")
     else:
         lines.append(f"  CAN log:           {can_log} (not written)")
-    if recording.is_file():
+    if recording.is_dir():
         try:
             lines.append(f"  recording:         {summary_line(recording.resolve())}")
         except RecordingError as why:
@@ -622,8 +630,9 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
     can_log.parent.mkdir(parents=True, exist_ok=True)
     can_log.unlink(missing_ok=True)  # the summary reports this run's log, not an old one
-    recording = can_log.parent / "demo_session.mcap"
-    recording.unlink(missing_ok=True)
+    recording = can_log.parent / "demo_session"  # a rosbag2 bag directory
+    if recording.is_dir() and not recording.is_symlink():
+        shutil.rmtree(recording)  # the summary and the report are of this run's recording
     (can_log.parent / "demo_scene.mcap").unlink(missing_ok=True)  # the bridge never overwrites
     print(f"starting the planner and driver nodes (DDS profile "
           f"{env['FASTRTPS_DEFAULT_PROFILES_FILE']})", flush=True)
@@ -631,6 +640,7 @@ def main(argv: list[str] | None = None) -> int:
     op, error, code, exits = _run(args, move, env, children, can_log, recording)
     sys.stdout.flush()
     print("\n".join(_summary(args, op, children, can_log, recording, began)))
+    print(f"  report:            {report_and_driven_plot(recording, Path(args.plot))}")
     unclean = [f"{name} exit {c}" for name, c in exits.items()
                if name != "console" and c not in (0, None)]
     done = op is not None and op.status is not None and op.status.state == DriverState.DONE \

@@ -1,13 +1,16 @@
-"""needle-record: record topics to an MCAP file that ros2 bag, Foxglove, mcap and rosbags open.
+"""needle-record: record topics to a rosbag2 bag (metadata.yaml and an MCAP file) as `ros2 bag
+record -s mcap` writes it on Jazzy, which ros2 bag, Foxglove, mcap and rosbags open.
 
-    needle-record [--output FILE.mcap] [--topics T ...] [--duration S]
+    needle-record [--output BAG | FILE.mcap] [--topics T ...] [--duration S]
 
 Subscribes to each topic with the QoS its publishers offer (latched topics stay latched on
-replay: the offered QoS goes into the file), writes every message as it arrives (serialized,
-never decoded), flushes at least every second, and on SIGINT or SIGTERM finishes the file and
-prints its path with a summary. The file grows in place, so a recorder killed without warning
-leaves it readable up to its last chunk. Exit status: 0 recorded, 2 usage error, an unknown
-topic or an output that cannot be written (a directory, a FIFO).
+replay: the offered QoS goes into the bag), records it under its fully qualified name (`/plan`)
+with its type's hash, writes every message as it arrives (serialized, never decoded), flushes
+at least every second, and on SIGINT or SIGTERM finishes the bag (its metadata.yaml) and prints
+its path with a summary. An output ending in .mcap is a single MCAP file instead. The MCAP file
+grows in place, so a recorder killed without warning leaves it readable up to its last chunk.
+Exit status: 0 recorded, 2 usage error, an unknown topic or an output that cannot be written
+(a bag directory that exists, a FIFO).
 """
 
 from __future__ import annotations
@@ -22,7 +25,13 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-from needle_planner.io.recording import Qos, RecordingError, RecordingWriter, summary_line
+from needle_planner.io.recording import (
+    Qos,
+    RecordingError,
+    RecordingWriter,
+    summary_line,
+    type_description_hash,
+)
 from needle_planner.ros.spin import stop_on_signals
 from needle_planner.ros.topics import RECORDED, TOPICS, message_class, profile
 
@@ -30,21 +39,25 @@ DISCOVERY_WAIT = 2.0  # s to find the type of a topic the suite does not define
 
 
 class RecorderNode(Node):
-    def __init__(self, writer: RecordingWriter) -> None:
-        super().__init__("needle_record")
+    def __init__(self, writer: RecordingWriter, **node_options) -> None:
+        super().__init__("needle_record", **node_options)
         self.writer = writer
         self.create_timer(0.25, writer.flush_if_due)
 
-    def offered(self, topic: str, fallback: Qos) -> Qos:
-        """The QoS the topic's publishers offer (latched if any of them is), else `fallback`."""
+    def offered(self, topic: str, fallback: Qos) -> tuple[Qos, set[str]]:
+        """The QoS the topic's publishers offer (latched if any of them is; the depth
+        `fallback`'s where the graph does not say it, as DDS discovery does not carry it), else
+        `fallback`; and the type hashes they state (none without a publisher)."""
         infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        hashes = {str(i.topic_type_hash) for i in infos} - {"INVALID"}  # INVALID: not said
         if not infos:
-            return fallback
-        return Qos(
-            max(1, max(i.qos_profile.depth for i in infos)),
+            return fallback, hashes
+        qos = Qos(
+            max(i.qos_profile.depth for i in infos) or fallback.depth,
             all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos),
             any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos),
         )
+        return qos, hashes
 
     def discover(self, topic: str) -> str | None:
         name = self.resolve_topic_name(topic)
@@ -56,10 +69,21 @@ class RecorderNode(Node):
             rclpy.spin_once(self, timeout_sec=0.1)
         return None
 
-    def record(self, topic: str, type_name: str, qos: Qos) -> None:
-        self.writer.add_topic(topic, type_name, qos)
+    def record(self, topic: str, type_name: str, qos: Qos, hashes: set[str] = frozenset()):
+        """Subscribe to `topic` and write it under its fully qualified name (as the node
+        resolves it: `/plan`, or `/lab1/plan` in the namespace /lab1). RecordingError when a
+        publisher states another type hash than the installed type's (`hashes`): its messages
+        are of another definition than the one the bag would name."""
+        name = self.resolve_topic_name(topic)
+        installed = type_description_hash(type_name)
+        other = sorted(hashes - {installed})
+        if other:
+            raise RecordingError(f"a publisher's {type_name} has the type hash {other[0]}, the "
+                                 f"installed one {installed}: another definition, which the "
+                                 "bag would misname; record it where that one is installed")
+        self.writer.add_topic(name, type_name, qos)
 
-        def on_message(data: bytes, topic: str = topic) -> None:
+        def on_message(data: bytes, topic: str = name) -> None:
             self.writer.write(topic, data, self.get_clock().now().nanoseconds)
 
         self.create_subscription(message_class(type_name), topic, on_message, profile(qos),
@@ -68,13 +92,14 @@ class RecorderNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="needle-record", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output", "-o", metavar="FILE.mcap",
-                        help="default: out/session_<date>_<time>.mcap")
+    parser.add_argument("--output", "-o", metavar="BAG",
+                        help="the bag directory to create (default: out/session_<date>_<time>)"
+                        "; a name ending in .mcap writes a single MCAP file")
     parser.add_argument("--topics", nargs="+", default=[t.name for t in RECORDED],
                         metavar="TOPIC")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     args, ros_args = parser.parse_known_args(argv)
-    output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}.mcap")
+    output = Path(args.output or f"out/session_{datetime.now():%Y%m%d_%H%M%S}")
     try:
         writer = RecordingWriter(output)  # in place: a killed recorder leaves a readable prefix
     except RecordingError as error:
@@ -86,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     try:
         for topic in args.topics:
-            known = TOPICS.get(topic)
+            known = TOPICS.get(topic.lstrip("/"))  # `/plan` or `plan`: the suite's
             type_name = known.type_name if known is not None else node.discover(topic)
             fallback = known.qos if known is not None else Qos()
             if type_name is None:
@@ -96,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                 status = 2
                 break
             try:
-                node.record(topic, type_name, node.offered(topic, fallback))
+                node.record(topic, type_name, *node.offered(topic, fallback))
             except ValueError as error:
                 print(f"needle-record: topic {topic}: {error}", file=sys.stderr)
                 status = 2
