@@ -15,7 +15,8 @@ latest estimate, what happens next:
   (`rejoin_lengths`, at most at the next waypoint), then the plan's remainder unchanged; only
   where no biarc keeps the bounds and the margin, a new plan from the pose (`plan_from_pose`:
   the look-ahead, then the anytime search within `replan_budget`, all within
-  `replan_time_limit`), one that loops (over `detour_ratio` times the chords left) refused.
+  `replan_time_limit`; one that runs out of it keeps the plan in hand, to be tried again at the
+  next decision), one that loops (over `detour_ratio` times the chords left) refused.
   Every plan is verified and keeps the request's margin plus `clearance_allowance` (so a path
   that strays by the estimate's error still keeps the margin) and leaves `curvature_headroom`
   of the largest curvature unused (a plan along the tightest arc leaves the next one nothing
@@ -133,8 +134,9 @@ class ClosedLoopSettings:
         "biarc back onto the plan makes is given up and the plan in hand kept (a new plan from "
         "there loops round to the waypoint)", low=0.0, high=0.1)
     replan_time_limit: float = setting(
-        0.2, "Time (s) a replan may take in all (its searches stop there, and the insertion "
-        "pauses if none found a plan): take_over_lead must cover it at the insertion speed",
+        0.2, "Time (s) a replan may take in all (its searches stop there; if none found a "
+        "plan by then, the plan in hand is kept until the next decision); a replan takes over "
+        "at least this long, at the insertion speed, past the driver's command",
         low=LEAST_PLANNING_TIME, high=10.0)
     replan_budget: float = setting(
         0.02, "Search time (s) an anytime replan may take where the look-ahead's plan from the "
@@ -332,6 +334,7 @@ class ClosedLoop:
         self.pending: Replan | None = None  # made, not yet taken over
         self.given_up: set[int] = set()  # waypoints near which a correction was given up
         self.latest: Deviation | None = None
+        self.timed_out = 0  # corrections that ran out of replan_time_limit (the plan kept)
 
     def _executing(self, segments, depth: float, twist: float, first: int) -> Executing:
         executing = Executing(tuple(segments), depth, twist, first)
@@ -479,6 +482,11 @@ class ClosedLoop:
                 break
         seconds = time.perf_counter() - started
         self.last_replan = now
+        if not plan.ok and seconds >= settings.replan_time_limit - LEAST_PLANNING_TIME:
+            # Out of time, not out of plans (a loaded computer): the plan in hand is kept, the
+            # next decision tries again, and the hard limit still pauses a needle that strays.
+            self.timed_out += 1
+            return None
         if not plan.ok:
             return Pause(f"no feasible plan from the measured pose at {depth * 1e3:.1f} mm of "
                          f"insertion: {plan.status}: {plan.reason}")

@@ -228,11 +228,12 @@ class ClosedLoopSession:
         return ""
 
     # --- the loop -------------------------------------------------------------------------
-    def tick(self, now: float, lead: float) -> tuple[Published, Replan | Pause] | None:
+    def tick(self, now: float) -> tuple[Published, Replan | Pause] | None:
         """What the closed loop does at `now` (s) while the driver executes: a plan to publish
         (a replan, or a pause as a plan that is not ok) and why, or None. A replan takes over
-        no shallower than `lead` (m) past where the driver's command is now (its latest
-        report's depth, carried on at the rate it went between the last two)."""
+        no shallower than where the driver's command will be once the replan's time limit has
+        passed (its latest report's depth, carried on at the rate it went between the last
+        two), so it never arrives behind the command."""
         loop = self.loop
         if loop is None or self.state != DriverState.EXECUTING or self.pause_sent or \
                 self.driver_plan_id != self.plan_id:
@@ -245,8 +246,8 @@ class ClosedLoopSession:
         silent = now - self.heard > loop.settings.tracking_timeout
         heard = now if silent and not self.silent else self.heard
         self.silent = silent
-        action = loop.tick(now, self.estimator, heard,
-                           max(commanded + lead, loop.executing.start_depth))
+        ahead = commanded + self.insertion_rate * loop.settings.replan_time_limit
+        action = loop.tick(now, self.estimator, heard, max(ahead, loop.executing.start_depth))
         if isinstance(action, Pause):
             self.pause_sent = True
             return self.replanning.adopt(

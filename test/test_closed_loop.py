@@ -213,7 +213,9 @@ def test_the_session_publishes_corrections_and_follows_them_from_their_take_over
     replanning = ReplanningSession(MODEL)
     first = replanning.plan(request, 0.0, PlannerSettings(mode="lookahead"))
     session = ClosedLoopSession(replanning)
-    loop, estimator = replace(LOOP, position_tolerance=0.0002), EstimatorSettings()
+    # A replan takes over the insertion of its time limit (0.5 s: 1 mm) past the command.
+    loop = replace(LOOP, position_tolerance=0.0002, replan_time_limit=0.5)
+    estimator = EstimatorSettings()
     entry = Frame.of(request.entry_position, start_frame(request.entry_direction, None))
     tissue = TissueSimulator(entry, TissueSettings(gain=1.15))
     tracker = TrackerModel(TrackerSettings(seed=2), request.dimensions)
@@ -237,14 +239,14 @@ def test_the_session_publishes_corrections_and_follows_them_from_their_take_over
         assert session.plan_id == driven  # not the reported one before its take-over
         for measurement in tracker.delivered(now):
             assert session.tip_pose(measurement) == ""
-        acted = session.tick(now, 0.001)
+        acted = session.tick(now)
         if acted is None:
             continue
         published, action = acted
         assert isinstance(action, Replan), action
         plan = published.plan
         assert published.continues == driven and plan.start_depth == plan.splice_depth
-        assert plan.start_depth >= depth + 0.001 - 1e-12
+        assert plan.start_depth >= depth + 0.002 * loop.replan_time_limit - 1e-9
         assert published.request.entry_position == plan.segments[0].position
         assert not verify_plan(plan.segments, published.request,
                                curvature_bounds(published.request, MODEL))

@@ -203,8 +203,7 @@ class PlannerNode(Node):
                 self.loop_diagnosed_at = now
                 self.publish_tracker_diagnostics(now, settings[0].tracking_timeout)
             return
-        lead = parameters.read(self, PlannerSettings).replan_lead
-        acted = self.closed_loop.tick(now, lead)
+        acted = self.closed_loop.tick(now)
         if acted is not None:
             published, action = acted
             self.publish_plan(published)
