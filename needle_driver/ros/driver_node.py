@@ -42,7 +42,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
@@ -63,7 +63,7 @@ from needle_planner.model.plan import InputError
 from needle_planner.model.settings import specs
 from needle_planner.ros import parameters
 from needle_planner.ros.convert import plan_from_msg, plan_msg_prefix, request_from_plan_msg
-from needle_planner.ros.spin import spin_until_stopped
+from needle_planner.ros.spin import run_node
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_SERVICES,
@@ -560,16 +560,8 @@ def main(args: list[str] | None = None) -> None:
     sys.setswitchinterval(0.001)
     rclpy.init(args=args)
     node = DriverNode()
-    try:
-        # Threads: an ExecutePlan goal's execution waits on one, the other callbacks go on.
-        spin_until_stopped(node, executor=MultiThreadedExecutor(num_threads=3,
-                                                                context=node.context))
-    except ExternalShutdownException:
-        pass
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # Threads: an ExecutePlan goal's execution waits on one, the other callbacks go on.
+    run_node(node, MultiThreadedExecutor(num_threads=3, context=node.context), node.close)
 
 
 if __name__ == "__main__":

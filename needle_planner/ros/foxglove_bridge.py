@@ -53,7 +53,6 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from needle_msgs.msg import DriverStatus, ObstacleArray, TendonCommand, TipDeviation, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -75,7 +74,7 @@ from needle_planner.ros.convert import (
     request_from_plan_msg,
     waypoint_list_msg,
 )
-from needle_planner.ros.spin import spin_until_stopped
+from needle_planner.ros.spin import run_node
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_SERVICES,
@@ -503,14 +502,7 @@ def main(args: list[str] | None = None) -> int:
         print(f"foxglove_bridge: {error}", flush=True)
         rclpy.try_shutdown()
         return 2
-    try:
-        spin_until_stopped(node)
-    except ExternalShutdownException:
-        pass
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(node, close=node.close)
     return 0
 
 

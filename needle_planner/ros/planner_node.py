@@ -16,7 +16,6 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from needle_msgs.msg import DriverStatus, ObstacleArray, TipDeviation, WaypointList
 from needle_msgs.msg import Plan as PlanMsg
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
@@ -38,7 +37,7 @@ from needle_planner.ros.convert import (
     request_echo,
     request_from_msg,
 )
-from needle_planner.ros.spin import Stopping, interruptible, spin_until_stopped
+from needle_planner.ros.spin import Stopping, interruptible, run_node
 from needle_planner.ros.topics import (
     DIAGNOSTICS,
     DRIVER_STATUS,
@@ -400,14 +399,7 @@ class PlannerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
-    node = PlannerNode()
-    try:
-        spin_until_stopped(node)
-    except ExternalShutdownException:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlannerNode())
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import contextlib
 import signal
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 
 class Stopping(BaseException):
@@ -65,3 +65,17 @@ def spin_until_stopped(node, period: float = 0.1, executor=None) -> None:
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0.0)
+
+
+def run_node(node, executor=None, close=None) -> None:
+    """A node's life after its construction: spin it until SIGINT, SIGTERM or the context's
+    shutdown, then `close()` (its own clean-up, if any), destroy it and shut rclpy down."""
+    try:
+        spin_until_stopped(node, executor=executor)
+    except ExternalShutdownException:
+        pass
+    finally:
+        if close is not None:
+            close()
+        node.destroy_node()
+        rclpy.try_shutdown()

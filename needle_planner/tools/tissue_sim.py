@@ -27,7 +27,6 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from needle_msgs.msg import DriverStatus
 from needle_msgs.msg import Plan as PlanMsg
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from needle_planner.geometry.frames import Frame, matmul, quaternion_to_matrix, rot_x
@@ -36,7 +35,7 @@ from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import CalibrationError, ForceModel, load_calibration
 from needle_planner.model.settings import SettingError
 from needle_planner.ros.convert import pose_msg
-from needle_planner.ros.spin import spin_until_stopped
+from needle_planner.ros.spin import run_node
 from needle_planner.ros.topics import DRIVER_STATUS, PLAN, TIP_POSE, profile
 from needle_planner.tracking.tissue import (
     SimulationError,
@@ -198,14 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rclpy.init(args=ros_args)
     node = TissueNode(model, tissue, tracker, args.truth)
-    try:
-        spin_until_stopped(node)
-    except ExternalShutdownException:
-        pass
-    finally:
-        node.write_truth()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(node, close=node.write_truth)
     return 0
 
 
