@@ -30,6 +30,10 @@ pytestmark = pytest.mark.integration  # processes over DDS
 GAIN, SEED, DISTURBANCE = 1.1, 3, 0.5
 TOLERANCE = 0.0005  # m: the closed-loop target at p95, held here at every waypoint
 PAUSED, FAULT = DriverState.PAUSED, DriverState.FAULT
+# Client steps: the gentle scenario published, armed, the tracker heard (as the surgeon checks
+# before starting), started.
+STARTED = [{"publish": str(GENTLE)}, {"wait_state": "ARMED", "timeout": 20},
+           {"wait_tracker": True, "timeout": 20}, {"call": "start"}]
 
 
 def start_closed_loop(processes, env, truth, *tissue_extra):
@@ -54,12 +58,7 @@ def test_the_closed_loop_corrects_the_tissue_over_dds(processes, ros_env, tmp_pa
     truth = tmp_path / "truth.json"
     nodes = start_closed_loop(processes, ros_env, truth)
     report = run_client(processes, ros_env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"wait_tracker": True, "timeout": 20},  # as the surgeon checks before starting
-        {"call": "start"},
-        {"wait_state": "DONE", "timeout": 40},
-    ], nodes)
+        *STARTED, {"wait_state": "DONE", "timeout": 40}], nodes)
     assert not any(s[0] in (PAUSED, FAULT) for s in report["statuses"]), report["statuses"][-3:]
     corrections = [p for p in report["plans"] if p[1] == 0 and p[5] > 0.0]
     assert corrections, report["plans"]  # plans from the measured pose, each taken over
@@ -88,10 +87,7 @@ def test_tracking_lost_pauses_until_it_returns_and_the_operator_resumes(processe
     truth = tmp_path / "truth.json"
     nodes = start_closed_loop(processes, ros_env, truth, "--outage", "1.5,4.5")
     report = run_client(processes, ros_env, tmp_path, [
-        {"publish": str(GENTLE)},
-        {"wait_state": "ARMED", "timeout": 20},
-        {"wait_tracker": True, "timeout": 20},  # as the surgeon checks before starting
-        {"call": "start"},
+        *STARTED,
         {"wait_state": "PAUSED", "timeout": 20},
         {"call": "resume"},  # tracking still lost: it pauses again
         {"wait_state": "PAUSED", "timeout": 5},

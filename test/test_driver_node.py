@@ -313,12 +313,7 @@ def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes
     for proc in nodes:
         stop_cleanly(proc)
 
-    (first, ok, continues, _, _), (second, status, continued, splice_depth, length) = \
-        [plan[:5] for plan in report["plans"][-2:]]
-    assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
-    final = report["statuses"][-1]
-    assert final[0] == DONE and final[5] == second, final
-    assert [s for s in report["statuses"] if s[0] in (FAULT, PAUSED) or s[2] != 0] == []
+    second, splice_depth, length = continued_to_done(report)
     run = [c for c in report["commands"] if c[0] in (MODE_INSERT, MODE_HOLD)]
     depths = [c[1] for c in run]
     assert all(b >= a for a, b in zip(depths, depths[1:], strict=False)), "insertion went back"
@@ -329,6 +324,19 @@ def test_a_waypoint_moved_mid_insertion_is_taken_over_without_stopping(processes
     assert [c[4] for c in run] == sorted(c[4] for c in run)
     assert depths[-1] == pytest.approx(length, abs=1e-9)
     assert length != pytest.approx(report["plans"][-2][4], abs=1e-6)
+
+
+def continued_to_done(report) -> tuple[int, float, float]:
+    """(the continuation's plan id, its splice depth and length) of a client report whose last
+    two plans are a plan from the entry and its continuation, the driver DONE on the second
+    with no fault or pause on the way."""
+    (first, ok, continues, _, _), (second, status, continued, splice_depth, length) = \
+        [plan[:5] for plan in report["plans"][-2:]]
+    assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
+    final = report["statuses"][-1]
+    assert final[0] == DONE and final[5] == second, final
+    assert [s for s in report["statuses"] if s[0] in (FAULT, PAUSED) or s[2] != 0] == []
+    return second, splice_depth, length
 
 
 def test_a_changed_request_that_cannot_be_met_mid_insertion_pauses(processes, ros_env,
@@ -448,15 +456,23 @@ def test_a_bus_off_mid_insertion_is_a_safe_stop_with_the_bus_state_in_the_diagno
     assert values["Mode"] == MODE_SAFE_STOP and values["TendonForce"] == 0.0, values
 
 
-def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes, ros_env,
-                                                                        tmp_path):
-    """A node other than /planner publishes a plan during the insertion (a replay, anyone on
-    the domain): the driver cannot attribute it, ignores it and says so, and goes on."""
+@pytest.mark.parametrize("forged, says", [
+    # A node other than /planner publishes a plan during the insertion (a replay, anyone on
+    # the domain): the driver cannot attribute it, ignores it and says so.
+    ({}, r"plan 999 ignored: plan is published by /test_operator besides the trusted /planner"),
+    # A publisher offering no liveliness lease (a replay's, one that cannot be heard lost)
+    # does not match the driver's subscription: its plan never arrives, rmw says why.
+    ({"no_lease": True}, r"offering incompatible QoS\. No messages will be received from it\. "
+                         r"Last incompatible policy: LIVELINESS"),
+], ids=["another node", "no liveliness"])
+def test_a_plan_not_from_the_trusted_planner_never_reaches_the_insertion(processes, ros_env,
+                                                                         tmp_path, forged, says):
+    """Either way the insertion goes on along the planner's plan."""
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
     report = run_client(processes, env, tmp_path, [
         *started_to(0.1),
-        {"forge_plan": 999},
+        {"forge_plan": 999, **forged},
         {"spin": 1.5},
         {"mark": "after"},
     ], nodes)
@@ -465,29 +481,7 @@ def test_a_plan_from_another_node_than_the_trusted_planner_is_ignored(processes,
         stop_cleanly(proc)
     after = report["statuses"][marks(report)["after"]["statuses"] - 1]
     assert after[0] == EXECUTING and after[2] == 0 and after[5] != 999, after
-    assert re.search(r"plan 999 ignored: plan is published by /test_operator besides the "
-                     r"trusted /planner", driver.stderr()), driver.describe()
-
-
-def test_a_plan_publisher_offering_no_liveliness_never_reaches_the_driver(processes, ros_env,
-                                                                        tmp_path):
-    """A publisher of plans offering no liveliness lease (a replay's, one that cannot be heard
-    lost) does not match the driver's subscription: its plan never arrives, rmw says why."""
-    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
-    nodes = start_nodes(processes, env, "-p", f"insertion_speed:={FAST}")
-    report = run_client(processes, env, tmp_path, [
-        *started_to(0.1),
-        {"forge_plan": 999, "no_lease": True},
-        {"spin": 1.5},
-        {"mark": "after"},
-    ], nodes)
-    driver = nodes[-1]
-    for proc in nodes:
-        stop_cleanly(proc)
-    after = report["statuses"][marks(report)["after"]["statuses"] - 1]
-    assert after[0] == EXECUTING and after[2] == 0 and after[5] != 999, after
-    assert "offering incompatible QoS. No messages will be received from it. Last " \
-        "incompatible policy: LIVELINESS" in driver.stderr(), driver.describe()
+    assert re.search(says, driver.stderr()), driver.describe()
     assert "plan 999" not in driver.stderr(), driver.describe()
 
 

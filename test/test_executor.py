@@ -641,6 +641,15 @@ def test_a_3d_plans_twists_are_commanded_turning_the_short_way():
     assert max(abs(t) for t in turns) <= CONFIG.max_twist_rate * PERIOD + 1e-12
 
 
+def inserting(rig):
+    """A rig whose driver inserts the gentle plan as plan 1, 60 periods in; the depth there."""
+    r = rig()
+    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
+    r.driver.start()
+    r.tick(60)
+    return r, r.driver.stream.depth
+
+
 def continuation(depth, offset=(0.002, 0.001, 0.0)):
     """The gentle plan continued from `depth` (m) to its last waypoint moved by `offset`."""
     *kept, last = SCENARIO.request.waypoints
@@ -708,11 +717,7 @@ def test_a_continuation_after_done_pauses_until_resumed(rig):
     ("different prefix", "does not repeat"),
 ])
 def test_a_continuation_that_does_not_fit_the_insertion_is_a_fault(rig, case, reason):
-    r = rig()
-    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
-    r.driver.start()
-    r.tick(60)
-    depth = r.driver.stream.depth
+    r, depth = inserting(rig)
     continues = 7 if case == "other plan" else 1
     plan, changed = continuation(depth - 0.001 if case == "late" else depth + 0.002)
     if case == "different prefix":
@@ -1028,11 +1033,7 @@ def test_a_plan_from_a_measured_pose_takes_over_at_its_start_without_stopping(ri
     ("not finite", "must be finite"),
 ])
 def test_a_plan_from_a_measured_pose_that_does_not_fit_is_a_fault(rig, case, reason):
-    r = rig()
-    r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
-    r.driver.start()
-    r.tick(60)
-    depth = r.driver.stream.depth
+    r, depth = inserting(rig)
     at = depth - 0.001 if case == "late" else depth + 0.002
     plan, measured = measured_plan(SCENARIO.request, PLAN, at,
                                    side=0.008 if case == "far" else 0.0005,

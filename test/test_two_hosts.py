@@ -38,6 +38,7 @@ from test_driver_node import (
     PAUSED,
     PLANNER_PARAMS,
     TRACKING,
+    continued_to_done,
     driver_args,
     marks,
     mid_insertion_change,
@@ -256,12 +257,7 @@ def test_an_insertion_across_two_hosts_is_taken_over_by_a_continuation_to_done(l
         tmp_path, "[0.080, 0.009]", "[0.082, 0.011]", 0.3, {"wait_state": "DONE",
                                                             "timeout": 25}))
     lab.finish()
-    (first, ok, continues, _, _), (second, status, continued, splice_depth, length) = \
-        [plan[:5] for plan in report["plans"][-2:]]
-    assert ok == status == 0 and continues == 0 and continued == first, report["plans"]
-    final = report["statuses"][-1]
-    assert final[0] == DONE and final[5] == second, final
-    assert [s for s in report["statuses"] if s[0] in (FAULT, PAUSED) or s[2] != 0] == []
+    second, splice_depth, length = continued_to_done(report)
     # On the bus: the second plan took over while inserting, at its splice, driven to its end.
     sent = commands_on_the_bus(lab.can_log)
     run = [c for c in sent if c[1] in (MODE_INSERT, MODE_HOLD)]
