@@ -31,6 +31,7 @@ between machines:
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import random
 import statistics
@@ -146,7 +147,7 @@ def sleep_loop(rate_hz: float, seconds: float) -> dict:
 
 
 def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, request,
-               rng: random.Random) -> dict:
+               rng: random.Random, freeze_gc: bool = True) -> dict:
     """The driver at `rate_hz` for `seconds`, restarting the plan whenever it is DONE."""
     model = load_calibration(default_calibration_path())
     protocol = Protocol()
@@ -156,7 +157,7 @@ def driver_run(rate_hz: float, seconds: float, trials: int, channel: str, plan, 
                     [], channel)
     config = DriverConfig(command_rate_hz=rate_hz, insertion_speed=INSERTION_SPEED)
     driver = Driver(bus, model, config, protocol)
-    loop = CommandLoop(driver, record_periods=True)
+    loop = CommandLoop(driver, record_periods=True, freeze_gc=freeze_gc)
     period = 1.0 / rate_hz
     latencies, faults, pending = [], [], []
     plan_id = 0
@@ -258,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=40,
                         help="extra plan restarts for the latency, per driver run")
     parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--compare-unfrozen", action="store_true",
+                        help="also run the driver at 1 kHz with the garbage collector seeing "
+                             "everything (no gc.freeze at the loop's start), as before")
     args = parser.parse_args(argv)
 
     model = load_calibration(default_calibration_path())
@@ -285,6 +289,11 @@ def main(argv: list[str] | None = None) -> int:
         "the sleep loop.\n"
     )
     runs = {"driver 1 kHz": main_run, "sleep loop 1 kHz": sleep, "driver 100 Hz": slow}
+    if args.compare_unfrozen:
+        gc.unfreeze()
+        runs["driver 1 kHz, gc unfrozen"] = driver_run(
+            RATE_HZ, args.seconds, args.trials, "bench_1khz_unfrozen", plan, request, rng,
+            freeze_gc=False)
     rows = [
         ("command rate (frames/s; sleep loop: iterations/s)",
          lambda r: f"{r['rate']:.1f} ({r['rate'] / r['nominal']:.1%} of {r['nominal']:g})", None),

@@ -3,6 +3,7 @@ deadlines (`CommandLoop`), and the inbox that checks plans beside it (`Inbox`)."
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections.abc import Callable
@@ -46,11 +47,22 @@ class CommandLoop(Worker):
 
     thread_name = "command-loop"
 
-    def __init__(self, driver, record_periods: bool = False) -> None:
+    def __init__(self, driver, record_periods: bool = False, freeze_gc: bool = True) -> None:
         super().__init__()
         self.driver = driver
         self.stats = LoopStats()
         self.record_periods = record_periods
+        self.freeze_gc = freeze_gc
+
+    def start(self):
+        """Start the loop; with `freeze_gc`, everything that exists by then (the node, its
+        libraries, the calibration, the DBC) is moved out of the garbage collector's sight
+        (gc.freeze), so that a full collection, which runs on whichever thread allocates, no
+        longer walks it: its pause in a tick stays small."""
+        if self.freeze_gc:
+            gc.collect()
+            gc.freeze()
+        return super().start()
 
     def _run(self) -> None:
         period = 1.0 / self.driver.config.command_rate_hz
