@@ -416,6 +416,9 @@ class Driver:
                 return False, f"cannot resume in {self.status.state.name}"
             self.status.state = DriverState.EXECUTING
             self.status.pause_reason = ""
+            # The stall clock counts while inserting: a needle behind the command when it was
+            # paused (held where it was) has its depth_stall_time again from here.
+            self.health.behind_since = None
             return True, "executing"
 
     def stop(self) -> Answer:

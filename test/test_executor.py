@@ -265,6 +265,21 @@ def test_pause_holds_depth_and_resume_continues(rig):
     assert r.commands()[-1]["InsertionDepth"] > held[-1]["InsertionDepth"]
 
 
+def test_a_pause_longer_than_the_stall_time_is_not_a_stall_after_the_resume(rig):
+    """Paused while the needle was behind the command (the actuator held where it was), then
+    resumed after more than depth_stall_time: the stall clock starts again at the resume."""
+    r, _ = inserting(rig)
+    behind = r.driver.status.commanded_depth - 1.2 * CONFIG.max_depth_lead
+    r.tick(5, depth=behind)  # the stall clock runs
+    r.driver.pause()
+    r.tick(round(1.5 * CONFIG.depth_stall_time / PERIOD), depth=behind)
+    assert r.driver.resume() == (True, "executing")
+    r.tick(1, depth=behind)
+    assert r.driver.status.state == EXECUTING, r.driver.status.fault
+    r.tick(5)
+    assert r.driver.status.state == EXECUTING
+
+
 def test_received_plans_are_armed_refused_or_pause_the_insertion(rig):
     r = rig()
     broken = replace(PLAN, status="infeasible", reason="waypoints[2]: no leg", segments=())
