@@ -352,7 +352,7 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
     messages = read_recording(lab.recording, {"tendon_command", "driver_status"})
     recorded = [(c.counter, c.mode, round(c.insertion_depth * 1e5), round(c.tendon_force * 1e3))
                 for c in (deserialize_message(m.data, TendonCommand) for m in messages
-                          if m.topic == "tendon_command")]
+                          if m.topic == "/tendon_command")]
     first_insert = next(i for i, c in enumerate(recorded) if c[1] == MODE_INSERT)
     offset = next(i for i, c in enumerate(sent) if c[1] == MODE_INSERT) - first_insert
     assert 0 <= offset and offset + len(recorded) > last_insert, (offset, len(recorded))
@@ -361,7 +361,7 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
                   if a[:2] != b[:2] or abs(a[2] - b[2]) > 1 or abs(a[3] - b[3]) > 1]
     assert not mismatched, mismatched[:5]
     statuses = [deserialize_message(m.data, DriverStatus) for m in messages
-                if m.topic == "driver_status"]
+                if m.topic == "/driver_status"]
     assert any(s.state == PAUSED and "the planner is not heard" in s.pause_reason
                for s in statuses)
     assert statuses[-1].state == DONE
