@@ -42,6 +42,9 @@ from needle_planner.tracking.estimator import (
 from needle_planner.tracking.tissue import TipMeasurement
 
 WAITING_POSES = 64  # tip poses kept for the next driver report, at most (the oldest go first)
+# s: a tip pose stamped further than this after the driver's latest report is refused (a clock
+# that is off, or a forged stamp, must not keep tracking "heard" into the future)
+WAITING_HORIZON = 0.5
 PATH_SPACING = 0.0002  # m of insertion between the executed path's poses
 FOLLOWED = (DriverState.EXECUTING, DriverState.PAUSED, DriverState.DONE)
 
@@ -208,7 +211,14 @@ class ClosedLoopSession:
         refused: why)."""
         if self.estimator is None or measurement.stamp < self.started_at:
             return ""  # no insertion followed (yet, when the pose was taken)
-        if math.isfinite(measurement.stamp) and measurement.stamp > self.estimator.state.time:
+        latest = self.estimator.state.time
+        if math.isfinite(measurement.stamp) and measurement.stamp > latest + WAITING_HORIZON:
+            self.rejected += 1
+            self.rejected_reason = (f"tip_pose.header.stamp: {measurement.stamp:.3f} s, more "
+                                    f"than {WAITING_HORIZON:g} s after the driver's latest "
+                                    f"report ({latest:.3f} s): not a pose of this insertion")
+            return self.rejected_reason
+        if math.isfinite(measurement.stamp) and measurement.stamp > latest:
             self.waiting.append(measurement)  # heard: the tracker is there
             del self.waiting[:-WAITING_POSES]
             self.heard = max(self.heard, measurement.stamp)

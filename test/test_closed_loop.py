@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from needle_planner.closed_loop import (
     ClosedLoop,
     ClosedLoopSettings,
+    Pause,
     Replan,
     closed_loop_request,
     plan_from_pose,
@@ -36,6 +37,7 @@ from needle_planner.tracking.estimator import (
     commanded_motion,
 )
 from needle_planner.tracking.tissue import (
+    TipMeasurement,
     TissueSettings,
     TissueSimulator,
     TrackerModel,
@@ -254,3 +256,30 @@ def test_the_session_publishes_corrections_and_follows_them_from_their_take_over
         reported = published.plan_id  # the driver accepts it at once
     assert len(corrections) == 3 and session.plan_id in (corrections[-2].plan_id,
                                                          corrections[-1].plan_id)
+
+
+def test_the_session_refuses_tip_poses_it_cannot_place_and_they_keep_nothing_heard():
+    """A pose stamped far in the future (a clock that is off, a forged stamp), one not finite,
+    one that is not a rotation: each refused with the field named; none counts as the tracker
+    heard, so tracking still times out."""
+    request = load_scenario(SCENARIOS / "gentle.yaml").request
+    replanning = ReplanningSession(MODEL)
+    first = replanning.plan(request, 0.0, PlannerSettings(mode="lookahead"))
+    session = ClosedLoopSession(replanning)
+    loop = replace(LOOP, tracking_timeout=0.25)
+    session.driver_status(0.0, EXECUTING, first.plan_id, 0.0, 0.0, 0.0, loop,
+                          EstimatorSettings())
+    session.driver_status(0.05, EXECUTING, first.plan_id, 0.0001, 0.0001, 0.0, loop,
+                          EstimatorSettings())
+    here = request.entry_position
+    for stamp, position, orientation, named in [
+        (1e9, here, (0.0, 0.0, 0.0, 1.0), "tip_pose.header.stamp"),
+        (0.04, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), "must be finite"),
+        (0.04, here, (0.0, 0.0, 0.0, 2.0), "not a unit quaternion"),
+    ]:
+        assert named in session.tip_pose(TipMeasurement(stamp, position, orientation))
+    assert session.rejected == 3
+    assert session.tick(0.6) is None  # no pose heard since the start: the first decision
+    published, action = session.tick(0.625)  # only notes the silence, the second pauses
+    assert isinstance(action, Pause) and "tracking lost" in action.reason
+    assert not published.plan.ok and "tracking lost" in published.plan.reason
