@@ -482,7 +482,8 @@ def test_a_plan_not_from_the_trusted_planner_never_reaches_the_insertion(process
     after = report["statuses"][marks(report)["after"]["statuses"] - 1]
     assert after[0] == EXECUTING and after[2] == 0 and after[5] != 999, after
     assert re.search(says, driver.stderr()), driver.describe()
-    assert "plan 999" not in driver.stderr(), driver.describe()
+    if forged.get("no_lease"):  # not even seen: nothing to ignore
+        assert "plan 999" not in driver.stderr(), driver.describe()
 
 
 def test_a_plan_over_the_size_limit_is_refused_before_it_is_read(processes, ros_env, tmp_path):

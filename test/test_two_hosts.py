@@ -320,8 +320,10 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
     # The console showed the loss: driver_status stopped arriving, then came back paused.
     said = console.stdout()
     assert "driver_status: none for 1.5 s (last: EXECUTING" in said, said
+    # The first status back may be one sent before the pause (reliable DDS delivers what the
+    # link held back): the console shows the pause, then DONE.
     back = said[said.index("driver_status again after"):]
-    assert "PAUSED" in back.splitlines()[0] and "DONE" in back, said
+    assert "PAUSED" in back and back.index("PAUSED") < back.index("DONE"), said
     # On the bus: inserting, then held at one depth from the pause until the resume (at 100 Hz,
     # more than the 1.5 s from the pause, within planner_lease of the drop, to the link's
     # return), then on to the plan's end.

@@ -854,7 +854,12 @@ def _usable_messages(contents: _Contents, wanted: set[str] | None,
 
 
 def summary_line(path: str | Path) -> str:
-    """`PATH: N messages: topic xK, ...` of a recording."""
-    counts: Counter[str] = Counter(m.topic for m in read_recording(path))
+    """`PATH: N messages: topic xK, ...` of a recording, read back (and so checked)."""
+    return counts_line(path, Counter(m.topic for m in read_recording(path)))
+
+
+def counts_line(path: str | Path, counts: Counter[str]) -> str:
+    """`PATH: N messages: topic xK, ...` from a count per topic (a writer's own, when it
+    closes: reading the file back takes seconds on a loaded machine)."""
     listed = ", ".join(f"{topic} x{count}" for topic, count in sorted(counts.items()))
     return f"{path}: {sum(counts.values())} messages: {listed}"

@@ -29,7 +29,7 @@ from needle_planner.io.recording import (
     Qos,
     RecordingError,
     RecordingWriter,
-    summary_line,
+    counts_line,
     type_description_hash,
 )
 from needle_planner.ros.spin import stop_on_signals
@@ -139,8 +139,8 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.shutdown()
         try:
             writer.close()
-            if status == 0:
-                print(summary_line(output), flush=True)
+            if status == 0:  # the writer's own counts: the stop must not wait for a read-back
+                print(counts_line(output, writer.counts), flush=True)
         except RecordingError as error:  # the disk full, the file removed meanwhile
             print(f"needle-record: {error}", file=sys.stderr)
             status = 2
