@@ -302,3 +302,20 @@ def test_json_scenario_with_exponent_numbers_plans(tmp_path):
     result = needle_plan("--json", scenario)
     assert json_lines(result)[0]["status"] == "ok", result.stdout
     assert result.returncode == 0
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--gain", "nan"], "gain: must be finite"),
+    (["--gain", "20"], "gain: 20.0 is outside"),
+    (["--rate", "0"], "rate_hz: 0.0 is outside"),
+    (["--noise-mm", "inf"], "position_noise: must be finite"),
+    (["--seed", "-1"], "seed: -1 is outside"),
+    (["--outage", "5,1"], "--outage: expected 0 <= FROM < TO"),
+    (["--truth", "/nonexistent/truth.json"], "--truth /nonexistent/truth.json: no directory"),
+    (["--calibration", "/nonexistent.yaml"], "/nonexistent.yaml"),
+])
+def test_the_tissue_simulator_refuses_bad_settings_naming_them(args, named):
+    from needle_planner.tools.tissue_sim import main
+
+    tool = run_tool(main, *args)
+    assert tool.returncode == 2 and named in tool.stderr, tool.stderr

@@ -384,12 +384,19 @@ def _parser() -> argparse.ArgumentParser:
                         help="closed loop: simulated tissue bends the needle G times the "
                              "calibrated curvature (e.g. 1.1); the tip is tracked and deviations "
                              "corrected")
-    parser.add_argument("--tissue-seed", type=int, default=1, metavar="N",
+    parser.add_argument("--tissue-seed", type=_seed, default=1, metavar="N",
                         help="seed of the tissue's disturbance and the tracker's noise")
     parser.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
                         help="the Foxglove bridge's port on 127.0.0.1 (default 8765; 0: any "
                              "free one); its scene goes to demo_scene.mcap beside the CAN log")
     return parser
+
+
+def _seed(text: str) -> int:
+    value = int(text)
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, 2^63), got {text}")
+    return value
 
 
 def _gain(text: str) -> float:

@@ -143,8 +143,12 @@ class TissueNode(Node):
     def write_truth(self) -> None:
         if self.truth is None or self.sim is None:
             return
-        self.truth.write_text(json.dumps({"gain": self.tissue.gain, "seed": self.tissue.seed,
-                                          "path": [list(p) for p in self.sim.path]}))
+        try:
+            self.truth.write_text(json.dumps({"gain": self.tissue.gain,
+                                              "seed": self.tissue.seed,
+                                              "path": [list(p) for p in self.sim.path]}))
+        except OSError as error:  # the disk full, the directory removed meanwhile
+            self.get_logger().error(f"--truth {self.truth}: not written: {error}")
 
 
 def _interval(text: str) -> tuple[float, float]:
@@ -192,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
                                   latency=args.latency, dropout_probability=args.dropout,
                                   outages=tuple(args.outage), seed=args.seed)
         model = load_calibration(args.calibration)
+        if args.truth is not None and not args.truth.parent.is_dir():
+            raise SettingError(f"--truth {args.truth}: no directory {args.truth.parent}")
     except (SettingError, SimulationError, CalibrationError) as error:
         print(f"needle-tissue-sim: {error}", file=sys.stderr)
         return 2
