@@ -675,6 +675,20 @@ def continuation(depth, offset=(0.002, 0.001, 0.0)):
     return plan, changed
 
 
+def taken_over_to_done(r, plan, request, depth):
+    """Plan 2 (for `request`) taken over from plan 1, inserted at `depth` (m), and driven to
+    DONE: the commands from the take-over on and their depths, which went on from where the
+    insertion was, never backwards."""
+    before = len(r.commands())
+    r.driver.load_plan(plan, request, plan_id=2, continues=1)
+    assert r.driver.status.state == EXECUTING and r.driver.status.plan_id == 2
+    r.run_until(DONE)
+    commands = r.commands()[before:]
+    depths = [c["InsertionDepth"] for c in commands]
+    assert depths[0] >= depth - 1e-6 and depths == sorted(depths)
+    return commands, depths
+
+
 def test_a_continuation_takes_over_mid_insertion_without_stopping(rig):
     r = rig()
     r.driver.load_plan(PLAN, SCENARIO.request, plan_id=1)
@@ -683,14 +697,7 @@ def test_a_continuation_takes_over_mid_insertion_without_stopping(rig):
     depth = r.driver.stream.depth
     assert r.driver.status.state == EXECUTING and depth > 0.0
     plan, changed = continuation(depth + 0.002)
-    before = len(r.commands())
-    r.driver.load_plan(plan, changed, plan_id=2, continues=1)
-    assert r.driver.status.state == EXECUTING and r.driver.status.plan_id == 2
-    r.run_until(DONE)
-    commands = r.commands()[before:]
-    # Insertion went on from where it was, never backwards, to the new plan's end.
-    depths = [c["InsertionDepth"] for c in commands]
-    assert depths[0] >= depth - 1e-6 and depths == sorted(depths)
+    commands, depths = taken_over_to_done(r, plan, changed, depth)
     assert math.isclose(depths[-1], plan.metrics.length, abs_tol=2e-5)
     assert plan.metrics.length != PLAN.metrics.length
     # Every depth after the splice is driven with the new plan's force.
@@ -1012,13 +1019,7 @@ def test_a_plan_from_a_measured_pose_takes_over_at_its_start_without_stopping(ri
     old = drive_profile(executing, MODEL)
     held = next(d for d in old if d.start_depth <= depth + 0.002 < d.end_depth)
     plan, measured = measured_plan(request, executing, depth + 0.002)
-    before = len(r.commands())
-    r.driver.load_plan(plan, measured, plan_id=2, continues=1)
-    assert r.driver.status.state == EXECUTING and r.driver.status.plan_id == 2
-    r.run_until(DONE)
-    commands = r.commands()[before:]
-    depths = [c["InsertionDepth"] for c in commands]
-    assert depths[0] >= depth - 1e-6 and depths == sorted(depths)
+    commands, depths = taken_over_to_done(r, plan, measured, depth)
     # It ends where the new plan ends, counted from where it took over.
     assert math.isclose(depths[-1], depth + 0.002 + plan.metrics.length, abs_tol=2e-5)
     # Up to the take-over the executing plan's force; after it, the new plan's, its twists
