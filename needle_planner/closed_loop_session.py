@@ -45,6 +45,7 @@ WAITING_POSES = 64  # tip poses kept for the next driver report, at most (the ol
 # s: a tip pose stamped further than this after the driver's latest report is refused (a clock
 # that is off, or a forged stamp, must not keep tracking "heard" into the future)
 WAITING_HORIZON = 0.5
+MOST_INSERTION_RATE = 0.05  # m/s: a faster rate between two reports is not the driver's speed
 PATH_SPACING = 0.0002  # m of insertion between the executed path's poses
 FOLLOWED = (DriverState.EXECUTING, DriverState.PAUSED, DriverState.DONE)
 
@@ -75,7 +76,8 @@ class ClosedLoopSession:
         self.state = DriverState.IDLE
         self.commanded_depth = 0.0
         self.commanded_at = -math.inf  # s, the stamp of the report that said it
-        self.insertion_rate = 0.0  # m/s, the command's, between the last two reports
+        self.insertion_rate = 0.0  # m/s, the command's fastest between two reports (the
+        # driver inserts at one speed; right after a start or a resume two reports say less)
         self.last_measurement = -math.inf  # s, the stamp of the latest tip pose used
         self.heard = -math.inf  # s, the stamp of the latest tip pose used or waiting for use
         self.silent = False  # the decision before saw no tip pose for tracking_timeout
@@ -109,7 +111,9 @@ class ClosedLoopSession:
         self.driver_plan_id = plan_id
         if stamp > self.commanded_at:
             rate = (commanded_depth - self.commanded_depth) / (stamp - self.commanded_at)
-            self.insertion_rate = rate if state == DriverState.EXECUTING and rate > 0.0 else 0.0
+            if state == DriverState.EXECUTING and previous == DriverState.EXECUTING and \
+                    math.isfinite(rate):
+                self.insertion_rate = min(max(self.insertion_rate, rate), MOST_INSERTION_RATE)
         self.commanded_depth, self.commanded_at = commanded_depth, stamp
         if self.loop is None:
             if state == DriverState.EXECUTING:
@@ -138,7 +142,7 @@ class ClosedLoopSession:
         self.estimator = TipEstimator(entry, stamp, estimator_settings)
         self.plan_id, self.last_measurement, self.heard, self.silent = plan_id, stamp, stamp, \
             False
-        self.started_at = stamp
+        self.started_at, self.insertion_rate = stamp, 0.0
         self.waiting, self.replans, self.pause_sent = [], {}, False
         self.path, self.path_depth, self.ended = [(entry.position, entry.rotation)], 0.0, ""
 
@@ -241,9 +245,9 @@ class ClosedLoopSession:
     def tick(self, now: float) -> tuple[Published, Replan | Pause] | None:
         """What the closed loop does at `now` (s) while the driver executes: a plan to publish
         (a replan, or a pause as a plan that is not ok) and why, or None. A replan takes over
-        no shallower than where the driver's command will be once the replan's time limit has
-        passed (its latest report's depth, carried on at the rate it went between the last
-        two), so it never arrives behind the command."""
+        no shallower than take_over_lead past where the driver's command will be once the
+        replan's time limit has passed (its latest report's depth, carried on at the fastest
+        rate it went between two reports), so it never arrives behind the command."""
         loop = self.loop
         if loop is None or self.state != DriverState.EXECUTING or self.pause_sent or \
                 self.driver_plan_id != self.plan_id:
@@ -256,7 +260,9 @@ class ClosedLoopSession:
         silent = now - self.heard > loop.settings.tracking_timeout
         heard = now if silent and not self.silent else self.heard
         self.silent = silent
-        ahead = commanded + self.insertion_rate * loop.settings.replan_time_limit
+        # Past where the command will be when the replan arrives, and take_over_lead beyond.
+        ahead = commanded + self.insertion_rate * loop.settings.replan_time_limit + \
+            loop.settings.take_over_lead
         action = loop.tick(now, self.estimator, heard, max(ahead, loop.executing.start_depth))
         if isinstance(action, Pause):
             self.pause_sent = True
