@@ -38,6 +38,9 @@ from needle_planner.ros.topics import RECORDED, TOPICS, message_class, profile
 DISCOVERY_WAIT = 2.0  # s to find the type of a topic the suite does not define
 
 
+RECORDER_HISTORY = 2000  # messages each subscription of the recorder holds, at least
+
+
 class RecorderNode(Node):
     def __init__(self, writer: RecordingWriter, **node_options) -> None:
         super().__init__("needle_record", **node_options)
@@ -86,8 +89,10 @@ class RecorderNode(Node):
         def on_message(data: bytes, topic: str = name) -> None:
             self.writer.write(topic, data, self.get_clock().now().nanoseconds)
 
-        self.create_subscription(message_class(type_name), topic, on_message, profile(qos),
-                                 raw=True)
+        # A deep history of its own: a recorder stalled by a loaded machine must not lose what
+        # the publisher's depth alone would not hold (100 commands are 1 s at 100 Hz).
+        self.create_subscription(message_class(type_name), topic, on_message,
+                                 profile(qos, max(qos.depth, RECORDER_HISTORY)), raw=True)
 
 
 def main(argv: list[str] | None = None) -> int:
