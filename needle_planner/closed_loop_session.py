@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass, replace
 
 from needle_planner.closed_loop import ClosedLoop, ClosedLoopSettings, Pause, Replan, pose_request
-from needle_planner.geometry.frames import Frame, start_frame
+from needle_planner.geometry.frames import Frame, matrix_to_quaternion, start_frame
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.objective import CostWeights
 from needle_planner.model.plan import STATUS_INFEASIBLE, failed
@@ -85,7 +85,8 @@ class ClosedLoopSession:
         self.waiting: list[TipMeasurement] = []
         self.replans: dict[int, Replan] = {}  # published, by plan id, until taken over
         self.pause_sent = False
-        self.path: list[tuple[tuple, tuple]] = []  # (position, rotation) of the estimate
+        # The estimate's poses (x, y, z, then the quaternion x, y, z, w), converted once each.
+        self.path: list[tuple[float, ...]] = []
         self.path_depth = 0.0  # m of insertion of the path's last pose
         self.rejected, self.rejected_reason = 0, ""
         self.corrections = 0  # plans from the measured pose published
@@ -144,7 +145,7 @@ class ClosedLoopSession:
             False
         self.started_at, self.insertion_rate = stamp, 0.0
         self.waiting, self.replans, self.pause_sent = [], {}, False
-        self.path, self.path_depth, self.ended = [(entry.position, entry.rotation)], 0.0, ""
+        self.path, self.path_depth, self.ended = [_pose_row(entry)], 0.0, ""
 
     def _end(self, why: str) -> None:
         self.loop, self.estimator, self.replans, self.waiting = None, None, {}, []
@@ -237,7 +238,7 @@ class ClosedLoopSession:
         self.heard = max(self.heard, measurement.stamp)
         estimate = self.estimator.estimate()
         if estimate.depth - self.path_depth >= PATH_SPACING:
-            self.path.append((estimate.frame.position, estimate.frame.rotation))
+            self.path.append(_pose_row(estimate.frame))
             self.path_depth = estimate.depth
         return ""
 
@@ -284,3 +285,8 @@ class ClosedLoopSession:
             return None
         return TipReport(self.plan_id, self.estimator.estimate(), self.loop.latest,
                          self.loop.passed, now - self.heard)
+
+
+def _pose_row(frame: Frame) -> tuple[float, ...]:
+    """A frame as a path pose: its position, then its orientation's quaternion."""
+    return (*frame.position, *matrix_to_quaternion([list(row) for row in frame.rotation]))

@@ -244,8 +244,7 @@ class PlannerNode(Node):
             self.publish_closed_loop_diagnostics(msg)
         if now - self.path_published_at >= EXECUTED_PATH_PERIOD:
             self.path_published_at = now
-            poses = np.array([(*position, *matrix_to_quaternion([list(r) for r in rotation]))
-                              for position, rotation in self.closed_loop.path], dtype=float)
+            poses = np.array(self.closed_loop.path, dtype=float)
             header = Header(frame_id=frame_id, stamp=self.get_clock().now().to_msg())
             self.executed_pub.publish(poses_cdr(poses.reshape(-1, 7), header))
 
