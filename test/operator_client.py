@@ -64,7 +64,8 @@ loop_diagnostics = []
 
 
 def driver_diagnostics(array):
-    diagnostics.extend({"level": ord(s.level), "message": s.message,
+    stamp = array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
+    diagnostics.extend({"level": ord(s.level), "message": s.message, "stamp": stamp,
                         "values": {v.key: v.value for v in s.values}}
                        for s in array.status if s.name.startswith("needle_driver"))
     loop_diagnostics.extend({"level": ord(s.level), "message": s.message,
@@ -188,10 +189,13 @@ for step in steps:
               fault_code=answer.result.fault_code, plan_id=answer.result.plan_id,
               depth=answer.result.depth, reason=answer.result.reason)
     elif "wait_diagnostic" in step:  # [key, value]: a driver diagnostics entry from now on
+        # Made from now on, not only arrived: across a link that was down, reliable DDS
+        # delivers what the driver said before the loss, after it.
         key, value = step["wait_diagnostic"]
-        since = len(diagnostics)
-        if not spin_until(lambda key=key, value=value, since=since: any(
-                d["values"].get(key) == value for d in diagnostics[since:]), timeout):
+        since, now = len(diagnostics), node.get_clock().now().nanoseconds * 1e-9
+        if not spin_until(lambda key=key, value=value, since=since, now=now: any(
+                d["values"].get(key) == value and d["stamp"] >= now
+                for d in diagnostics[since:]), timeout):
             report(3, f"no diagnostics with {key} {value} within {timeout} s")
         event("wait_diagnostic")
     elif "set" in step:  # the driver's parameters: {"name": value, ...}

@@ -71,6 +71,7 @@ from needle_planner.ros.topics import (
     EXECUTE_PLAN,
     PLAN,
     TENDON_COMMAND,
+    TENDON_COMMAND_WRITER_DEPTH,
     UNKNOWN_NODE,
     private,
     profile,
@@ -90,8 +91,9 @@ class DriverNode(LifecycleNode):
         parameters.declare(self, DriverSetup)
         parameters.declare(self, DriverConfig)
         self.add_on_set_parameters_callback(self._set_only_while_unconfigured)
-        self.command_pub = self.create_publisher(TendonCommand, TENDON_COMMAND.name,
-                                                 profile(TENDON_COMMAND.qos))
+        self.command_pub = self.create_publisher(
+            TendonCommand, TENDON_COMMAND.name,
+            profile(TENDON_COMMAND.qos, depth=TENDON_COMMAND_WRITER_DEPTH))
         self.status_pub = self.create_publisher(DriverStatus, DRIVER_STATUS.name,
                                                 profile(DRIVER_STATUS.qos))
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,

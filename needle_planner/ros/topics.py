@@ -42,6 +42,9 @@ PLAN = Topic("plan", "needle_msgs/msg/Plan", LATCHED, PLAN_LIVELINESS_LEASE)
 PLAN_PATH = Topic("plan_path", "nav_msgs/msg/Path", LATCHED)
 PLAN_MARKERS = Topic("plan_markers", "visualization_msgs/msg/MarkerArray", LATCHED)
 TENDON_COMMAND = Topic("tendon_command", "needle_msgs/msg/TendonCommand", Qos(100, True, False))
+# The driver's writer keeps 10 s of commands (at 100 Hz) for reliable readers that fall behind:
+# a recorder starved of CPU on a loaded computer has them resent, not overwritten.
+TENDON_COMMAND_WRITER_DEPTH = 1000
 DRIVER_STATUS = Topic("driver_status", "needle_msgs/msg/DriverStatus", Qos(10, True, False))
 DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, True, False))
 # The closed loop: the tracked tip pose in (as a tracker's driver publishes sensor data: best
