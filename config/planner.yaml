@@ -50,3 +50,4 @@
       heading_walk: 0.005         # rad per sqrt(m): unmodelled turning of the tip
       history: 0.5                # s of states kept for late tip poses (> the tracker's latency)
       gate: 50.0                  # chi-square bound (6 dof) past which a tip pose is refused
+      max_rate: 250.0             # tip poses used per second of stamps, at most (decimated)

@@ -6,7 +6,8 @@ An insertion is followed from the driver's report that it executes a plan of thi
 the entry, until it reports IDLE, ARMED or FAULT (or a plan this planner did not make). The
 estimator's commanded motion is the executing plan's curvature and twist, at the depths the
 driver measures, at the times its reports are stamped; a tip pose stamped after the latest
-report waits for the next one (the estimator places a pose within the motion it knows). The
+report waits for the next one (the estimator places a pose within the motion it knows). Poses
+are taken in the order of their stamps, at most tracker.max_rate per second of stamps. The
 needle follows what the driver executes: a replan once the driver reports its id, and a
 continuation of the console's changed waypoints (replanning) likewise.
 
@@ -89,6 +90,7 @@ class ClosedLoopSession:
         self.path: list[tuple[float, ...]] = []
         self.path_depth = 0.0  # m of insertion of the path's last pose
         self.rejected, self.rejected_reason = 0, ""
+        self.skipped = 0  # tip poses stamped within 1/max_rate of the one before: decimated
         self.corrections = 0  # plans from the measured pose published
         self.ended = ""  # why the latest insertion is no longer followed
 
@@ -208,22 +210,39 @@ class ClosedLoopSession:
             return
         waiting, self.waiting = self.waiting, []
         for measurement in waiting:
-            self.tip_pose(measurement)
+            self._use(measurement)
 
     # --- the tracker ----------------------------------------------------------------------
     def tip_pose(self, measurement: TipMeasurement) -> str:
-        """A tracker pose: used, kept for the next driver report, or refused ('' unless
-        refused: why)."""
-        if self.estimator is None or measurement.stamp < self.started_at:
+        """A tracker pose: used, kept for the next driver report, skipped (stamped within
+        1/max_rate of the pose before) or refused ('' unless refused: why). Poses come in the
+        order of their stamps, as a tracker sends them: each one used costs a replay of the
+        filter from its stamp, so a repeated or older stamp is refused, which bounds a flood's
+        cost to max_rate replays, each over what came after the latest pose."""
+        if self.estimator is None or measurement.stamp <= self.started_at:
             return ""  # no insertion followed (yet, when the pose was taken)
-        latest = self.estimator.state.time
-        if math.isfinite(measurement.stamp) and measurement.stamp > latest + WAITING_HORIZON:
-            self.rejected += 1
-            self.rejected_reason = (f"tip_pose.header.stamp: {measurement.stamp:.3f} s, more "
-                                    f"than {WAITING_HORIZON:g} s after the driver's latest "
-                                    f"report ({latest:.3f} s): not a pose of this insertion")
-            return self.rejected_reason
-        if math.isfinite(measurement.stamp) and measurement.stamp > latest:
+        stamp, latest = measurement.stamp, self.estimator.state.time
+        if math.isfinite(stamp) and stamp > latest + WAITING_HORIZON:
+            return self._refuse(f"tip_pose.header.stamp: {stamp:.3f} s, more than "
+                                f"{WAITING_HORIZON:g} s after the driver's latest report "
+                                f"({latest:.3f} s): not a pose of this insertion")
+        if stamp <= self.heard:
+            return self._refuse(f"tip_pose.header.stamp: {stamp:.3f} s, not after the latest "
+                                f"tip pose ({self.heard:.3f} s): poses come in order, once each")
+        if stamp < self.heard + 1.0 / self.estimator.settings.max_rate:
+            self.skipped += 1
+            return ""
+        return self._use(measurement)
+
+    def _refuse(self, why: str) -> str:
+        self.rejected += 1
+        self.rejected_reason = why
+        return why
+
+    def _use(self, measurement: TipMeasurement) -> str:
+        """A pose in order: kept for the next driver report if newer than the latest, else
+        corrects the estimate ('' unless the estimator refused it: why)."""
+        if math.isfinite(measurement.stamp) and measurement.stamp > self.estimator.state.time:
             self.waiting.append(measurement)  # heard: the tracker is there
             del self.waiting[:-WAITING_POSES]
             self.heard = max(self.heard, measurement.stamp)
@@ -231,9 +250,7 @@ class ClosedLoopSession:
         try:
             self.estimator.measure(measurement)
         except EstimationError as error:
-            self.rejected += 1
-            self.rejected_reason = str(error)
-            return self.rejected_reason
+            return self._refuse(str(error))
         self.last_measurement = max(self.last_measurement, measurement.stamp)
         self.heard = max(self.heard, measurement.stamp)
         estimate = self.estimator.estimate()

@@ -20,7 +20,14 @@ from needle_planner.closed_loop import (
     simulate_insertion,
 )
 from needle_planner.closed_loop_session import ClosedLoopSession
-from needle_planner.geometry.frames import Frame, matmul, rot_x, rot_z, start_frame
+from needle_planner.geometry.frames import (
+    Frame,
+    matmul,
+    matrix_to_quaternion,
+    rot_x,
+    rot_z,
+    start_frame,
+)
 from needle_planner.geometry.segments import plan_after, plan_frame_at
 from needle_planner.io.scenario import load_scenario
 from needle_planner.model.bounds import curvature_bounds
@@ -283,3 +290,35 @@ def test_the_session_refuses_tip_poses_it_cannot_place_and_they_keep_nothing_hea
     published, action = session.tick(0.625)  # only notes the silence, the second pauses
     assert isinstance(action, Pause) and "tracking lost" in action.reason
     assert not published.plan.ok and "tracking lost" in published.plan.reason
+
+
+def test_the_session_takes_tip_poses_in_stamp_order_and_decimates_a_flood():
+    """A tracker sends its poses in the order of their stamps: a repeated or older stamp is
+    refused, naming the field. Poses stamped faster than tracker.max_rate are skipped, not
+    refused: a flood of poses 50 us apart costs a filter replay per 1/max_rate of stamps."""
+    request = load_scenario(SCENARIOS / "gentle.yaml").request
+    replanning = ReplanningSession(MODEL)
+    first = replanning.plan(request, 0.0, PlannerSettings(mode="lookahead"))
+    session = ClosedLoopSession(replanning)
+    estimator = EstimatorSettings(max_rate=100.0)
+    for stamp, depth in ((0.0, 0.0), (0.05, 0.0001)):
+        session.driver_status(stamp, EXECUTING, first.plan_id, depth, depth, 0.0, LOOP,
+                              estimator)
+
+    def pose(stamp):  # the plan's own pose where the driver is at `stamp`
+        position, rotation, _ = plan_frame_at(first.plan.segments, 0.0001 * stamp / 0.05)
+        return TipMeasurement(stamp, tuple(position),
+                              tuple(matrix_to_quaternion([list(r) for r in rotation])))
+
+    flood = [pose(0.00005 * i) for i in range(1, 1001)]  # 0.05 ms to 50 ms
+    assert [session.tip_pose(m) for m in flood] == [""] * 1000
+    used = 1000 - session.skipped
+    assert session.rejected == 0 and 5 <= used <= 6, used  # every 10 ms of stamps
+    latest = session.last_measurement
+    assert 0.04 <= latest <= 0.05
+    for stamp in (latest, latest - 0.02):
+        said = session.tip_pose(pose(stamp))
+        assert "tip_pose.header.stamp" in said and "not after the latest" in said, said
+    assert session.rejected == 2 and session.last_measurement == latest
+    session.driver_status(0.1, EXECUTING, first.plan_id, 0.0002, 0.0002, 0.0, LOOP, estimator)
+    assert session.tip_pose(pose(0.07)) == "" and session.last_measurement == 0.07

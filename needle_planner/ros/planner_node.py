@@ -343,6 +343,7 @@ class PlannerNode(Node):
                 KeyValue(key="waypoints_passed", value=str(report.waypoints_passed)),
                 KeyValue(key="tracking_age_s", value=f"{report.tracking_age:.3f}"),
                 KeyValue(key="tip_poses_refused", value=str(self.tip_poses_rejected)),
+                KeyValue(key="tip_poses_skipped", value=str(session.skipped)),
                 KeyValue(key="corrections_published", value=str(session.corrections)),
             ])
         self.tip_reason = ""
