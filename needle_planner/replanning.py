@@ -5,8 +5,11 @@ A new request gets a plan from the entry, unless the driver has the needle inser
 of this planner's recent plans (EXECUTING, PAUSED or DONE, a status younger than
 `driver_status_timeout`): then a *continuation*, which repeats the executing plan up to the
 take-over depth (the driver's commanded depth, plus `replan_lead` while it inserts) and goes on
-from there through the waypoints not yet passed (search.planner.plan_continuation). New
-obstacles replan the latest request when they differ from the ones before.
+from there through the waypoints not yet passed (search.planner.plan_continuation). When that
+status is older than `driver_status_timeout` (the driver out of reach), a request is answered
+`infeasible` instead, saying so: a plan from the entry cannot be executed with the needle in,
+and a continuation needs where the driver is now. New obstacles replan the latest request when
+they differ from the ones before.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from needle_planner.model.limits import RequestLimits
 from needle_planner.model.objective import MOST_WEIGHT, CostWeights
 from needle_planner.model.plan import (
     MODES,
+    STATUS_INFEASIBLE,
     STATUS_INVALID_INPUT,
     InputError,
     Plan,
@@ -78,7 +82,8 @@ class PlannerSettings:
         "depth", low=0.0, high=0.05)
     driver_status_timeout: float = setting(
         1.0, "Age (s) after which the latest driver_status no longer counts: plans then start "
-        "at the entry", low=0.05, high=60.0)
+        "at the entry, unless it had one of this planner's plans inserted (then a request is "
+        "infeasible until the driver is heard)", low=0.05, high=60.0)
     detour_warning_ratio: float = setting(
         DETOUR_WARNING_RATIO, "A plan longer than this times the waypoint polyline is reported "
         "as a detour (a WARN diagnostic) before anyone drives it", low=1.0, high=100.0)
@@ -194,13 +199,33 @@ class ReplanningSession:
         end = answered.plan.start_depth + answered.plan.metrics.length
         return TakeOver(status.plan_id, answered, min(depth, end))
 
+    def out_of_reach(self, now: float, settings: PlannerSettings) -> str:
+        """Why no plan can be made now, '' when one can: the driver, last heard with one of this
+        planner's plans inserted, has not been heard for `driver_status_timeout`."""
+        status = self.driver
+        if status is None or status.state not in INSERTED or status.commanded_depth <= 0.0 or \
+                status.plan_id not in self.published:
+            return ""
+        age = now - status.heard_at
+        if age <= settings.driver_status_timeout:
+            return ""
+        return (f"the driver is not heard: its latest driver_status, {age:.1f} s ago "
+                f"(driver_status_timeout {settings.driver_status_timeout:g} s), had plan "
+                f"{status.plan_id} inserted {status.commanded_depth * 1e3:.2f} mm. A plan from "
+                "the entry cannot be executed with the needle in, and a continuation needs "
+                "where the needle is: send the request again once the driver is heard")
+
     def plan(self, request: PlanRequest | InputError, now: float,
              settings: PlannerSettings, limits: RequestLimits | None = None) -> Published:
         """Plan the latest request (or answer the InputError its message gave) in the settings'
         mode, within `limits` (None: the defaults): from the entry, or as a continuation of the
-        executing plan. Never raises: a planner defect answers invalid_input and carries its
+        executing plan; `infeasible` while the driver is out of reach with the needle in
+        (`out_of_reach`). Never raises: a planner defect answers invalid_input and carries its
         traceback."""
         self.requests += 1
+        unheard = "" if isinstance(request, InputError) else self.out_of_reach(now, settings)
+        if unheard:
+            return self.adopt(failed(STATUS_INFEASIBLE, unheard), None)
         take_over = self.take_over(now, settings)
         defect = ""
         try:

@@ -136,11 +136,13 @@ for step in steps:
         msg.header.stamp = node.get_clock().now().to_msg()
         waypoints_pub.publish(msg)
         event("publish")
-    elif "wait_state" in step:
-        want = DriverState[step["wait_state"]]
-        if not spin_until(lambda want=want: statuses and statuses[-1].state == want, timeout):
-            last = statuses[-1].state if statuses else None
-            report(3, f"no {step['wait_state']} within {timeout} s (last state {last})")
+    elif "wait_state" in step:  # (with "of_latest_plan": of the latest plan seen, too)
+        want, latest = DriverState[step["wait_state"]], step.get("of_latest_plan", False)
+        if not spin_until(lambda want=want, latest=latest: statuses and statuses[-1].state == want
+                          and (not latest or statuses[-1].plan_id == plans[-1].plan_id),
+                          timeout):
+            last = (statuses[-1].state, statuses[-1].plan_id) if statuses else None
+            report(3, f"no {step['wait_state']} within {timeout} s (last state, plan {last})")
         event("wait_state", state=want)
     elif "wait_progress" in step:
         least = float(step["wait_progress"])

@@ -11,7 +11,7 @@ from needle_planner.model.config_files import default_calibration_path, scenario
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.limits import RequestLimits
-from needle_planner.model.plan import STATUS_INVALID_INPUT, InputError
+from needle_planner.model.plan import STATUS_INFEASIBLE, STATUS_INVALID_INPUT, InputError
 from needle_planner.replanning import RECENT_PLANS, PlannerSettings, ReplanningSession
 from needle_planner.search.planner import plan_request
 
@@ -53,14 +53,14 @@ def test_a_take_over_never_lies_beyond_the_executing_plans_end():
     assert take_over.depth == length and take_over.plan is first.plan
 
 
-@pytest.mark.parametrize("case", ["stale", "idle", "at the entry", "unknown plan",
+@pytest.mark.parametrize("case", ["stale idle", "idle", "at the entry", "unknown plan",
                                   "forgotten plan"])
 def test_otherwise_a_new_plan_starts_at_the_entry(case):
     session = ReplanningSession(MODEL)
     first = session.plan(REQUEST, 0.0, SETTINGS)
     plan_id, state, depth, now = first.plan_id, DriverState.EXECUTING, 0.03, 10.5
-    if case == "stale":
-        now = 11.01  # the status is older than driver_status_timeout
+    if case == "stale idle":
+        state, now = DriverState.IDLE, 11.01  # older than driver_status_timeout
     elif case == "idle":
         state = DriverState.IDLE
     elif case == "at the entry":
@@ -73,6 +73,29 @@ def test_otherwise_a_new_plan_starts_at_the_entry(case):
     session.driver_status(state, plan_id, depth, now=10.0)
     assert session.take_over(now, SETTINGS) is None
     assert session.plan(REQUEST, now, SETTINGS).continues == 0
+
+
+@pytest.mark.parametrize("state", [DriverState.EXECUTING, DriverState.PAUSED, DriverState.DONE])
+def test_with_the_needle_in_and_the_driver_out_of_reach_a_request_is_infeasible(state):
+    """The driver last said it had this planner's plan inserted, more than
+    driver_status_timeout ago (a link lost): a plan from the entry would be refused by the
+    driver (a FAULT, the needle in), a continuation needs where it is. The request is answered
+    infeasible, saying why and what to do; heard again, the same request is continued."""
+    session = ReplanningSession(MODEL)
+    first = session.plan(REQUEST, 0.0, SETTINGS)
+    session.driver_status(state, first.plan_id, 0.03, now=10.0)
+    answer = session.plan(moved_last(REQUEST), 11.01, SETTINGS)
+    assert answer.plan.status == STATUS_INFEASIBLE and answer.continues == 0
+    assert answer.plan.reason.startswith("the driver is not heard: its latest driver_status, "
+                                         "1.0 s ago (driver_status_timeout 1 s), had plan 1 "
+                                         "inserted 30.00 mm"), answer.plan.reason
+    assert "send the request again once the driver is heard" in answer.plan.reason
+    assert answer.plan_id not in session.published
+    assert session.plan(InputError("points: empty"), 11.02, SETTINGS).plan.status == \
+        STATUS_INVALID_INPUT  # bad input still says what is wrong with it
+    session.driver_status(state, first.plan_id, 0.03, now=12.0)
+    again = session.plan(moved_last(REQUEST), 12.1, SETTINGS)
+    assert again.plan.ok and again.continues == first.plan_id, again.plan.reason
 
 
 def test_a_continuation_that_cannot_be_made_is_named_and_continues_nothing():

@@ -289,8 +289,13 @@ def test_an_emergency_stop_across_two_hosts_is_a_zero_force_safe_stop(lab):
 
 
 def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_operator_resumes(
-        lab):
+        lab, tmp_path):
+    """The link down for 2 s: the driver pauses, the console shows the loss; a waypoint moved
+    meanwhile is answered infeasible (the driver out of reach with the needle in), sent again
+    once the driver is heard it is continued; the operator resumes to DONE."""
     end = lab.ends["workstation"]
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(GENTLE.read_text().replace("[0.080, 0.009]", "[0.082, 0.011]"))
     console = lab.start("workstation", [BIN_DIR / "needle-console", GENTLE, "--watch"],
                         "console")
     assert console.wait_for_output("watching", 30.0), console.describe()
@@ -300,11 +305,17 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
         {"wait_progress": 0.2, "timeout": 15},
         {"mark": "down"},
         {"run": ["ip", "link", "set", end, "down"]},
-        {"spin": 2.0},
+        {"spin": 1.5},  # the planner's latest driver_status is older than its 1 s timeout
+        {"publish": str(moved)},
+        {"wait_plans": 2, "timeout": 10},
+        {"spin": 0.5},
         {"run": ["ip", "link", "set", end, "up"]},
         {"mark": "up"},
         {"wait_diagnostic": ["planner_heard", "True"], "timeout": 10},
         {"wait_state": "PAUSED", "timeout": 5},
+        {"publish": str(moved)},  # again, the driver heard: continued
+        {"wait_plans": 3, "timeout": 10},
+        {"wait_state": "PAUSED", "of_latest_plan": True, "timeout": 10},
         {"call": "resume"},
         {"wait_state": "DONE", "timeout": 25},
     ])
@@ -312,6 +323,12 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
     lab.finish()
     answers = [(e["name"], e["success"]) for e in report["events"] if e["step"] == "call"]
     assert answers == [("start", True), ("resume", True)], report["events"]
+    from needle_msgs.msg import Plan as PlanMsg
+    first, unheard, continued = report["plans"][-3:]
+    assert unheard[1] == PlanMsg.STATUS_INFEASIBLE, unheard
+    assert unheard[6].startswith("the driver is not heard: its latest driver_status"), unheard
+    assert continued[1] == PlanMsg.STATUS_OK and continued[2] == first[0], continued
+    assert report["statuses"][-1][5] == continued[0]  # DONE along the continuation
     # The operator, on the far side, saw the pause (and why) once the link was back.
     after = report["statuses"][marks(report)["up"]["statuses"]:]
     assert any(s[0] == PAUSED and "the planner is not heard" in s[7] for s in after), after[:3]
