@@ -11,6 +11,7 @@ import math
 import re
 import sys
 import threading
+import time
 
 import pytest
 import yaml
@@ -266,6 +267,22 @@ async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
         # Only the two good requests went out on waypoints.
         assert [len(w.points) for w in watch.waypoints] == [len(request["waypoints"])] * 2
         assert close(xyz(watch.waypoints[-1].points[-1]), (*moved["waypoints"][-1], 0.0))
+
+        # A waypoint dragged: a burst of requests goes to the planner request_interval (0.2 s)
+        # apart, the ones in between replaced, the last one sent.
+        before, began = len(watch.waypoints), time.monotonic()
+        for step in range(1, 21):
+            dragged = dict(moved, waypoints=[*moved["waypoints"][:-1],
+                                             [moved["waypoints"][-1][0],
+                                              moved["waypoints"][-1][1] + step * 0.1 * MM]])
+            await client.publish(TOPIC, dragged, SCHEMA_NAME)
+        await _until(lambda: close(xyz(watch.waypoints[-1].points[-1]),
+                                   (*dragged["waypoints"][-1], 0.0)), 10, "the last one sent")
+        took = time.monotonic() - began
+        sent = len(watch.waypoints) - before
+        assert 1 <= sent <= 2 + took / 0.2, (sent, took)
+        assert any("in place of the one waiting" in s.get("message", "")
+                   for s in client.statuses if s.get("id") == "request")
 
         # The force samples are tendon_command's, one for one, over the time both have seen
         # (a sample's log time is its command's stamp, in ns).

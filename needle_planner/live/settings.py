@@ -43,6 +43,10 @@ class BridgeSettings:
         "driver's answer", low=0.1, high=30.0, read_only=True)
     tip_rate: float = setting(20.0, "Most tip updates of the 3D scene per second", low=1.0,
                               high=100.0, read_only=True)
+    request_interval: float = setting(
+        0.2, "Least time (s) between two requests the bridge sends to the planner: a browser's "
+        "request within it waits, a newer one replacing it, and goes when it has passed (the "
+        "latest wins; 0: every request at once)", low=0.0, high=10.0, read_only=True)
 
     def __post_init__(self) -> None:
         check_settings(self)

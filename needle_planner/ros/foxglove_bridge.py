@@ -16,10 +16,12 @@ and the reason a console request was refused.
 
 The console side: a client may publish a request (live.console: the scenario file's form,
 JSON) on /needle/request; it is checked like any request and, only when it passes, published on
-waypoints and obstacles. Services /driver/start, /driver/pause, /driver/resume, /driver/stop
-and /driver/emergency_stop call the driver's std_srvs/Trigger services and answer with the
-driver's {"success", "message"}. Parameters (read-only): the calibration the bridge loaded and
-the software's version, and the latest plan's calibration identity.
+waypoints and obstacles, request_interval after the one before at the soonest (a newer request
+meanwhile replaces the one waiting: a waypoint dragged goes where it was let go). Services
+/driver/start, /driver/pause, /driver/resume, /driver/stop and /driver/emergency_stop call the
+driver's std_srvs/Trigger services and answer with the driver's {"success", "message"}.
+Parameters (read-only): the calibration the bridge loaded and the software's version, and the
+latest plan's calibration identity.
 
 With `scene_mcap`, everything served is written to that MCAP file too (foxglove schemas, no ROS
 converters needed): a replay in Foxglove shows what the live view showed.
@@ -65,7 +67,7 @@ from needle_planner.model.config_files import default_calibration_path
 from needle_planner.model.driver_state import DriverState
 from needle_planner.model.force_model import load_calibration
 from needle_planner.model.limits import RequestLimits
-from needle_planner.model.plan import InputError
+from needle_planner.model.plan import InputError, PlanRequest
 from needle_planner.model.yaml_files import shortened
 from needle_planner.ros import parameters
 from needle_planner.ros.convert import (
@@ -197,6 +199,11 @@ class FoxgloveBridge(Node):
         self.driver_clients = {name: self.create_client(Trigger, of_driver(name))
                                for name in DRIVER_SERVICES}
         self.create_timer(1.0 / self.settings.tip_rate, self.send_tip)
+        # A browser's requests go to the planner request_interval apart, the latest winning.
+        self.waiting: PlanRequest | None = None
+        self.sent_at = -math.inf  # time.monotonic() of the latest request sent
+        if self.settings.request_interval > 0.0:
+            self.create_timer(self.settings.request_interval / 4.0, self.send_waiting)
 
         self.client_channels: dict[tuple[int, int], str] = {}
         try:
@@ -390,6 +397,31 @@ class FoxgloveBridge(Node):
             self.log(LogLevel.Error, text)
             self.server.publish_status(text, StatusLevel.Error, id="request")
             return
+        with self.lock:
+            now = time.monotonic()
+            held = now - self.sent_at < self.settings.request_interval
+            if held:
+                replaced, self.waiting = self.waiting is not None, request
+            else:
+                self.sent_at = now
+        if not held:
+            self.send_request(request)
+            return
+        text = (f"request held: it goes to the planner {self.settings.request_interval:g} s "
+                "after the one before" + (", in place of the one waiting" if replaced else ""))
+        self.server.publish_status(text, StatusLevel.Info, id="request")
+
+    def send_waiting(self) -> None:
+        """The request waiting, once request_interval has passed since the one before."""
+        with self.lock:
+            now = time.monotonic()
+            request = self.waiting
+            if request is None or now - self.sent_at < self.settings.request_interval:
+                return
+            self.waiting, self.sent_at = None, now
+        self.send_request(request)
+
+    def send_request(self, request: PlanRequest) -> None:
         waypoints = waypoint_list_msg(request)
         obstacles = ObstacleArray(obstacles=obstacle_msgs(request))
         waypoints.header.stamp = obstacles.header.stamp = self.get_clock().now().to_msg()
