@@ -5,11 +5,12 @@ demand, not by pytest):
 
 ClosedLoopSession.tip_pose as the planner node calls it, during an insertion of the gentle
 scenario at 10 mm/s with a driver report every 50 ms, fed each tip pose at the plan's own pose
-where its stamp puts the needle. The baseline: a 40 Hz tracker, 20 ms late. The floods: 5000
-poses a second, stamped in order (a tracker gone mad) and stamped anywhere in the estimator's
-history (forged). Prints a Markdown table: poses offered, used, skipped (within 1/max_rate of
-the pose before), refused, the time spent in tip_pose per second of insertion and its ratio to
-the baseline's.
+where its stamp puts the needle. The baseline: a 40 Hz tracker, 20 ms late; beside it one at
+tracker.max_rate (250 Hz) whose stamps jitter, which must lose none. The floods: 5000 poses a
+second, stamped in order (a tracker gone mad) and stamped anywhere in the estimator's history
+(forged). Prints a Markdown table: poses offered, used, skipped (within half a period of
+tracker.max_rate of another), refused, the time spent in tip_pose per second of insertion and
+its ratio to the baseline's.
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ def run(case: str, rate: float, seconds: float, rng: random.Random) -> dict:
                                   SPEED * now, 0.0, loop, estimator)
         if case == "scattered":
             stamp = rng.uniform(max(LATENCY, now - estimator.history), now)
+        elif case == "jittered":  # stamps up to a tenth of a period off their place
+            stamp = now - LATENCY + rng.uniform(-0.1, 0.1) / rate
         else:
             stamp = now - LATENCY
         position, rotation, _ = plan_frame_at(segments, SPEED * stamp)
@@ -81,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--seconds: from 0.1 to 3 (the gentle plan is 81 mm at 10 mm/s)")
     rng = random.Random(args.seed)
     cases = [("tracker 40 Hz, in order (baseline)", "in order", 40.0),
+             ("tracker 250 Hz, stamps jittered by 10 % of a period", "jittered", 250.0),
              ("flood 5000/s, in order", "in order", 5000.0),
              ("flood 5000/s, stamps scattered over the history", "scattered", 5000.0)]
     results = [(name, run(case, rate, args.seconds, rng)) for name, case, rate in cases]

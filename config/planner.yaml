@@ -12,7 +12,7 @@
     replan_budget: 0.02           # s at most of improving, for a plan made during an insertion
     replan_lead: 0.001            # m: a plan made during an insertion takes over this far ahead
                                   # of the driver (>= insertion speed x status period + planning)
-    driver_status_timeout: 1.0    # s: an older driver_status is not taken as the needle's state
+    driver_status_timeout: 1.0    # s: an older driver_status is not the needle's state (see README)
     detour_warning_ratio: 1.5     # a plan longer than this times the waypoint polyline: WARN
     trusted_driver: /driver       # driver_status counts only while this node is its one publisher
     # Request limits (needle_planner/model/limits.py; needle-plan uses the same defaults):
@@ -50,4 +50,4 @@
       heading_walk: 0.005         # rad per sqrt(m): unmodelled turning of the tip
       history: 0.5                # s of states kept for late tip poses (> the tracker's latency)
       gate: 50.0                  # chi-square bound (6 dof) past which a tip pose is refused
-      max_rate: 250.0             # tip poses used per second of stamps, at most (decimated)
+      max_rate: 250.0             # Hz, the fastest tracker kept whole (a flood: 2x this, at most)

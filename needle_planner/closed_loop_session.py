@@ -7,7 +7,7 @@ the entry, until it reports IDLE, ARMED or FAULT (or a plan this planner did not
 estimator's commanded motion is the executing plan's curvature and twist, at the depths the
 driver measures, at the times its reports are stamped; a tip pose stamped after the latest
 report waits for the next one (the estimator places a pose within the motion it knows). Poses
-are taken in the order of their stamps, at most tracker.max_rate per second of stamps. The
+are taken in the order of their stamps, at most twice tracker.max_rate a second of stamps. The
 needle follows what the driver executes: a replan once the driver reports its id, and a
 continuation of the console's changed waypoints (replanning) likewise.
 
@@ -24,6 +24,7 @@ arrived meanwhile are taken in.
 from __future__ import annotations
 
 import math
+from bisect import insort
 from dataclasses import dataclass, replace
 
 from needle_planner.closed_loop import ClosedLoop, ClosedLoopSettings, Pause, Replan, pose_request
@@ -90,7 +91,7 @@ class ClosedLoopSession:
         self.path: list[tuple[float, ...]] = []
         self.path_depth = 0.0  # m of insertion of the path's last pose
         self.rejected, self.rejected_reason = 0, ""
-        self.skipped = 0  # tip poses stamped within 1/max_rate of the one before: decimated
+        self.skipped = 0  # tip poses stamped within 0.5/max_rate of another: decimated
         self.corrections = 0  # plans from the measured pose published
         self.ended = ""  # why the latest insertion is no longer followed
 
@@ -214,11 +215,12 @@ class ClosedLoopSession:
 
     # --- the tracker ----------------------------------------------------------------------
     def tip_pose(self, measurement: TipMeasurement) -> str:
-        """A tracker pose: used, kept for the next driver report, skipped (stamped within
-        1/max_rate of the pose before) or refused ('' unless refused: why). Poses come in the
-        order of their stamps, as a tracker sends them: each one used costs a replay of the
-        filter from its stamp, so a repeated or older stamp is refused, which bounds a flood's
-        cost to max_rate replays, each over what came after the latest pose."""
+        """A tracker pose: used, kept for the next driver report, skipped or refused ('' unless
+        refused: why). Poses come in the order of their stamps, as a tracker sends them: each
+        one used costs a replay of the filter from its stamp, so a stamp no later than the
+        latest pose used is refused, and one within half a period of tracker.max_rate of a pose
+        used or waiting is skipped (a tracker up to max_rate loses none, a flood costs at most
+        twice max_rate replays a second)."""
         if self.estimator is None or measurement.stamp <= self.started_at:
             return ""  # no insertion followed (yet, when the pose was taken)
         stamp, latest = measurement.stamp, self.estimator.state.time
@@ -226,11 +228,15 @@ class ClosedLoopSession:
             return self._refuse(f"tip_pose.header.stamp: {stamp:.3f} s, more than "
                                 f"{WAITING_HORIZON:g} s after the driver's latest report "
                                 f"({latest:.3f} s): not a pose of this insertion")
-        if stamp <= self.heard:
+        if stamp <= self.last_measurement:
             return self._refuse(f"tip_pose.header.stamp: {stamp:.3f} s, not after the latest "
-                                f"tip pose ({self.heard:.3f} s): poses come in order, once each")
-        if stamp < self.heard + 1.0 / self.estimator.settings.max_rate:
+                                f"tip pose used ({self.last_measurement:.3f} s): poses come in "
+                                "order, once each")
+        gap = 0.5 / self.estimator.settings.max_rate
+        if stamp - self.last_measurement < gap or any(
+                abs(stamp - waiting.stamp) < gap for waiting in self.waiting):
             self.skipped += 1
+            self.heard = max(self.heard, stamp)  # the tracker is there all the same
             return ""
         return self._use(measurement)
 
@@ -243,7 +249,7 @@ class ClosedLoopSession:
         """A pose in order: kept for the next driver report if newer than the latest, else
         corrects the estimate ('' unless the estimator refused it: why)."""
         if math.isfinite(measurement.stamp) and measurement.stamp > self.estimator.state.time:
-            self.waiting.append(measurement)  # heard: the tracker is there
+            insort(self.waiting, measurement, key=lambda pose: pose.stamp)  # used in order
             del self.waiting[:-WAITING_POSES]
             self.heard = max(self.heard, measurement.stamp)
             return ""

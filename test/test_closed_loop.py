@@ -293,9 +293,11 @@ def test_the_session_refuses_tip_poses_it_cannot_place_and_they_keep_nothing_hea
 
 
 def test_the_session_takes_tip_poses_in_stamp_order_and_decimates_a_flood():
-    """A tracker sends its poses in the order of their stamps: a repeated or older stamp is
-    refused, naming the field. Poses stamped faster than tracker.max_rate are skipped, not
-    refused: a flood of poses 50 us apart costs a filter replay per 1/max_rate of stamps."""
+    """A tracker sends its poses in the order of their stamps: a stamp no later than the latest
+    pose used is refused, naming the field. Poses within half a period of tracker.max_rate of
+    another are skipped, not refused (and still say the tracker is there): a flood of poses
+    50 us apart costs a filter replay per 5 ms of stamps. A pose stamped ahead of the driver's
+    reports waits and blocks none of the poses before it."""
     request = load_scenario(SCENARIOS / "gentle.yaml").request
     replanning = ReplanningSession(MODEL)
     first = replanning.plan(request, 0.0, PlannerSettings(mode="lookahead"))
@@ -313,12 +315,19 @@ def test_the_session_takes_tip_poses_in_stamp_order_and_decimates_a_flood():
     flood = [pose(0.00005 * i) for i in range(1, 1001)]  # 0.05 ms to 50 ms
     assert [session.tip_pose(m) for m in flood] == [""] * 1000
     used = 1000 - session.skipped
-    assert session.rejected == 0 and 5 <= used <= 6, used  # every 10 ms of stamps
+    assert session.rejected == 0 and 9 <= used <= 10, used  # one per 5 ms of stamps
     latest = session.last_measurement
-    assert 0.04 <= latest <= 0.05
+    assert 0.045 <= latest <= 0.05 and session.heard == flood[-1].stamp
     for stamp in (latest, latest - 0.02):
         said = session.tip_pose(pose(stamp))
         assert "tip_pose.header.stamp" in said and "not after the latest" in said, said
     assert session.rejected == 2 and session.last_measurement == latest
-    session.driver_status(0.1, EXECUTING, first.plan_id, 0.0002, 0.0002, 0.0, LOOP, estimator)
-    assert session.tip_pose(pose(0.07)) == "" and session.last_measurement == 0.07
+    # A pose stamped 0.4 s ahead waits for the reports to reach it; the tracker's next poses,
+    # stamped before it, are still used as the reports come.
+    assert session.tip_pose(pose(0.45)) == ""
+    for now in (0.1, 0.15):
+        session.driver_status(now, EXECUTING, first.plan_id, 0.002 * now, 0.002 * now, 0.0, LOOP,
+                              estimator)
+        assert session.tip_pose(pose(now - 0.02)) == ""
+        assert session.last_measurement == now - 0.02
+    assert session.rejected == 2

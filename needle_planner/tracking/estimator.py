@@ -73,10 +73,10 @@ class EstimatorSettings:
     gate: float = setting(50.0, "Chi-square bound (6 degrees of freedom) on a measurement's "
                           "distance from the prediction; beyond it the measurement is "
                           "rejected", low=1.0, high=1e9)
-    max_rate: float = setting(250.0, "Most tip poses used per second of their stamps: one "
-                              "stamped within 1/max_rate after the pose before is skipped (a "
-                              "faster tracker is decimated; the filter's work stays bounded)",
-                              low=1.0, high=10000.0)
+    max_rate: float = setting(250.0, "The fastest tracker (Hz) whose every pose is used: one "
+                              "stamped within half its period of another is skipped, so a "
+                              "flood costs the filter at most twice this many poses a second",
+                              low=10.0, high=10000.0)
 
     def __post_init__(self) -> None:
         check_settings(self)
