@@ -22,7 +22,7 @@ from test_loopback import LOOPBACK_HEX, inet_sockets
 
 from needle_planner.geometry.segments import segment_end
 from needle_planner.io.scenario import load_scenario
-from needle_planner.live.console import SCHEMA_NAME, TOPIC, parse_console_request
+from needle_planner.live.console import SCHEMA_NAME, TOPIC, RequestPacer, parse_console_request
 from needle_planner.live.scene import Scene
 from needle_planner.live.settings import BridgeSettings, BridgeSetupError, tls_files
 from needle_planner.model.config_files import default_calibration_path
@@ -281,7 +281,7 @@ async def _drive(address: str, watch: RosWatch, tmp_path) -> None:
         took = time.monotonic() - began
         sent = len(watch.waypoints) - before
         assert 1 <= sent <= 2 + took / 0.2, (sent, took)
-        assert any("in place of the one waiting" in s.get("message", "")
+        assert any("request held" in s.get("message", "")
                    for s in client.statuses if s.get("id") == "request")
 
         # The force samples are tendon_command's, one for one, over the time both have seen
@@ -424,6 +424,25 @@ def test_the_executed_path_is_drawn_bounded():
     line = decoded(scene.plan_update(0))["executed"].lines[0]
     assert len(line.points) == MOST_POSES
     assert close(xyz(line.points[0]), path[0]) and close(xyz(line.points[-1]), path[-1])
+
+
+def test_console_requests_go_an_interval_apart_the_latest_winning():
+    """A sends at once; B, C and D within the interval wait, each replacing the one before; D
+    goes once the interval has passed. E, after the interval, goes at once, and the F waiting
+    behind it is dropped by a G that goes at once: nothing older follows a newer request."""
+    pacer = RequestPacer(0.2)
+    a, b, c, d, e, f, g = (f"request {name}" for name in "abcdefg")
+    assert pacer.offer(a, 100.0) == (True, False)
+    assert pacer.offer(b, 100.05) == (False, False)
+    assert pacer.offer(c, 100.1) == (False, True)
+    assert pacer.offer(d, 100.15) == (False, True)
+    assert pacer.due(100.19) is None
+    assert pacer.due(100.2) == d and pacer.due(100.25) is None
+    assert pacer.offer(e, 100.5) == (True, False)
+    assert pacer.offer(f, 100.6) == (False, False)
+    assert pacer.offer(g, 100.71) == (True, False)
+    assert pacer.due(101.0) is None  # f was older than g
+    assert RequestPacer(0.0).offer(a, 0.0) == (True, False)
 
 
 def test_a_console_request_is_the_scenario_file_s_request():

@@ -11,7 +11,7 @@
     calibration_file: ""        # shown as parameters; empty: the bundled config/calibration.yaml
     service_timeout: 2.0        # s a browser's start/stop/... waits for the driver's answer
     tip_rate: 20.0              # most tip updates of the 3D scene per second
-    request_interval: 0.2       # s between requests sent to the planner (a newer one waits, replacing)
+    request_interval: 0.2       # s between requests sent on (one sooner waits; a newer replaces it)
     # A console request is held to the planner's request limits (keep them as in planner.yaml):
     workspace_radius: 0.3         # m: every waypoint and obstacle vertex within this of the entry
     max_plan_length: 1.0          # m: a longer waypoint polyline refused, a longer plan infeasible

@@ -13,6 +13,7 @@ read (MOST_BYTES, and JSON nesting).
 from __future__ import annotations
 
 import json
+import math
 
 from needle_planner.io.scenario import parse_scenario
 from needle_planner.model.limits import RequestLimits
@@ -74,3 +75,30 @@ def parse_console_request(data: bytes, limits: RequestLimits | None = None) -> P
     request = parse_scenario(message).request
     validate_request(request, limits)
     return request
+
+
+class RequestPacer:
+    """A console's requests sent `interval` s apart at the soonest, the latest winning (a
+    waypoint dragged ends where it was let go): `offer` says whether a request goes now, else
+    it waits in place of any waiting; `due` hands out the waiting one once the interval has
+    passed since the one before. The caller serialises the calls (a lock)."""
+
+    def __init__(self, interval: float) -> None:
+        self.interval = interval
+        self.waiting: PlanRequest | None = None
+        self.sent_at = -math.inf  # s, when the latest request went
+
+    def offer(self, request: PlanRequest, now: float) -> tuple[bool, bool]:
+        """(whether `request` goes now, whether it replaced a waiting one)."""
+        if now - self.sent_at >= self.interval:
+            self.sent_at, self.waiting = now, None  # nothing older goes after it
+            return True, False
+        replaced, self.waiting = self.waiting is not None, request
+        return False, replaced
+
+    def due(self, now: float) -> PlanRequest | None:
+        """The waiting request, if the interval has passed since the one before."""
+        if self.waiting is None or now - self.sent_at < self.interval:
+            return None
+        request, self.waiting, self.sent_at = self.waiting, None, now
+        return request

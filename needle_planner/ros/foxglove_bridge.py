@@ -101,6 +101,8 @@ MOST_DIAGNOSTICS = 256
 MOST_SEGMENTS = 1000
 # Request channels the clients may have advertised at once (a browser has one).
 MOST_CLIENT_CHANNELS = 64
+# s: the shortest period the timer that sends a waiting browser request runs at
+SEND_CHECK_PERIOD = 0.005
 
 
 def _object_schema(title: str, properties: dict[str, str]) -> dict:
@@ -200,10 +202,10 @@ class FoxgloveBridge(Node):
                                for name in DRIVER_SERVICES}
         self.create_timer(1.0 / self.settings.tip_rate, self.send_tip)
         # A browser's requests go to the planner request_interval apart, the latest winning.
-        self.waiting: PlanRequest | None = None
-        self.sent_at = -math.inf  # time.monotonic() of the latest request sent
+        self.pacer = console.RequestPacer(self.settings.request_interval)
         if self.settings.request_interval > 0.0:
-            self.create_timer(self.settings.request_interval / 4.0, self.send_waiting)
+            self.create_timer(max(self.settings.request_interval / 4.0, SEND_CHECK_PERIOD),
+                              self.send_waiting)
 
         self.client_channels: dict[tuple[int, int], str] = {}
         try:
@@ -398,28 +400,21 @@ class FoxgloveBridge(Node):
             self.server.publish_status(text, StatusLevel.Error, id="request")
             return
         with self.lock:
-            now = time.monotonic()
-            held = now - self.sent_at < self.settings.request_interval
-            if held:
-                replaced, self.waiting = self.waiting is not None, request
-            else:
-                self.sent_at = now
-        if not held:
+            goes, replaced = self.pacer.offer(request, time.monotonic())
+        if goes:
             self.send_request(request)
-            return
-        text = (f"request held: it goes to the planner {self.settings.request_interval:g} s "
-                "after the one before" + (", in place of the one waiting" if replaced else ""))
-        self.server.publish_status(text, StatusLevel.Info, id="request")
+        elif not replaced:  # said once a wait: a drag sends many
+            self.server.publish_status(
+                f"request held: it goes to the planner {self.settings.request_interval:g} s "
+                "after the one before, or a newer one in its place", StatusLevel.Info,
+                id="request")
 
     def send_waiting(self) -> None:
         """The request waiting, once request_interval has passed since the one before."""
         with self.lock:
-            now = time.monotonic()
-            request = self.waiting
-            if request is None or now - self.sent_at < self.settings.request_interval:
-                return
-            self.waiting, self.sent_at = None, now
-        self.send_request(request)
+            request = self.pacer.due(time.monotonic())
+        if request is not None:
+            self.send_request(request)
 
     def send_request(self, request: PlanRequest) -> None:
         waypoints = waypoint_list_msg(request)
