@@ -169,17 +169,19 @@ class ReplanningSession:
         self.driver: DriverReport | None = None
         self.obstacles: tuple = ()
         self.requests = 0
+        self.unanswered = False  # the latest request was answered out of reach (out_of_reach)
 
     def driver_status(self, state: int, plan_id: int, commanded_depth: float,
                       now: float) -> None:
         self.driver = DriverReport(state, plan_id, commanded_depth, now)
 
     def receive_obstacles(self, obstacles: tuple) -> bool:
-        """Note the latest obstacles (vertex tuples); True when they differ from the ones before
-        and a request was planned already: the latest request is to be planned again."""
+        """Note the latest obstacles (vertex tuples); True when a request was planned already
+        and they differ from the ones before, or that request was answered out of reach: the
+        latest request is to be planned again."""
         changed = obstacles != self.obstacles
         self.obstacles = obstacles
-        return changed and self.requests > 0
+        return (changed or self.unanswered) and self.requests > 0
 
     def take_over(self, now: float, settings: PlannerSettings) -> TakeOver | None:
         """The plan along which the driver has the needle inserted, from its latest fresh
@@ -209,8 +211,8 @@ class ReplanningSession:
         age = now - status.heard_at
         if age <= settings.driver_status_timeout:
             return ""
-        return (f"the driver is not heard: its latest driver_status, {age:.1f} s ago "
-                f"(driver_status_timeout {settings.driver_status_timeout:g} s), had plan "
+        return (f"the planner does not hear the driver: its latest driver_status, {age:.1f} s "
+                f"ago (driver_status_timeout {settings.driver_status_timeout:g} s), had plan "
                 f"{status.plan_id} inserted {status.commanded_depth * 1e3:.2f} mm. A plan from "
                 "the entry cannot be executed with the needle in, and a continuation needs "
                 "where the needle is: send the request again once the driver is heard")
@@ -224,6 +226,7 @@ class ReplanningSession:
         traceback."""
         self.requests += 1
         unheard = "" if isinstance(request, InputError) else self.out_of_reach(now, settings)
+        self.unanswered = bool(unheard)
         if unheard:
             return self.adopt(failed(STATUS_INFEASIBLE, unheard), None)
         take_over = self.take_over(now, settings)

@@ -139,7 +139,7 @@ for step in steps:
     elif "wait_state" in step:  # (with "of_latest_plan": of the latest plan seen, too)
         want, latest = DriverState[step["wait_state"]], step.get("of_latest_plan", False)
         if not spin_until(lambda want=want, latest=latest: statuses and statuses[-1].state == want
-                          and (not latest or statuses[-1].plan_id == plans[-1].plan_id),
+                          and (not latest or plans and statuses[-1].plan_id == plans[-1].plan_id),
                           timeout):
             last = (statuses[-1].state, statuses[-1].plan_id) if statuses else None
             report(3, f"no {step['wait_state']} within {timeout} s (last state, plan {last})")

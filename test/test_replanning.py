@@ -86,16 +86,19 @@ def test_with_the_needle_in_and_the_driver_out_of_reach_a_request_is_infeasible(
     session.driver_status(state, first.plan_id, 0.03, now=10.0)
     answer = session.plan(moved_last(REQUEST), 11.01, SETTINGS)
     assert answer.plan.status == STATUS_INFEASIBLE and answer.continues == 0
-    assert answer.plan.reason.startswith("the driver is not heard: its latest driver_status, "
-                                         "1.0 s ago (driver_status_timeout 1 s), had plan 1 "
-                                         "inserted 30.00 mm"), answer.plan.reason
+    assert answer.plan.reason.startswith(
+        "the planner does not hear the driver: its latest driver_status, 1.0 s ago "
+        "(driver_status_timeout 1 s), had plan 1 inserted 30.00 mm"), answer.plan.reason
     assert "send the request again once the driver is heard" in answer.plan.reason
     assert answer.plan_id not in session.published
+    # The same obstacles sent again are the request sent again (they changed nothing else).
+    assert session.receive_obstacles(session.obstacles)
     assert session.plan(InputError("points: empty"), 11.02, SETTINGS).plan.status == \
         STATUS_INVALID_INPUT  # bad input still says what is wrong with it
     session.driver_status(state, first.plan_id, 0.03, now=12.0)
     again = session.plan(moved_last(REQUEST), 12.1, SETTINGS)
     assert again.plan.ok and again.continues == first.plan_id, again.plan.reason
+    assert not session.receive_obstacles(session.obstacles)
 
 
 def test_a_continuation_that_cannot_be_made_is_named_and_continues_nothing():

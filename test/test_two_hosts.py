@@ -326,7 +326,7 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
     from needle_msgs.msg import Plan as PlanMsg
     first, unheard, continued = report["plans"][-3:]
     assert unheard[1] == PlanMsg.STATUS_INFEASIBLE, unheard
-    assert unheard[6].startswith("the driver is not heard: its latest driver_status"), unheard
+    assert unheard[6].startswith("the planner does not hear the driver: its latest "), unheard
     assert continued[1] == PlanMsg.STATUS_OK and continued[2] == first[0], continued
     assert report["statuses"][-1][5] == continued[0]  # DONE along the continuation
     # The operator, on the far side, saw the pause (and why) once the link was back.
