@@ -53,7 +53,7 @@ def biarc_costs(objective: Objective, bounds: CurvatureBounds, chord, starts, en
     c = np.minimum(starts @ ends.T, 1.0)  # unit vectors' cosines, rounded up at most
     quadratic = 2.0 * (1.0 - c) / ratio
     linear = 2.0 * (vt + vT / ratio)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # inf, nan: no biarc
         denominator = linear + np.sqrt(linear * linear + 4.0 * quadratic * vv)
         a = np.where(denominator > 0.0, 2.0 * vv / denominator, np.nan)
         b = a / ratio
@@ -95,8 +95,13 @@ def biarc(frame: Frame, point, tangent, ratio: float, bounds: CurvatureBounds):
         return None
     a = 2.0 * vv / denominator
     b = a / ratio
-    joint = (chord - a * t0 - b * t1) / (a + b)
-    joint /= np.linalg.norm(joint)
+    if not (math.isfinite(a) and a > 0.0):
+        return None  # a denominator next to nothing: no biarc this close to degenerate
+    joint = chord - a * t0 - b * t1
+    norm = float(np.linalg.norm(joint))
+    if not (math.isfinite(norm) and norm > 0.0):
+        return None
+    joint /= norm
     parts, current = [], frame
     for before, after, tangent_length in ((t0, joint, a), (joint, t1, b)):
         part = _arc(current, before, after, tangent_length, bounds)
