@@ -74,6 +74,7 @@ class DriverSnapshot:
     frames_ignored: int = 0  # frames not the actuator's status (other IDs, extended, remote)
     bad_frames: int = 0  # status frames with a bad length, checksum or a stale counter
     ticks_deferring: int = 0  # periods that left frames on the bus (max_frames_per_tick)
+    loop_stalls: int = 0  # periods that came more than status_timeout late (Driver._own_stall)
     send_retries: int = 0  # sends refused by the bus and tried again
     bus_state: BusState = BusState.ERROR_ACTIVE  # the CAN controller's, from its error frames
     tx_errors: int | None = None  # the controller's error counters (None: not reported yet)
@@ -127,6 +128,7 @@ class Driver:
         self.health = _Health()
         self.max_depth = self.protocol.signal_range("NeedleCommand", "InsertionDepth")[1]
         self._last_heartbeat = -math.inf
+        self._ticked_at: float | None = None  # clock() of the latest tick
         self.active = active
         self.first_status = threading.Event()  # set by the first valid status frame read
 
@@ -448,7 +450,8 @@ class Driver:
         return DriverSnapshot(
             state=state, plan_id=plan_id, measured=s.measured, commanded_depth=s.commanded_depth,
             frames_read=s.frames_read, frames_ignored=s.frames_ignored, bad_frames=s.bad_frames,
-            ticks_deferring=s.ticks_deferring, send_retries=s.send_retries,
+            ticks_deferring=s.ticks_deferring, loop_stalls=s.loop_stalls,
+            send_retries=s.send_retries,
             bus_state=s.bus_state, tx_errors=s.tx_errors, rx_errors=s.rx_errors,
             error_frames=s.error_frames, last_bus_error=s.last_bus_error,
         )
@@ -458,6 +461,7 @@ class Driver:
         """One command period: read status frames, check health, send the next command."""
         with self.lock:
             now = self.clock()
+            self._own_stall(now)
             self._read_frames(now)
             if self.status.state in INSERTED:
                 self._check_health(now)
@@ -482,6 +486,25 @@ class Driver:
             if now - self._last_heartbeat >= 1.0 / self.config.heartbeat_hz:
                 self._last_heartbeat = now
                 self._send(self.protocol.heartbeat(self.status.state, self.counter.next()))
+
+    def _own_stall(self, now: float) -> None:
+        """The health clocks count the time the driver ran: when a tick comes more than
+        status_timeout late (the driver's process starved or stopped), the gap is taken out of
+        them. The actuator is judged by what it said while the driver listened, so a simulated
+        actuator starved with the driver is no fault; one silent after the gap still is,
+        status_timeout later (on a real bus the newest status read after the gap is fresh)."""
+        previous, self._ticked_at = self._ticked_at, now
+        if previous is None:
+            return
+        gap = now - previous - 1.0 / self.config.command_rate_hz
+        if not gap > self.config.status_timeout:
+            return
+        self.status.loop_stalls += 1
+        h = self.health
+        for name in ("last_status_time", "off_force_since", "behind_since"):
+            since = getattr(h, name)
+            if since is not None:
+                setattr(h, name, since + gap)
 
     def _advance(self, now: float, dt: float) -> None:
         """Step the stream, paced by the actuator: the command never runs more than

@@ -375,6 +375,24 @@ def test_status_timeout_is_a_fault(rig):
     assert "no valid actuator status" in r.driver.status.fault
 
 
+def test_a_stall_of_the_driver_itself_is_not_the_actuator_s_silence(rig):
+    """The driver's process starved for 0.3 s (no tick, and the simulated actuator beside it
+    starved too, answering two periods after the driver runs again): the health clocks count the time the driver ran, so the insertion goes on,
+    the stall counted. The actuator silent after the stall is still a fault, status_timeout of
+    the driver's running later."""
+    r = rig()
+    start_midway(r)
+    r.time += 0.3  # no tick, no status
+    r.tick(2, status=False)  # the driver runs again before the actuator beside it does
+    r.tick(5)
+    assert r.driver.status.state == EXECUTING and r.driver.status.loop_stalls == 1
+    r.time += 0.3
+    limit = math.ceil(CONFIG.status_timeout / PERIOD) + 2
+    assert_safe_stop_within(r, limit, lambda: r.tick(status=False))
+    assert "no valid actuator status" in r.driver.status.fault
+    assert r.driver.status.loop_stalls == 2
+
+
 @pytest.mark.parametrize("fault, reason", [("bad_checksum", "bad checksum"),
                                            ("stale", "stale alive counter")])
 def test_bad_status_frames_in_a_row_are_a_fault(rig, fault, reason):

@@ -506,8 +506,8 @@ class DriverNode(LifecycleNode):
                 KeyValue(key="executing", value=str(s.state == DriverState.EXECUTING)),
             ]
             values += [KeyValue(key=key, value=str(getattr(s, key))) for key in (
-                "frames_read", "frames_ignored", "bad_frames", "ticks_deferring", "send_retries",
-                "error_frames", "last_bus_error")]
+                "frames_read", "frames_ignored", "bad_frames", "ticks_deferring", "loop_stalls",
+                "send_retries", "error_frames", "last_bus_error")]
             values += [
                 KeyValue(key="bus_state", value=s.bus_state.name),
                 KeyValue(key="tx_error_count", value="" if s.tx_errors is None
