@@ -377,9 +377,9 @@ def test_status_timeout_is_a_fault(rig):
 
 def test_a_stall_of_the_driver_itself_is_not_the_actuator_s_silence(rig):
     """The driver's process starved for 0.3 s (no tick, and the simulated actuator beside it
-    starved too, answering two periods after the driver runs again): the health clocks count the time the driver ran, so the insertion goes on,
-    the stall counted. The actuator silent after the stall is still a fault, status_timeout of
-    the driver's running later."""
+    starved too, answering two periods after the driver runs again): the health clocks count
+    the time the driver ran, so the insertion goes on, the stall counted. The actuator silent
+    after the stall is still a fault, status_timeout of the driver's running later."""
     r = rig()
     start_midway(r)
     r.time += 0.3  # no tick, no status
