@@ -95,11 +95,10 @@ def biarc(frame: Frame, point, tangent, ratio: float, bounds: CurvatureBounds):
         return None
     a = 2.0 * vv / denominator
     b = a / ratio
-    if not (math.isfinite(a) and math.isfinite(b) and a > 0.0):
+    if not (math.isfinite(a) and a > 0.0):
         return None  # a denominator next to nothing: no biarc this close to degenerate
-    with np.errstate(over="ignore", invalid="ignore"):  # tangent lengths near the float limit
-        joint = chord - a * t0 - b * t1
-    norm = math.hypot(*joint)  # no overflow squaring
+    joint = chord - a * t0 - b * t1
+    norm = float(np.linalg.norm(joint))
     if not (math.isfinite(norm) and norm > 0.0):
         return None
     joint /= norm
