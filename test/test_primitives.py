@@ -238,6 +238,10 @@ def test_biarc_of_a_planar_s_bend_is_two_equal_arcs():
 # nanometre off (found by hypothesis; the build refused what the grid offered).
 @example((1.0, 0.0, 0.0), 0.0, (0.03125, 1e-9, 0.0), (1.0, 0.0, 0.0), 0.5)
 @example((1.0, 0.0, 0.0), 0.0, (0.05, 2e-9, 0.0), (1.0, 1e-9, 0.0), 2.0)
+# A first arc under STRAIGHT built as a line leaves the second heading off by that angle: the
+# end lands past the tangent lengths times it, within twice that (found by hypothesis).
+@example((0.0, 0.0, -1.0), 0.0, (0.0, 0.0, -0.03125), (0.0, 1e-07, -1.0), 0.5)
+@example((0.0, 1e-07, -1.0), 0.0, (0.0, 0.0, -0.03125), (0.0, 0.0, -1.0), 0.5)
 def test_biarc_reaches_the_point_along_the_tangent_within_bounds(direction, roll, point,
                                                                  tangent, ratio):
     start = Frame.of((0.0, 0.0, 0.0), entry_frame(_unit(direction))).twisted(roll)

@@ -97,8 +97,9 @@ def biarc(frame: Frame, point, tangent, ratio: float, bounds: CurvatureBounds):
     b = a / ratio
     if not (math.isfinite(a) and a > 0.0):
         return None  # a denominator next to nothing: no biarc this close to degenerate
-    joint = chord - a * t0 - b * t1
-    norm = float(np.linalg.norm(joint))
+    with np.errstate(over="ignore", invalid="ignore"):  # tangent lengths near the float limit
+        joint = chord - a * t0 - b * t1
+        norm = float(np.linalg.norm(joint))
     if not (math.isfinite(norm) and norm > 0.0):
         return None
     joint /= norm
@@ -111,10 +112,12 @@ def biarc(frame: Frame, point, tangent, ratio: float, bounds: CurvatureBounds):
         current = (current.twisted(twist) if twist else current).advance(*piece)
         parts.append((twist, (piece,)))
     # An arc turning less than STRAIGHT is built as a line (as the cost grid takes it), which
-    # ends up to its tangent lengths times that angle off the arc's end: that much is allowed
-    # (under 1e-7 m, the verifier's, for biarcs under a metre), and no more.
+    # ends up to its tangent lengths times that angle off the arc's end, and leaves the part
+    # after it heading that angle off along its own length: twice the tangent lengths times
+    # STRAIGHT is allowed (under 1e-7 m, the verifier's, for biarcs under half a metre), and
+    # no more.
     missed = math.dist(current.position, tuple(point))
-    if missed > max(END_TOLERANCE * max(1.0, math.sqrt(vv)), STRAIGHT * (a + b)) or \
+    if missed > max(END_TOLERANCE * max(1.0, math.sqrt(vv)), 2.0 * STRAIGHT * (a + b)) or \
             np.linalg.norm(np.array(current.axis(0)) - t1) > END_TOLERANCE * 1e3:
         return None
     return parts
