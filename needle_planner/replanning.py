@@ -183,16 +183,25 @@ class ReplanningSession:
         self.obstacles = obstacles
         return (changed or self.unanswered) and self.requests > 0
 
+    def _inserted(self) -> DriverReport | None:
+        """The driver's latest status if it says the needle is inserted along one of this
+        planner's plans (fresh or not), else None (not one of this planner's plans, or long
+        gone: the driver decides)."""
+        status = self.driver
+        if status is None or status.state not in INSERTED or status.commanded_depth <= 0.0 or \
+                status.plan_id not in self.published:
+            return None
+        return status
+
+    def _fresh(self, status: DriverReport, now: float, settings: PlannerSettings) -> bool:
+        return now - status.heard_at <= settings.driver_status_timeout
+
     def take_over(self, now: float, settings: PlannerSettings) -> TakeOver | None:
         """The plan along which the driver has the needle inserted, from its latest fresh
         status, and the depth to take over at; None when it has none of this planner's."""
-        status = self.driver
-        if status is None or status.state not in INSERTED or status.commanded_depth <= 0.0:
+        status = self._inserted()
+        if status is None or not self._fresh(status, now, settings):
             return None
-        if now - status.heard_at > settings.driver_status_timeout:
-            return None
-        if status.plan_id not in self.published:
-            return None  # not one of this planner's plans (or long gone): the driver decides
         answered = self.published[status.plan_id]
         depth = status.commanded_depth
         if status.state == DriverState.EXECUTING:
@@ -204,13 +213,10 @@ class ReplanningSession:
     def out_of_reach(self, now: float, settings: PlannerSettings) -> str:
         """Why no plan can be made now, '' when one can: the driver, last heard with one of this
         planner's plans inserted, has not been heard for `driver_status_timeout`."""
-        status = self.driver
-        if status is None or status.state not in INSERTED or status.commanded_depth <= 0.0 or \
-                status.plan_id not in self.published:
+        status = self._inserted()
+        if status is None or self._fresh(status, now, settings):
             return ""
         age = now - status.heard_at
-        if age <= settings.driver_status_timeout:
-            return ""
         return (f"the planner does not hear the driver: its latest driver_status, {age:.1f} s "
                 f"ago (driver_status_timeout {settings.driver_status_timeout:g} s), had plan "
                 f"{status.plan_id} inserted {status.commanded_depth * 1e3:.2f} mm. A plan from "
