@@ -123,16 +123,21 @@ def started_to(progress: float, timeout: float = 10.0) -> list:
     ]
 
 
-def mid_insertion_change(tmp_path, old: str, new: str, progress: float, *then) -> list:
-    """Client steps: the gentle scenario started, then at `progress` republished with waypoint
-    `old` (its YAML text) at `new`, then the steps `then`."""
+def moved_scenario(tmp_path, old: str, new: str):
+    """The gentle scenario with waypoint `old` (its YAML text) at `new`, as a file."""
     text = GENTLE.read_text()
     assert old in text, old
     moved = tmp_path / "moved.yaml"
     moved.write_text(text.replace(old, new))
+    return moved
+
+
+def mid_insertion_change(tmp_path, old: str, new: str, progress: float, *then) -> list:
+    """Client steps: the gentle scenario started, then at `progress` republished with waypoint
+    `old` (its YAML text) at `new`, then the steps `then`."""
     return [
         *started_to(progress, timeout=15),
-        {"publish": str(moved)},
+        {"publish": str(moved_scenario(tmp_path, old, new))},
         *then,
     ]
 
@@ -513,10 +518,7 @@ def test_a_driver_status_from_another_node_than_the_trusted_driver_is_ignored(
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     planner = processes.start([BIN_DIR / "planner", "--ros-args", "--params-file",
                                PLANNER_PARAMS], env=env, name="planner")
-    text = GENTLE.read_text()
-    moved = tmp_path / "moved.yaml"
-    moved.write_text(text.replace("[0.080, 0.009]", "[0.080, 0.011]"))
-    assert moved.read_text() != text
+    moved = moved_scenario(tmp_path, "[0.080, 0.009]", "[0.080, 0.011]")
     report = run_client(processes, env, tmp_path, [
         {"publish": str(GENTLE)},
         {"wait_plans": 1, "timeout": 20},

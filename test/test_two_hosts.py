@@ -42,6 +42,7 @@ from test_driver_node import (
     driver_args,
     marks,
     mid_insertion_change,
+    moved_scenario,
     read_can_log,
     started_to,
 )
@@ -294,8 +295,7 @@ def test_the_link_dropped_for_2_s_mid_insertion_pauses_the_driver_until_the_oper
     meanwhile is answered infeasible (the driver out of reach with the needle in), sent again
     once the driver is heard it is continued; the operator resumes to DONE."""
     end = lab.ends["workstation"]
-    moved = tmp_path / "moved.yaml"
-    moved.write_text(GENTLE.read_text().replace("[0.080, 0.009]", "[0.082, 0.011]"))
+    moved = moved_scenario(tmp_path, "[0.080, 0.009]", "[0.082, 0.011]")
     console = lab.start("workstation", [BIN_DIR / "needle-console", GENTLE, "--watch"],
                         "console")
     assert console.wait_for_output("watching", 30.0), console.describe()
