@@ -16,7 +16,6 @@ its ratio to the baseline's.
 from __future__ import annotations
 
 import argparse
-import math
 import random
 import sys
 import time
@@ -70,9 +69,8 @@ def run(case: str, rate: float, seconds: float, rng: random.Random) -> dict:
         began = time.perf_counter()
         session.tip_pose(pose)
         spent += time.perf_counter() - began
-    skipped = getattr(session, "skipped", 0)  # (none before tracker.max_rate existed)
-    return {"offered": offered, "used": offered - skipped - session.rejected,
-            "skipped": skipped, "refused": session.rejected, "spent": spent / seconds}
+    return {"offered": offered, "used": offered - session.skipped - session.rejected,
+            "skipped": session.skipped, "refused": session.rejected, "spent": spent / seconds}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [(name, run(case, rate, args.seconds, rng)) for name, case, rate in cases]
     base = results[0][1]["spent"]
     print(f"tip poses over {args.seconds:g} s of insertion (tracker.max_rate "
-          f"{getattr(EstimatorSettings(), 'max_rate', math.inf):g} Hz)\n")
+          f"{EstimatorSettings().max_rate:g} Hz)\n")
     print("| poses | offered | used | skipped | refused | ms in tip_pose per s | x baseline |")
     print("|---|---|---|---|---|---|---|")
     for name, r in results:
